@@ -1,0 +1,137 @@
+"""Object sets as data (paper Fig. 7): JSON files, one entry per object.
+
+An entry is ``{"name": str, "shape": str, "size": [float, ...], "color": [r, g, b]}``
+with colours in [0, 1]. Sizes use MuJoCo's conventions; see ``SHAPE_SIZES``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from fixrl.assets import asset_path
+
+# shape -> names of its size parameters (metres)
+SHAPE_SIZES: dict[str, tuple[str, ...]] = {
+    "sphere": ("radius",),
+    "cylinder": ("radius", "half_height"),
+    "box": ("half_x", "half_y", "half_z"),
+    "capsule": ("radius", "half_length"),
+    "ellipsoid": ("semi_x", "semi_y", "semi_z"),
+    "cone": ("base_radius", "height"),
+    "torus": ("major_radius", "tube_radius"),
+}
+BUILTIN_SETS = ("train", "test", "all")
+MAX_SIZE_M = 0.15  # larger objects would not fit the tabletop region
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One object: its name, shape, MuJoCo size parameters and RGB colour."""
+
+    name: str
+    shape: str
+    size: tuple[float, ...]
+    color: tuple[float, float, float]
+
+    @property
+    def half_height(self) -> float:
+        """Height of the centre of gravity above the supporting plane."""
+        s = self.size
+        return {
+            "sphere": lambda: s[0],
+            "cylinder": lambda: s[1],
+            "box": lambda: s[2],
+            "capsule": lambda: s[0] + s[1],
+            "ellipsoid": lambda: s[2],
+            "cone": lambda: s[1] / 4.0,  # a solid cone's centroid is at h/4
+            "torus": lambda: s[1],
+        }[self.shape]()
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of a disc on the table that contains the object for any yaw."""
+        s = self.size
+        return {
+            "sphere": lambda: s[0],
+            "cylinder": lambda: s[0],
+            "box": lambda: math.hypot(s[0], s[1]),
+            "capsule": lambda: s[0],
+            "ellipsoid": lambda: max(s[0], s[1]),
+            "cone": lambda: s[0],
+            "torus": lambda: s[0] + s[1],
+        }[self.shape]()
+
+
+def _entry_error(path: Path, index: int, entry: object, field: str, why: str) -> ValueError:
+    name = entry.get("name", "?") if isinstance(entry, dict) else "?"
+    return ValueError(f"{path}: object #{index} ({name!r}): field {field!r}: {why}")
+
+
+def _parse_entry(path: Path, index: int, entry: object) -> ObjectSpec:
+    if not isinstance(entry, dict):
+        raise _entry_error(path, index, entry, "<entry>", "must be a JSON object")
+    for field in ("name", "shape", "size", "color"):
+        if field not in entry:
+            raise _entry_error(path, index, entry, field, "missing")
+    name, shape, size, color = (entry[k] for k in ("name", "shape", "size", "color"))
+    if not isinstance(name, str) or not name.isidentifier():
+        raise _entry_error(path, index, entry, "name", f"must be an identifier, got {name!r}")
+    if shape not in SHAPE_SIZES:
+        raise _entry_error(
+            path, index, entry, "shape", f"must be one of {sorted(SHAPE_SIZES)}, got {shape!r}"
+        )
+    expected = SHAPE_SIZES[shape]
+    if (
+        not isinstance(size, list)
+        or len(size) != len(expected)
+        or not all(isinstance(v, (int, float)) and 0 < v <= MAX_SIZE_M for v in size)
+    ):
+        raise _entry_error(
+            path, index, entry, "size",
+            f"a {shape} needs {len(expected)} numbers {list(expected)} in (0, {MAX_SIZE_M}] m,"
+            f" got {size!r}",
+        )
+    if (
+        not isinstance(color, list)
+        or len(color) != 3
+        or not all(isinstance(v, (int, float)) and 0 <= v <= 1 for v in color)
+    ):
+        raise _entry_error(path, index, entry, "color", f"needs 3 numbers in [0, 1], got {color!r}")
+    return ObjectSpec(name, shape, tuple(float(v) for v in size), tuple(float(v) for v in color))
+
+
+def load_object_file(path: str | Path) -> tuple[ObjectSpec, ...]:
+    """Read and validate one object-set file; errors name the file, entry and field."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"object set file {path} does not exist") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON ({err})") from None
+    entries = data.get("objects") if isinstance(data, dict) else None
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f"{path}: needs a non-empty list under the key 'objects'")
+    objects = tuple(_parse_entry(path, i, e) for i, e in enumerate(entries))
+    names = [o.name for o in objects]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{path}: object names must be unique, got {names}")
+    return objects
+
+
+def load_object_set(object_set: str | Path) -> tuple[ObjectSpec, ...]:
+    """``"train"``, ``"test"``, ``"all"`` (train + test) or the path of a JSON file."""
+    if isinstance(object_set, str) and object_set in BUILTIN_SETS:
+        if object_set == "all":
+            return load_object_set("train") + load_object_set("test")
+        return load_object_file(asset_path(f"objects/{object_set}.json"))
+    path = Path(object_set)
+    if not path.suffix == ".json":
+        raise ValueError(
+            f"object_set must be one of {BUILTIN_SETS} or a path to a .json file, "
+            f"got {object_set!r}"
+        )
+    return load_object_file(path)

@@ -1,0 +1,146 @@
+"""``StereoFixationEnv``: the stereo head world as a TorchRL ``EnvBase`` (SII-B).
+
+Observations ``pixels_left``/``pixels_right`` (uint8 H x W x 3) and ``joints`` (q);
+action Delta q bounded by ``max_step_rad``; episodes of ``max_steps`` = N_eps = 35
+steps end as *truncated*. The env itself is reward-free (reward 0): the reward case
+of an experiment is a choice of transforms (``fixrl.transforms``). Privileged ground
+truth is written under the ``"truth"`` prefix (see ``fixrl.keys``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from fixrl import keys
+from fixrl.envs.simulator import FULL_IMAGE_SIZE, HeadConfig, StereoHeadSim
+
+
+class StereoFixationEnv(EnvBase):
+    """Binocular fixation of a random tabletop object by a 3-joint stereo head.
+
+    Args:
+        object_set: ``"train"``, ``"test"``, ``"all"`` or a path to a JSON set file.
+        seed: seed of the env's own generator (object choice and placement).
+        max_steps: N_eps, steps per episode (Table I: 35).
+        image_size: side of the camera images (200 in the paper; small for tests).
+        max_step_rad: bound of each action component (rad).
+        empty_table: no object (autoencoder pretraining, SII-C1a).
+        device: torch device of the output tensors.
+    """
+
+    batch_locked = True
+
+    def __init__(self, object_set: str | Path = "train", *, seed: int | None = None,
+                 max_steps: int = 35, image_size: int = FULL_IMAGE_SIZE,
+                 max_step_rad: float = 0.1, empty_table: bool = False,
+                 device: str | torch.device = "cpu"):
+        super().__init__(device=device, batch_size=torch.Size([]))
+        self.config = HeadConfig(max_steps=max_steps, image_size=image_size,
+                                 max_step_rad=max_step_rad)
+        self.sim = StereoHeadSim(object_set, self.config, empty_table=empty_table)
+        self._rng = np.random.default_rng(seed)
+        self._t = 0
+        self._make_specs()
+
+    # -- specs --------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        s, dev = self.config.image_size, self.device
+        pixels = Bounded(0, 255, (s, s, 3), dtype=torch.uint8, device=dev)
+        low = torch.as_tensor(self.sim.joint_low, dtype=torch.float32)
+        high = torch.as_tensor(self.sim.joint_high, dtype=torch.float32)
+        uv = Unbounded((2,), dtype=torch.float32, device=dev)
+        flag = Categorical(2, (1,), dtype=torch.bool, device=dev)
+        truth = Composite(
+            projection_left=uv, projection_right=uv.clone(), in_view_left=flag,
+            in_view_right=flag.clone(), fixation_error_px=Unbounded((1,), device=dev),
+            device=dev,
+        )
+        self.observation_spec = Composite(
+            {keys.PIXELS_LEFT: pixels, keys.PIXELS_RIGHT: pixels.clone(),
+             keys.JOINTS: Bounded(low, high, (3,), dtype=torch.float32, device=dev),
+             keys.TRUTH: truth}, device=dev,
+        )
+        bound = self.config.max_step_rad
+        self.action_spec = Bounded(-bound, bound, (3,), dtype=torch.float32, device=dev)
+        self.reward_spec = Unbounded((1,), dtype=torch.float32, device=dev)
+        self.done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), device=dev
+        )
+
+    # -- named task quantities -----------------------------------------------------
+    def fixation_error_px(self) -> float:
+        """e_p (eq. 11) of the current state, 200 x 200 frame."""
+        return self.sim.fixation_error_px()
+
+    def object_to_center_px(self) -> np.ndarray:
+        """Per camera, ||P_pr^c - P_I^c|| in the 200 x 200 frame."""
+        uv_l, uv_r, _ = self.sim.projections_px()
+        centre = FULL_IMAGE_SIZE / 2
+        return np.array([np.linalg.norm(uv_l - centre), np.linalg.norm(uv_r - centre)])
+
+    def set_joints(self, q) -> np.ndarray:
+        """Move the head to q (clamped); used for the pretraining grid."""
+        return self.sim.set_joints(np.asarray(q, dtype=float))
+
+    def oracle_joints(self) -> np.ndarray:
+        """Exact fixation configuration of the current object (the e_p floor)."""
+        return self.sim.oracle_joints()
+
+    # -- EnvBase ----------------------------------------------------------------------
+    def _observation(self) -> TensorDict:
+        left, right = self.sim.render()
+        uv_l, uv_r, in_view = self.sim.projections_px()
+        dev = self.device
+        f32 = torch.float32
+        truth = TensorDict(
+            projection_left=torch.as_tensor(uv_l, dtype=f32, device=dev),
+            projection_right=torch.as_tensor(uv_r, dtype=f32, device=dev),
+            in_view_left=torch.tensor([bool(in_view[0])], device=dev),
+            in_view_right=torch.tensor([bool(in_view[1])], device=dev),
+            fixation_error_px=torch.tensor([self.sim.fixation_error_px()], dtype=f32, device=dev),
+        )
+        return TensorDict(
+            {keys.PIXELS_LEFT: torch.from_numpy(left).to(dev),
+             keys.PIXELS_RIGHT: torch.from_numpy(right).to(dev),
+             keys.JOINTS: torch.as_tensor(self.sim.joints, dtype=f32, device=dev),
+             keys.TRUTH: truth},
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        # Algorithm 1, lines 5-6: a new random object, then back to s_0
+        self.sim.place_object(self._rng)
+        self.sim.set_joints(np.asarray(self.config.initial_joints, dtype=float))
+        self._t = 0
+        out = self._observation()
+        out.set("done", torch.zeros(1, dtype=torch.bool, device=self.device))
+        out.set("terminated", torch.zeros(1, dtype=torch.bool, device=self.device))
+        out.set("truncated", torch.zeros(1, dtype=torch.bool, device=self.device))
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(keys.ACTION).detach().cpu().double().numpy().reshape(-1)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action}: check the policy output")
+        self.sim.apply_action(action)
+        self._t += 1
+        out = self._observation()
+        truncated = self._t >= self.config.max_steps
+        dev = self.device
+        out.set(keys.REWARD, torch.zeros(1, dtype=torch.float32, device=dev))
+        out.set("done", torch.tensor([truncated], device=dev))
+        out.set("terminated", torch.zeros(1, dtype=torch.bool, device=dev))
+        out.set("truncated", torch.tensor([truncated], device=dev))
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        self.sim.close()
+        super().close(raise_if_closed=raise_if_closed)

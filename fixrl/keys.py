@@ -1,0 +1,35 @@
+"""The tensordict key vocabulary of fixrl, in one place.
+
+Observations the policy may read: ``PIXELS_LEFT``, ``PIXELS_RIGHT``, ``JOINTS`` and the
+transforms' ``GRAY_LEFT``/``GRAY_RIGHT``. Everything under the ``"truth"`` prefix is
+privileged simulator ground truth (exact projections, e_p): it feeds the supervised
+reward (eqs. 9-10) and the evaluation (eq. 11) and must never reach the policy.
+"""
+
+PIXELS_LEFT = "pixels_left"  # uint8 (H, W, 3) RGB image of the left camera
+PIXELS_RIGHT = "pixels_right"
+JOINTS = "joints"  # q = (J1, J2, J3) = (left pan, right pan, tilt), radians
+ACTION = "action"  # Delta q, radians
+
+TRUTH = "truth"
+# exact pinhole projection of the object's centre of gravity, pixels of the full
+# (H, W) frame, (u, v) = (column, row), continuous coordinates (pixel i spans [i, i+1))
+PROJECTION_LEFT = (TRUTH, "projection_left")
+PROJECTION_RIGHT = (TRUTH, "projection_right")
+IN_VIEW_LEFT = (TRUTH, "in_view_left")  # the projection lies inside the image
+IN_VIEW_RIGHT = (TRUTH, "in_view_right")
+FIXATION_ERROR_PX = (TRUTH, "fixation_error_px")  # e_p, eq. 11
+
+GRAY_LEFT = "gray_left"  # float (1, 50, 50) grayscale image in [0, 1]
+GRAY_RIGHT = "gray_right"
+DETECTION_LEFT = "detection_left"  # P_O^c, eq. 6, (u, v) in the full-frame pixels
+DETECTION_RIGHT = "detection_right"
+
+REWARD = "reward"
+REWARD_LEFT = "reward_left"  # r^c, eq. 7 (or r_sup^c, eq. 9)
+REWARD_RIGHT = "reward_right"
+REWARD_VERGENCE = "reward_vergence"  # vergence penalty (SIII-C, first trick)
+
+DETECTION_CHANGE_PX = "detection_change_px"  # Delta Det per camera, SII-C3
+JOINT_STEP_NORM = "joint_step_norm"  # ||Delta q||_2 of the executed move
+INLIER = "inlier"  # GP outlier filter decision (Algorithm 1, line 3)
