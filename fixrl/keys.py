@@ -24,6 +24,10 @@ GRAY_LEFT = "gray_left"  # float (1, 50, 50) grayscale image in [0, 1]
 GRAY_RIGHT = "gray_right"
 DETECTION_LEFT = "detection_left"  # P_O^c, eq. 6, (u, v) in the full-frame pixels
 DETECTION_RIGHT = "detection_right"
+# |I - I_hat| of the autoencoder (Fig. 4), float (H, W) on the gray map; optional,
+# written by AnomalyDetection(keep_error_map=True) for figures
+ERROR_MAP_LEFT = "error_map_left"
+ERROR_MAP_RIGHT = "error_map_right"
 
 REWARD = "reward"
 REWARD_LEFT = "reward_left"  # r^c, eq. 7 (or r_sup^c, eq. 9)

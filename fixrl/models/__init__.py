@@ -1,0 +1,5 @@
+"""Networks: the tied autoencoder (Fig. 5) and the actor-critic (Fig. 3)."""
+
+from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
+
+__all__ = ["AutoencoderConfig", "TiedAutoencoder"]

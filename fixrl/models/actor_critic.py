@@ -1,0 +1,111 @@
+"""Policy pi(I_left, I_right, q) -> Delta q and critic Q(I_left, I_right, q, a) (Fig. 3).
+
+Fig. 3 of the paper is not reproduced in its text; this design follows its caption
+and SIII-B: a convolutional trunk with batch normalization over the two camera
+images, the camera coordinates q (and, for Q, the action a) joined after the trunk,
+then fully connected layers. The two 50 x 50 grayscale images are stacked as the two
+channels of one input, so that the first layer sees the stereo disparity directly.
+Sizes were chosen to keep a DDPG update at N_b = 16 well under 10 ms on 2 CPU cores.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from fixrl.training.inverting_gradients import InvertingGradients
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Widths of the actor and critic networks."""
+
+    image_size: int = 50
+    """Side of the (grayscale) network input images."""
+    in_channels: int = 2
+    """Channels of the stacked stereo input: 2 for gray (left, right), 6 for RGB."""
+    channels: tuple[int, ...] = (16, 32, 32)
+    """Output channels of the stride-2 convolutions of the trunk."""
+    hidden: int = 200
+    """Width of the fully connected layers after the trunk."""
+
+
+class ConvTrunk(nn.Module):
+    """Stride-2 conv + BatchNorm + ReLU blocks, flattened (SIII-B: batch norm)."""
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        layers, c_in = [], cfg.in_channels
+        for i, c_out in enumerate(cfg.channels):
+            kernel = 5 if i == 0 else 3
+            layers += [nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2),
+                       nn.BatchNorm2d(c_out), nn.ReLU()]
+            c_in = c_out
+        self.net = nn.Sequential(*layers, nn.Flatten())
+        with torch.no_grad():
+            dummy = torch.zeros(2, cfg.in_channels, cfg.image_size, cfg.image_size)
+            self.out_features = self.net(dummy).shape[-1]
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([left, right], dim=-3)
+        batch = x.shape[:-3]
+        return self.net(x.reshape(-1, *x.shape[-3:])).reshape(*batch, -1)
+
+
+
+
+class FixationActor(nn.Module):
+    """Deterministic policy: Delta q = bound * W h(I_left, I_right, q).
+
+    The output is *not* squashed by tanh (saturating, see docs/learner.md): actions
+    are kept within [-bound, bound] by the inverting-gradients layer of [16].
+    """
+
+    def __init__(self, bound: float, cfg: NetConfig | None = None, n_joints: int = 3):
+        super().__init__()
+        cfg = cfg or NetConfig()
+        self.bound = bound
+        self.trunk = ConvTrunk(cfg)
+        self.head = nn.Sequential(
+            nn.Linear(self.trunk.out_features + n_joints, cfg.hidden),
+            nn.BatchNorm1d(cfg.hidden), nn.ReLU(),
+            nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
+            nn.Linear(cfg.hidden, n_joints),
+        )
+        # start near "do nothing": small last layer
+        nn.init.uniform_(self.head[-1].weight, -3e-3, 3e-3)
+        nn.init.zeros_(self.head[-1].bias)
+        self.invert = InvertingGradients(-bound, bound)
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor, joints: torch.Tensor):
+        batch = joints.shape[:-1]
+        features = self.trunk(left, right).reshape(-1, self.trunk.out_features)
+        h = torch.cat([features, joints.reshape(-1, joints.shape[-1])], dim=-1)
+        action = self.bound * self.head(h)
+        return self.invert(action).reshape(*batch, -1)
+
+
+class FixationCritic(nn.Module):
+    """Q(I_left, I_right, q, a): the trunk's features joined with q and a."""
+
+    def __init__(self, bound: float, cfg: NetConfig | None = None, n_joints: int = 3):
+        super().__init__()
+        cfg = cfg or NetConfig()
+        self.bound = bound
+        self.trunk = ConvTrunk(cfg)
+        self.head = nn.Sequential(
+            nn.Linear(self.trunk.out_features + 2 * n_joints, cfg.hidden),
+            nn.BatchNorm1d(cfg.hidden), nn.ReLU(),
+            nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
+            nn.Linear(cfg.hidden, 1),
+        )
+
+    def forward(self, left, right, joints, action):
+        batch = joints.shape[:-1]
+        features = self.trunk(left, right).reshape(-1, self.trunk.out_features)
+        # actions are rescaled to [-1, 1] so that they weigh like the other inputs
+        h = torch.cat([features, joints.reshape(-1, joints.shape[-1]),
+                       action.reshape(-1, action.shape[-1]) / self.bound], dim=-1)
+        return self.head(h).reshape(*batch, 1)

@@ -1,0 +1,7 @@
+"""Autoencoder pretraining on the empty table (SII-C1a): databases, training, loading."""
+
+from fixrl.pretrain.data import GridSpec, cache_dir, load_or_build_database
+from fixrl.pretrain.train import PretrainConfig, load_autoencoders, pretrain
+
+__all__ = ["GridSpec", "PretrainConfig", "cache_dir", "load_autoencoders",
+           "load_or_build_database", "pretrain"]

@@ -1,0 +1,112 @@
+"""The autoencoders' pretraining databases D^left, D^right (SII-C1a).
+
+For each camera, a regular grid of configurations between the joint limits, rendered
+on the empty table and converted to 50 x 50 gray (``fixrl.transforms.grayscale.to_gray``,
+the function the ``DownsampleGray`` transform uses). A camera's image depends only on
+its own pan and the shared tilt, so the grid is per camera over (its pan, tilt): a
+grid over all three joints would repeat each view. One render serves both cameras:
+q = (pan_left[i], pan_right[i], tilt[j]) keeps each camera's own grid point.
+
+Databases are cached as uint8 ``.npy`` files under ``cache_dir()/data/<key>/``, with
+``<key>`` a hash of the scene (``StereoHeadSim.scene_hash()``), the grid and the gray
+size, so a changed scene never reuses stale images.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from fixrl.envs import HeadConfig, StereoHeadSim
+from fixrl.envs.simulator import FULL_IMAGE_SIZE
+from fixrl.transforms.grayscale import GRAY_SIZE, to_gray
+
+CAMERAS = ("left", "right")
+GRID = 100  # 100 x 100 = 10,000 images per camera, the paper's database size
+
+
+def cache_dir(path: str | os.PathLike | None = None) -> Path:
+    """The fixrl cache: ``path``, else ``$FIXRL_CACHE``, else ``~/.cache/fixrl``."""
+    if path is not None:
+        return Path(path).expanduser()
+    return Path(os.environ.get("FIXRL_CACHE", "~/.cache/fixrl")).expanduser()
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """A per-camera grid over (pan, tilt) and the image sizes it is rendered at."""
+
+    n_pan: int = GRID
+    """Grid points over each camera's pan range."""
+    n_tilt: int = GRID
+    """Grid points over the tilt range."""
+    image_size: int = FULL_IMAGE_SIZE
+    """Side of the rendered RGB images (200 in the paper)."""
+    gray_size: int = GRAY_SIZE
+    """Side of the stored gray images (50 in the paper)."""
+
+    def __post_init__(self) -> None:
+        if self.n_pan < 1 or self.n_tilt < 1:
+            raise ValueError(f"grid must be >= 1 x 1, got {self.n_pan} x {self.n_tilt}")
+
+
+def database_key(scene_hash: str, spec: GridSpec) -> str:
+    """Cache key of a database: hash of the scene and of the grid settings."""
+    text = json.dumps({"scene": scene_hash, **asdict(spec)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def grid_joints(sim: StereoHeadSim, spec: GridSpec) -> np.ndarray:
+    """(n_pan * n_tilt, 3) configurations q = (pan_l[i], pan_r[i], tilt[j]), tilt fastest."""
+    low, high = sim.joint_low, sim.joint_high
+    pan_l = np.linspace(low[0], high[0], spec.n_pan)
+    pan_r = np.linspace(low[1], high[1], spec.n_pan)
+    tilt = np.linspace(low[2], high[2], spec.n_tilt)
+    i, j = np.meshgrid(np.arange(spec.n_pan), np.arange(spec.n_tilt), indexing="ij")
+    return np.stack([pan_l[i.ravel()], pan_r[i.ravel()], tilt[j.ravel()]], axis=1)
+
+
+def render_database(sim: StereoHeadSim, spec: GridSpec,
+                    progress: bool = True) -> dict[str, np.ndarray]:
+    """Render the grid on ``sim`` (an empty-table sim): {"left"|"right": uint8 (N, S, S)}."""
+    q_all = grid_joints(sim, spec)
+    out = {c: np.empty((len(q_all), spec.gray_size, spec.gray_size), np.uint8)
+           for c in CAMERAS}
+    for n, q in enumerate(tqdm(q_all, desc="render empty table", disable=not progress,
+                               unit="view")):
+        sim.set_joints(q)
+        for camera, image in zip(CAMERAS, sim.render(), strict=True):
+            out[camera][n] = to_gray(image, spec.gray_size)
+    out["joints"] = q_all.astype(np.float32)
+    return out
+
+
+def load_or_build_database(spec: GridSpec | None = None, *,
+                           cache: str | os.PathLike | None = None,
+                           progress: bool = True) -> tuple[dict[str, np.ndarray], str]:
+    """The databases of ``spec`` from the cache, rendered and stored first if missing.
+
+    Returns ({"left", "right": uint8 (N, S, S), "joints": (N, 3)}, scene_hash).
+    """
+    spec = spec or GridSpec()
+    sim = StereoHeadSim("train", HeadConfig(image_size=spec.image_size), empty_table=True)
+    try:
+        scene = sim.scene_hash()
+        folder = cache_dir(cache) / "data" / database_key(scene, spec)
+        names = (*CAMERAS, "joints")
+        if not all((folder / f"{n}.npy").is_file() for n in names):
+            data = render_database(sim, spec, progress)
+            folder.mkdir(parents=True, exist_ok=True)
+            for name in names:
+                np.save(folder / f"{name}.npy", data[name])
+            meta = {"scene_hash": scene, **asdict(spec)}
+            (folder / "meta.json").write_text(json.dumps(meta, indent=2))
+        return {n: np.load(folder / f"{n}.npy") for n in names}, scene
+    finally:
+        sim.close()

@@ -1,0 +1,83 @@
+"""Dataclass configs as command lines: each field's docstring becomes its ``--help``.
+
+A small stand-in for tyro (not among fixrl's dependencies): fields of type bool,
+int, float, str, Optional[...] and tuples of those are supported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import textwrap
+import types
+import typing
+from pathlib import Path
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The string literal under each field of a dataclass' source."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if (isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _base_type(tp):
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _base_type(args[0])
+    return tp
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
+
+
+def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One ``--field-name`` option per dataclass field, help from its docstring."""
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    for field in dataclasses.fields(cls):
+        tp = _base_type(hints[field.name])
+        flag = "--" + field.name.replace("_", "-")
+        kwargs: dict = {"dest": field.name, "default": argparse.SUPPRESS,
+                        "help": f"{docs.get(field.name, '')} (default: {field.default!r})"}
+        if typing.get_origin(tp) is tuple:
+            kwargs.update(nargs="+", type=_base_type(typing.get_args(tp)[0]))
+        elif tp is bool:
+            kwargs.update(type=_parse_bool, metavar="BOOL")
+        else:
+            kwargs.update(type=tp)
+        parser.add_argument(flag, **kwargs)
+
+
+def build_config(cls: type, overrides: dict, presets: dict[str, dict] | None = None):
+    """Instantiate ``cls`` from preset values, then explicit overrides."""
+    values = {}
+    preset = overrides.pop("preset", None)
+    if preset is not None:
+        if not presets or preset not in presets:
+            raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(presets or {})}")
+        values.update(presets[preset])
+    values.update(overrides)
+    hints = typing.get_type_hints(cls)
+    for name, value in values.items():
+        if isinstance(value, list) and typing.get_origin(_base_type(hints[name])) is tuple:
+            values[name] = tuple(value)
+    return cls(**values)
+
+
+def save_config(cfg, path: Path) -> None:
+    path.write_text(json.dumps(dataclasses.asdict(cfg), indent=2, default=str) + "\n")

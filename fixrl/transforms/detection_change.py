@@ -1,0 +1,109 @@
+"""``DetectionChange``: Delta Det and ||Delta q||_2 of each transition (SII-C3).
+
+Algorithm 1, line 11 computes |Delta Det_t| beside r_t: the Euclidean distance, in the
+pixels of the 200 x 200 frame, between the detections of s_t and s_{t+1}, per camera.
+The GP outlier filter (``fixrl.transforms.gp_filter``) models it as a function of the
+amplitude of the executed move ||Delta q||_2 = ||q_{t+1} - q_t||_2 (the executed move,
+not the commanded action: the joint limits clamp the action).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import Transform
+
+from fixrl import keys
+
+
+class DetectionChange(Transform):
+    """Write Delta Det (per camera) and ||Delta q||_2 into the ``"next"`` data.
+
+    ``next[detection_change_key]`` has shape ``(*batch, n_cameras)`` (px) and
+    ``next[joint_step_key]`` shape ``(*batch, 1)`` (rad). At reset both are 0 (no
+    transition yet).
+
+    A NaN detection (none available at t or t+1) gives a NaN Delta Det for that camera;
+    the GP filter never trains on NaN and rejects such a transition once fitted (its
+    reward is not trustworthy either).
+
+    Used in an env (``TransformedEnv``) the detections at t are read from the root of
+    the step's tensordict, so the transform that writes them (``AnomalyDetection`` or
+    the truth keys) must come earlier in the ``Compose``. On a transition sampled from
+    a replay buffer, :meth:`forward` reads the root (t) and ``"next"`` (t+1) entries.
+
+    Keyword Args:
+        detection_keys: the per-camera detection keys (u, v), 200 x 200 frame.
+        joints_key: the joint configuration q.
+        detection_change_key: output, Delta Det per camera.
+        joint_step_key: output, ||Delta q||_2.
+    """
+
+    def __init__(
+        self,
+        *,
+        detection_keys: Sequence[NestedKey] = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
+        joints_key: NestedKey = keys.JOINTS,
+        detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
+        joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
+    ):
+        detection_keys = list(detection_keys)
+        if not detection_keys:
+            raise ValueError("detection_keys must name at least one camera, got []")
+        super().__init__(
+            in_keys=[*detection_keys, joints_key],
+            out_keys=[detection_change_key, joint_step_key],
+        )
+        self.detection_keys = detection_keys
+        self.joints_key = joints_key
+        self.detection_change_key = detection_change_key
+        self.joint_step_key = joint_step_key
+
+    def _compute(self, before: TensorDictBase, after: TensorDictBase) -> None:
+        """Write both quantities of the transition before -> after into ``after``."""
+        change = torch.stack(
+            [
+                torch.linalg.vector_norm(after.get(k) - before.get(k), dim=-1)
+                for k in self.detection_keys
+            ],
+            dim=-1,
+        )
+        step = after.get(self.joints_key) - before.get(self.joints_key)
+        norm = torch.linalg.vector_norm(step, dim=-1, keepdim=True)
+        after.set(self.detection_change_key, change.to(torch.float32))
+        after.set(self.joint_step_key, norm.to(torch.float32))
+
+    def _step(
+        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+    ) -> TensorDictBase:
+        self._compute(tensordict, next_tensordict)
+        return next_tensordict
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        shape, dev = tensordict_reset.shape, tensordict_reset.device
+        n_cam = len(self.detection_keys)
+        tensordict_reset.set(self.detection_change_key, torch.zeros(*shape, n_cam, device=dev))
+        tensordict_reset.set(self.joint_step_key, torch.zeros(*shape, 1, device=dev))
+        return tensordict_reset
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """On a transition (root = t, ``"next"`` = t+1), e.g. from a replay buffer."""
+        self._compute(tensordict, tensordict.get("next"))
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        dev = observation_spec.device
+        n_cam = len(self.detection_keys)
+        observation_spec[self.detection_change_key] = Unbounded(
+            (*observation_spec.shape, n_cam), dtype=torch.float32, device=dev
+        )
+        observation_spec[self.joint_step_key] = Unbounded(
+            (*observation_spec.shape, 1), dtype=torch.float32, device=dev
+        )
+        return observation_spec

@@ -1,0 +1,217 @@
+"""``GPOutlierFilter``: the impulse-noise filter of SII-C3 (Algorithm 1, lines 3, 16).
+
+cond = (t < N_gp) or (|Delta Det - f(||Delta q||_2)| < th): every transition is kept
+while fewer than N_gp have been seen; after the N_gp-th the GP f is fitted once
+(line 16) and from then on a transition is an inlier iff, for *every* camera, its
+Delta Det is within th px of f. The decision is the boolean key ``inlier``; the
+filtered replay buffer (``fixrl.training.replay``) drops the rest before storage.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Categorical, Composite
+from torchrl.envs.transforms import Transform
+
+from fixrl import keys
+from fixrl.transforms.gp_fit import fit_detection_change_gp, interpolate_grid
+
+N_GP = 1000  # N_gp, Table I: transitions before the GP is trained
+THRESHOLD_PX = 10.0  # th, Table I, in the pixels of the 200 x 200 frame
+MIN_FIT_POINTS = 10  # fewer finite transitions than this: nothing to fit on
+LIKELIHOODS = ("gaussian",)
+
+
+class GPOutlierFilter(Transform):
+    """Flag transitions whose detection change contradicts the executed move.
+
+    Reads ``next[detection_change_key]`` (Delta Det per camera, px of the 200 x 200
+    frame, the paper's image size, so th = 10 is the paper's number in the paper's
+    pixels) and ``next[joint_step_key]`` (||Delta q||_2), written by
+    :class:`~fixrl.transforms.detection_change.DetectionChange`, and writes
+    ``next[inlier_key]`` (bool, shape ``(*batch, 1)``). Batches of any shape are
+    processed row by row in row-major order; each row is one transition t.
+
+    f is cached as its posterior mean on a dense grid of ||Delta q||_2 (the input is
+    1-D, so a grid + linear interpolation is exact to well below a pixel and costs a
+    gather, not a kernel product). A NaN Delta Det is never trained on and, once
+    fitted, always rejected.
+
+    State (all registered buffers, so ``state_dict``/``load_state_dict`` restore the
+    same decisions): the training window, the fitted hyperparameters and grid, the
+    fitted flag, the counters ``n_seen``, ``n_flagged`` and ``n_fits``.
+
+    Keyword Args:
+        n_gp: N_gp (Table I: 1000).
+        threshold_px: th (Table I: 10 px, 200 x 200 frame).
+        n_cameras: entries of Delta Det per transition.
+        refit_every: refit on the latest ``n_gp`` transitions every this many
+            transitions after the first fit; ``None`` (the paper) fits exactly once.
+        trim_iterations: beyond the paper: after a fit, drop the training rows it
+            flags and refit, this many times (0 = the paper).
+        likelihood: ``"gaussian"`` (the paper); the hook for a robust likelihood.
+        enabled: ``False`` = pass-through (the noisy reward case): the GP is still
+            fitted and ``n_flagged`` counted, but every transition is kept.
+        iterations, lr: Adam steps and learning rate of the marginal-likelihood fit.
+        n_grid: points of the cached grid.
+    """
+
+    def __init__(
+        self,
+        *,
+        n_gp: int = N_GP,
+        threshold_px: float = THRESHOLD_PX,
+        n_cameras: int = 2,
+        refit_every: int | None = None,
+        trim_iterations: int = 0,
+        likelihood: str = "gaussian",
+        enabled: bool = True,
+        iterations: int = 75,
+        lr: float = 0.1,
+        n_grid: int = 512,
+        detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
+        joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
+        inlier_key: NestedKey = keys.INLIER,
+    ):
+        if n_gp < MIN_FIT_POINTS:
+            raise ValueError(f"n_gp must be >= {MIN_FIT_POINTS}, got {n_gp}")
+        if not threshold_px > 0:
+            raise ValueError(f"threshold_px must be > 0 px, got {threshold_px}")
+        if refit_every is not None and refit_every < 1:
+            raise ValueError(f"refit_every must be None or >= 1, got {refit_every}")
+        if trim_iterations < 0:
+            raise ValueError(f"trim_iterations must be >= 0, got {trim_iterations}")
+        if likelihood not in LIKELIHOODS:
+            raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got "
+                             f"{likelihood!r}")
+        super().__init__(in_keys=[detection_change_key, joint_step_key],
+                         out_keys=[inlier_key])
+        self.n_gp, self.threshold_px, self.n_cameras = n_gp, threshold_px, n_cameras
+        self.refit_every, self.trim_iterations = refit_every, trim_iterations
+        self.likelihood, self.enabled = likelihood, enabled
+        self.fit_kwargs = dict(iterations=iterations, lr=lr, n_grid=n_grid)
+        self.detection_change_key, self.joint_step_key = detection_change_key, joint_step_key
+        self.inlier_key = inlier_key
+        scalar = dict(dtype=torch.long)
+        self.register_buffer("train_x", torch.full((n_gp,), float("nan")))
+        self.register_buffer("train_y", torch.full((n_gp, n_cameras), float("nan")))
+        self.register_buffer("n_seen", torch.zeros((), **scalar))
+        self.register_buffer("n_flagged", torch.zeros((), **scalar))
+        self.register_buffer("n_fits", torch.zeros((), **scalar))
+        self.register_buffer("last_fit_at", torch.zeros((), **scalar))
+        self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
+        self.register_buffer("grid_mean", torch.zeros(n_grid, n_cameras))
+        self.register_buffer("grid_hi", torch.ones(()))
+        for name in ("lengthscale", "outputscale", "noise", "mean_constant"):
+            self.register_buffer(name, torch.full((n_cameras,), float("nan")))
+
+    # -- the model ----------------------------------------------------------------
+    def predict(self, joint_step: torch.Tensor) -> torch.Tensor:
+        """f(||Delta q||_2) per camera, (m,) -> (m, n_cameras) px; needs a fit."""
+        if not bool(self.fitted):
+            raise RuntimeError(f"the GP is fitted after n_gp={self.n_gp} transitions, "
+                               f"only {int(self.n_seen)} seen so far")
+        return interpolate_grid(self.grid_mean, self.grid_hi, joint_step)
+
+    def residual(self, change: torch.Tensor, joint_step: torch.Tensor) -> torch.Tensor:
+        """|Delta Det - f(||Delta q||_2)|, (m, n_cameras) px."""
+        return (change - self.predict(joint_step)).abs()
+
+    def fit(self) -> None:
+        """Alg. 1, line 16: train f on the finite transitions of the window."""
+        x, y = self.train_x, self.train_y
+        keep = torch.isfinite(x) & torch.isfinite(y).all(-1)
+        if int(keep.sum()) < MIN_FIT_POINTS:
+            raise RuntimeError(f"only {int(keep.sum())} finite transitions among the "
+                               f"{self.n_gp} of the window: check the detection keys")
+        for i in range(self.trim_iterations + 1):
+            self._install(fit_detection_change_gp(x[keep], y[keep], **self.fit_kwargs))
+            if i == self.trim_iterations:
+                break
+            # beyond the paper: drop the rows the current fit flags, then refit
+            f = interpolate_grid(self.grid_mean, self.grid_hi, x)
+            inlier = ((y - f).abs() < self.threshold_px).all(-1) & keep
+            if int(inlier.sum()) < MIN_FIT_POINTS or bool((inlier == keep).all()):
+                break
+            keep = inlier
+        self.fitted.fill_(True)
+        self.n_fits += 1
+        self.last_fit_at.copy_(self.n_seen)
+
+    def _install(self, result) -> None:
+        self.grid_mean.copy_(result.grid_mean)
+        self.grid_hi.fill_(result.grid_hi)
+        for name in ("lengthscale", "outputscale", "noise", "mean_constant"):
+            getattr(self, name).copy_(getattr(result, name))
+
+    # -- streaming ----------------------------------------------------------------
+    def _record(self, x: torch.Tensor, y: torch.Tensor) -> None:
+        """Write rows into the circular training window (latest n_gp kept)."""
+        x, y = x[-self.n_gp:], y[-self.n_gp:]
+        pos = (self.n_seen + torch.arange(x.shape[0], device=x.device)) % self.n_gp
+        self.train_x[pos] = x.to(self.train_x)
+        self.train_y[pos] = y.to(self.train_y)
+
+    def _decide(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Algorithm 1, line 3, for a flat batch of transitions in time order."""
+        m = x.shape[0]
+        keep = torch.ones(m, dtype=torch.bool, device=x.device)
+        # before the fit: keep and record up to the N_gp-th transition, then fit
+        n_before = 0 if bool(self.fitted) else min(m, self.n_gp - int(self.n_seen))
+        if n_before > 0:
+            self._record(x[:n_before], y[:n_before])
+            self.n_seen += n_before
+            if int(self.n_seen) == self.n_gp:
+                self.fit()
+        if n_before < m:
+            xa, ya = x[n_before:], y[n_before:]
+            inlier = (self.residual(ya, xa) < self.threshold_px).all(-1)
+            self.n_flagged += int((~inlier).sum())
+            if self.enabled:
+                keep[n_before:] = inlier
+            if self.refit_every is not None:
+                self._record(xa, ya)
+            self.n_seen += m - n_before
+            if (self.refit_every is not None
+                    and int(self.n_seen - self.last_fit_at) >= self.refit_every):
+                self.fit()
+        return keep
+
+    def _apply(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        change = next_tensordict.get(self.detection_change_key)
+        step = next_tensordict.get(self.joint_step_key)
+        if change.shape[-1] != self.n_cameras:
+            raise ValueError(f"{self.detection_change_key!r} has {change.shape[-1]} "
+                             f"cameras, the filter was built with n_cameras="
+                             f"{self.n_cameras}")
+        batch = change.shape[:-1]
+        with torch.no_grad():
+            keep = self._decide(step.reshape(-1).float(),
+                                change.reshape(-1, self.n_cameras).float())
+        next_tensordict.set(self.inlier_key, keep.reshape(*batch, 1))
+        return next_tensordict
+
+    # -- Transform hooks ------------------------------------------------------------
+    def _step(self, tensordict: TensorDictBase,
+              next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._apply(next_tensordict)
+
+    def _reset(self, tensordict: TensorDictBase,
+               tensordict_reset: TensorDictBase) -> TensorDictBase:
+        shape = (*tensordict_reset.shape, 1)
+        tensordict_reset.set(self.inlier_key, torch.ones(
+            shape, dtype=torch.bool, device=tensordict_reset.device))
+        return tensordict_reset
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """On transitions (``"next"`` holds the t+1 keys), e.g. a recorded stream."""
+        self._apply(tensordict.get("next"))
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec[self.inlier_key] = Categorical(
+            2, (*observation_spec.shape, 1), dtype=torch.bool,
+            device=observation_spec.device)
+        return observation_spec

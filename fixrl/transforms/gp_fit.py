@@ -1,0 +1,128 @@
+"""Fit of Delta Det = f(||Delta q||_2) with a gpytorch exact GP (SII-C3, Alg. 1 l. 16).
+
+One independent GP per camera, as a single batched gpytorch model
+(``batch_shape = (n_cameras,)``): the two cameras share the input but not the output,
+and a left camera only moves with J1 and J3, the right one with J2 and J3, so their f
+may differ. Batching fits both in one set of Adam steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gpytorch
+import torch
+
+# gpytorch switches from Cholesky to CG/Lanczos above 800 points by default; N_gp =
+# 1000 is small enough for an exact Cholesky, which is faster and deterministic here.
+MAX_CHOLESKY_SIZE = 4096
+
+
+@dataclass(frozen=True)
+class GPFitResult:
+    """Fitted hyperparameters (in data units) and the posterior mean on a grid."""
+
+    grid_mean: torch.Tensor  # (n_grid, n_cameras) px, f on linspace(0, grid_hi, n_grid)
+    grid_hi: float  # rad, the largest training ||Delta q||_2
+    lengthscale: torch.Tensor  # (n_cameras,) rad
+    outputscale: torch.Tensor  # (n_cameras,) px^2
+    noise: torch.Tensor  # (n_cameras,) px^2
+    mean_constant: torch.Tensor  # (n_cameras,) px
+
+
+class _BatchedExactGP(gpytorch.models.ExactGP):
+    """Constant mean + ScaleKernel(RBF) (squared exponential), one GP per camera."""
+
+    def __init__(self, x, y, likelihood, n_cameras: int):
+        super().__init__(x, y, likelihood)
+        batch = torch.Size([n_cameras])
+        self.mean_module = gpytorch.means.ConstantMean(batch_shape=batch)
+        self.covar_module = gpytorch.kernels.ScaleKernel(
+            gpytorch.kernels.RBFKernel(batch_shape=batch), batch_shape=batch
+        )
+
+    def forward(self, x):
+        return gpytorch.distributions.MultivariateNormal(
+            self.mean_module(x), self.covar_module(x)
+        )
+
+
+def fit_detection_change_gp(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    *,
+    iterations: int = 75,
+    lr: float = 0.1,
+    n_grid: int = 512,
+) -> GPFitResult:
+    """Fit f per camera by maximising the exact marginal likelihood with Adam.
+
+    Args:
+        x: (n,) ||Delta q||_2 of the training transitions (finite).
+        y: (n, n_cameras) Delta Det of the same transitions (finite).
+        iterations: Adam steps (a modest number: the fit must stay <= 10 s).
+        lr: Adam learning rate.
+        n_grid: points of the dense grid the posterior mean is cached on.
+    """
+    if x.ndim != 1 or y.ndim != 2 or y.shape[0] != x.shape[0]:
+        raise ValueError(f"need x (n,) and y (n, n_cameras), got {tuple(x.shape)} "
+                         f"and {tuple(y.shape)}")
+    if x.shape[0] < 2:
+        raise ValueError(f"need at least 2 finite transitions to fit, got {x.shape[0]}")
+    n_cam = y.shape[1]
+    x, y = x.double(), y.double()
+    # standardise both sides so the default priors/initial values are sensible
+    x_scale = x.std().clamp_min(1e-6)
+    y_mean, y_std = y.mean(0), y.std(0).clamp_min(1e-6)
+    xs = (x / x_scale).unsqueeze(-1).expand(n_cam, -1, 1).contiguous()
+    ys = ((y - y_mean) / y_std).T.contiguous()
+    likelihood = gpytorch.likelihoods.GaussianLikelihood(batch_shape=torch.Size([n_cam]))
+    model = _BatchedExactGP(xs, ys, likelihood, n_cam).double()
+    model.train()
+    likelihood.train()
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
+    # enable_grad: the filter decides under no_grad, and fits from inside that call
+    with gpytorch.settings.max_cholesky_size(MAX_CHOLESKY_SIZE), torch.enable_grad():
+        for _ in range(iterations):
+            optimizer.zero_grad()
+            loss = -mll(model(xs), ys).sum()
+            loss.backward()
+            optimizer.step()
+        model.eval()
+        likelihood.eval()
+        grid_hi = float(x.max())
+        grid = torch.linspace(0.0, grid_hi, n_grid, dtype=torch.float64) / x_scale
+        grid = grid.unsqueeze(-1).expand(n_cam, -1, 1)
+        with torch.no_grad(), gpytorch.settings.fast_pred_var():
+            mean = model(grid).mean  # (n_cam, n_grid), standardised
+    kernel = model.covar_module
+    return GPFitResult(
+        grid_mean=(mean.T * y_std + y_mean).float(),
+        grid_hi=grid_hi,
+        lengthscale=(kernel.base_kernel.lengthscale.reshape(n_cam) * x_scale).detach().float(),
+        outputscale=(kernel.outputscale.reshape(n_cam) * y_std**2).detach().float(),
+        noise=(likelihood.noise.reshape(n_cam) * y_std**2).detach().float(),
+        mean_constant=(model.mean_module.constant.reshape(n_cam) * y_std + y_mean)
+        .detach()
+        .float(),
+    )
+
+
+def interpolate_grid(grid_mean: torch.Tensor, grid_hi: torch.Tensor,
+                     x: torch.Tensor) -> torch.Tensor:
+    """f(x) by linear interpolation of the cached grid, clamped at its ends.
+
+    Args:
+        grid_mean: (n_grid, n_cameras) posterior mean on linspace(0, grid_hi, n_grid).
+        grid_hi: scalar, the grid's upper end.
+        x: (m,) inputs; beyond the grid the edge value is used (a GP mean would decay
+            to the constant mean, which is wrong for larger moves).
+    Returns: (m, n_cameras)
+    """
+    n_grid = grid_mean.shape[0]
+    pos = (x / grid_hi.clamp_min(1e-12) * (n_grid - 1)).clamp(0, n_grid - 1)
+    pos = torch.nan_to_num(pos, nan=0.0)
+    lo = pos.floor().long().clamp(max=n_grid - 2)
+    w = (pos - lo).unsqueeze(-1)
+    return grid_mean[lo] * (1 - w) + grid_mean[lo + 1] * w

@@ -1,0 +1,118 @@
+"""Tests of the learner's pieces: inverting gradients, target update, evaluation stats."""
+
+import numpy as np
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.modules import ValueOperator
+from torchrl.objectives import DDPGLoss
+
+from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
+from fixrl.training.evaluation import error_cdf, fixation_stats, steps_to_reach
+from fixrl.training.inverting_gradients import InvertingGradients, inverting_gradient_scale
+from fixrl.training.target_update import HardUpdateEvery
+
+LOW, HIGH = -0.1, 0.1
+
+
+def _inverted(action: float, loss_grad: float) -> float:
+    a = torch.tensor([action], requires_grad=True)
+    out = InvertingGradients(LOW, HIGH)(a)
+    (out * loss_grad).sum().backward()
+    return float(a.grad)
+
+
+@pytest.mark.parametrize("action", [-0.08, -0.02, 0.0, 0.05, 0.09])
+@pytest.mark.parametrize("loss_grad", [-1.5, 0.7])
+def test_inverting_gradients_inside_bounds(action, loss_grad):
+    """Inside the bounds the gradient is scaled by the distance to the bound it heads to."""
+    dq_dp = -loss_grad  # the critic's gradient; the loss is -Q
+    width = HIGH - LOW
+    scale = (HIGH - action) / width if dq_dp > 0 else (action - LOW) / width
+    assert _inverted(action, loss_grad) == pytest.approx(loss_grad * scale, rel=1e-5)
+    assert np.sign(_inverted(action, loss_grad)) == np.sign(loss_grad)
+
+
+def test_inverting_gradients_at_and_beyond_bounds():
+    """At a bound the push outwards vanishes; beyond it the gradient is inverted."""
+    assert _inverted(HIGH, -1.0) == pytest.approx(0.0, abs=1e-7)
+    assert _inverted(LOW, 1.0) == pytest.approx(0.0, abs=1e-7)
+    assert _inverted(0.15, -1.0) > 0  # beyond high, still pushed up: reversed
+    assert _inverted(-0.15, 1.0) < 0
+    # a push back inside keeps its sign and grows with the excess
+    assert _inverted(0.15, 1.0) == pytest.approx(1.25, rel=1e-5)
+
+
+def test_inverting_gradient_forward_is_identity():
+    """The layer does not change actions in the forward pass."""
+    a = torch.randn(5, 3)
+    assert torch.equal(InvertingGradients(LOW, HIGH)(a), a)
+    assert torch.equal(inverting_gradient_scale(a, torch.zeros_like(a), LOW, HIGH),
+                       torch.zeros_like(a))
+
+
+def _loss(update_every: int):
+    keys_in = ["gray_left", "gray_right", "joints"]
+    net = NetConfig(image_size=16, channels=(4, 4), hidden=16)
+    actor = TensorDictModule(FixationActor(0.1, net), in_keys=keys_in, out_keys=["action"])
+    critic = ValueOperator(FixationCritic(0.1, net), in_keys=[*keys_in, "action"])
+    loss = DDPGLoss(actor, critic, delay_actor=False, delay_value=True)
+    return loss, HardUpdateEvery(loss, every=update_every)
+
+
+def test_loss_has_a_target_for_q_only():
+    """DDPGLoss keeps target parameters for Q_phi but none distinct for pi_theta."""
+    loss, _ = _loss(3)
+    assert loss.delay_value and not loss.delay_actor
+    target_q = loss.target_value_network_params.flatten_keys()
+    q = loss.value_network_params.flatten_keys()
+    assert set(target_q.keys()) == set(q.keys())
+    assert all(not v.requires_grad for v in target_q.values())
+    assert all(t.data_ptr() != s.data_ptr() for t, s in zip(target_q.values(), q.values()))
+
+
+def test_hard_update_copies_every_k_steps_with_batchnorm_buffers():
+    """Q_T equals Q_phi right after every K-th step and only then, BN statistics too."""
+    loss, updater = _loss(3)
+    src = loss.value_network_params.flatten_keys()
+    tgt = loss.target_value_network_params.flatten_keys()
+    mean_key = next(k for k in src.keys() if k.endswith("running_mean"))
+    weight_key = next(k for k in src.keys() if k.endswith("weight") and src[k].requires_grad)
+    copied = []
+    for step in range(1, 10):
+        with torch.no_grad():
+            src[weight_key].add_(1.0)
+            src[mean_key].add_(1.0)
+        updater.step()
+        copied.append(bool(torch.equal(src[weight_key], tgt[weight_key])))
+        if copied[-1]:
+            assert torch.equal(src[mean_key], tgt[mean_key])
+    assert copied == [s % 3 == 0 for s in range(1, 10)]
+    assert updater.n_copies == 3
+
+
+def test_evaluation_statistics_match_numpy():
+    """Table II statistics equal NumPy's on a known list."""
+    errors = [1.0, 2.0, 4.0, 8.0, 16.0]
+    stats = fixation_stats(errors)
+    assert stats["mean"] == pytest.approx(np.mean(errors))
+    assert stats["median"] == pytest.approx(np.median(errors))
+    assert stats["std"] == pytest.approx(np.std(errors))
+    with pytest.raises(ValueError, match="at least one"):
+        fixation_stats([])
+
+
+def test_cdf_is_monotone_and_ends_at_100():
+    """Fig. 9's CDF is non-decreasing in both axes and ends at 100 %."""
+    x, pct = error_cdf(np.random.default_rng(0).exponential(5.0, 300))
+    assert np.all(np.diff(x) >= 0) and np.all(np.diff(pct) > 0)
+    assert pct[-1] == pytest.approx(100.0)
+
+
+def test_steps_to_reach_threshold():
+    """The learning-speed statistic finds the first step the smoothed curve crosses."""
+    steps = np.arange(1000)
+    errors = np.where(steps < 500, 50.0, 2.0)
+    reached = steps_to_reach(steps, errors, 10.0, alpha=0.05)
+    assert 500 < reached < 600
+    assert steps_to_reach(steps, np.full(1000, 50.0), 10.0) is None
