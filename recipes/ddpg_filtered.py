@@ -108,6 +108,8 @@ class Config:
     """Pretraining grid side per camera when autoencoders must be trained first."""
     ae_epochs: int = 0
     """Autoencoder epochs when they must be trained first (0: the pretraining default)."""
+    stop_after: int = 0
+    """Stop right after the checkpoint at this step, as if killed (tests resume; 0: off)."""
 
 
 PRESETS = {
@@ -122,7 +124,7 @@ PRESETS = {
 def fingerprint(cfg: Config) -> str:
     """Hash of the options that must not change across a resume."""
     volatile = {"resume", "eval_only", "checkpoint", "progress", "device", "threads",
-                "eval_episodes", "video_episodes", "wandb"}
+                "eval_episodes", "video_episodes", "wandb", "stop_after"}
     stable = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in volatile}
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -171,9 +173,12 @@ def main(cfg: Config) -> dict:
     # logs, buffer, resume, then Algorithm 1's loop through a TorchRL collector
     logs = Logs(cfg, run_dir)
     start = time.time()
-    collect_and_learn(cfg, env, agent, logs, run_dir, fingerprint(cfg))
+    finished = collect_and_learn(cfg, env, agent, logs, run_dir, fingerprint(cfg))
     env.close()
     logs.close()
+    if not finished:
+        print(f"stopped at step {cfg.stop_after} (--stop-after); continue with --resume")
+        return {}
     print(f"training done in {time.time() - start:.0f} s")
     return evaluate_and_report(cfg, agent, run_dir)
 

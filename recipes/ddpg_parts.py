@@ -7,6 +7,7 @@ choice of TorchRL components. ``ddpg_filtered.py`` holds the config and ``main``
 from __future__ import annotations
 
 import csv
+import os
 import time
 from pathlib import Path
 
@@ -25,16 +26,17 @@ from fixrl.envs import StereoFixationEnv
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
 from fixrl.pretrain import GridSpec, PretrainConfig, load_autoencoders, pretrain
 from fixrl.training.checkpoint import (
-    load_checkpoint, rng_state, save_checkpoint, set_rng_state,
+    load_checkpoint, read_manifest, rng_state, save_checkpoint, set_rng_state,
 )
 from fixrl.training.evaluation import run_test_episodes, write_eval_report
 from fixrl.training.replay import make_filtered_buffer
 from fixrl.training.target_update import HardUpdateEvery
 from fixrl.training.video import record_episodes
 from fixrl.transforms import (
-    AnomalyDetection, DetectionChange, DownsampleGray, FixationReward, GPOutlierFilter,
-    VergencePenalty,
+    AnomalyDetection, DownsampleGray, FixationReward, VergencePenalty,
 )
+from fixrl.transforms.detection_change import DetectionChange
+from fixrl.transforms.gp_filter import GPOutlierFilter
 
 OBS_KEYS = (keys.GRAY_LEFT, keys.GRAY_RIGHT, keys.JOINTS)
 # what a transition keeps in the buffer (the pixels and the truth stay out)
@@ -44,7 +46,7 @@ STORED_KEYS = (*OBS_KEYS, keys.ACTION, ("next", keys.GRAY_LEFT), ("next", keys.G
 
 
 def build_env(cfg, *, object_set: str, seed: int, training: bool,
-              detect: bool | None = None) -> TransformedEnv:
+              detect: bool | None = None, autoencoders=None) -> TransformedEnv:
     """The env and the transforms of the reward case, in one ``Compose``.
 
     filtered: gray -> detection -> eqs. 7-8 -> vergence -> Delta Det -> GP filter;
@@ -56,7 +58,7 @@ def build_env(cfg, *, object_set: str, seed: int, training: bool,
     transforms: list[Transform] = [InitTracker(), DownsampleGray()]
     weak = cfg.reward in ("filtered", "noisy")
     if detect if detect is not None else (training and weak):
-        transforms.append(AnomalyDetection(_autoencoders(cfg, base)))
+        transforms.append(AnomalyDetection(autoencoders or _autoencoders(cfg, base)))
     if training:
         transforms.append(FixationReward() if weak else FixationReward.supervised())
         if cfg.vergence_penalty:
@@ -187,6 +189,7 @@ class Logs:
     def __init__(self, cfg, run_dir: Path):
         self.loggers = [CSVLogger(exp_name="metrics", log_dir=str(run_dir))]
         if cfg.wandb:
+            os.environ.setdefault("WANDB_SILENT", "true")  # offline: nothing to report
             self.loggers.append(WandbLogger(exp_name=run_dir.name, offline=True,
                                             save_dir=str(run_dir), project="fixrl"))
         self._ep_file = open(run_dir / "fixation_error.csv", "a", newline="")
@@ -211,8 +214,10 @@ class Logs:
 
 
 def collect_and_learn(cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_dir: Path,
-                      fingerprint: str) -> None:
-    """Algorithm 1: collect with pi + noise, store inliers, one update per env step."""
+                      fingerprint: str) -> bool:
+    """Algorithm 1: collect with pi + noise, store inliers, one update per env step.
+
+    Returns False when stopped early by ``cfg.stop_after`` (as if killed)."""
     from tqdm import tqdm
 
     buffer = make_filtered_buffer(cfg.buffer_size, cfg.batch_size)
@@ -229,7 +234,7 @@ def collect_and_learn(cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_di
         step = state["step"]
         print(f"resumed {run_dir} at step {step} (buffer {len(buffer)})")
     if step >= cfg.total_steps:
-        return
+        return True
     collector = Collector(env, agent.explore, frames_per_batch=cfg.frames_per_batch,
                           total_frames=cfg.total_steps - step, device=cfg.device)
     bar = tqdm(total=cfg.total_steps, initial=step, disable=not cfg.progress, desc=cfg.reward,
@@ -260,9 +265,18 @@ def collect_and_learn(cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_di
             state = {"agent": agent.state_dict(), "rng": rng_state(), "step": step,
                      "env_rng": env.base_env._rng.bit_generator.state,
                      "filter": filt.state_dict() if filt is not None else None}
-            save_checkpoint(ckpt, state, buffer, fingerprint, step)
+            save_checkpoint(ckpt, state, buffer, fingerprint, step, buffer_size=len(buffer),
+                            dropped=int(buffer.n_dropped))
+            if cfg.stop_after and step >= cfg.stop_after:
+                break
     bar.close()
     collector.shutdown()
+    return step >= cfg.total_steps
+
+
+def buffer_size(checkpoint: Path) -> int:
+    """Transitions stored in a checkpoint's replay buffer (from its manifest)."""
+    return int(read_manifest(checkpoint)["buffer_size"])
 
 
 def _batch_metrics(batch, updates, buffer, filt) -> dict[str, float]:

@@ -1,7 +1,22 @@
 """Simulation: the MuJoCo stereo head world and its TorchRL / gymnasium envs."""
 
+import gymnasium
+
+from fixrl.envs.gym_env import GYM_ID, GymStereoFixationEnv
 from fixrl.envs.objects import ObjectSpec, load_object_set
 from fixrl.envs.simulator import HeadConfig, StereoHeadSim
 from fixrl.envs.stereo_fixation import StereoFixationEnv
 
-__all__ = ["HeadConfig", "ObjectSpec", "StereoFixationEnv", "StereoHeadSim", "load_object_set"]
+# Guarded: re-importing (e.g. importlib.reload, spawned workers) must not re-register.
+if GYM_ID not in gymnasium.registry:
+    gymnasium.register(id=GYM_ID, entry_point="fixrl.envs.gym_env:GymStereoFixationEnv")
+
+__all__ = [
+    "GYM_ID",
+    "GymStereoFixationEnv",
+    "HeadConfig",
+    "ObjectSpec",
+    "StereoFixationEnv",
+    "StereoHeadSim",
+    "load_object_set",
+]

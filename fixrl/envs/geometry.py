@@ -5,6 +5,12 @@ oracle floor of e_p. The learner's weak reward never uses it.
 
 Pixel convention: (u, v) = (column, row) in continuous coordinates where pixel i spans
 [i, i + 1); the image centre P_I of a W x H image is (W / 2, H / 2).
+
+Joint signs (q = (left pan, right pan, tilt), Fig. 2): a positive pan turns that
+camera to the right, so the projection of a fixed point moves *left* in its image
+(u decreases) and the other camera's image does not change; a positive tilt looks
+further down, so the projection moves *up* (v decreases) in both images.
+Tested in ``tests/test_geometry.py``.
 """
 
 from __future__ import annotations
@@ -20,8 +26,12 @@ def focal_px(fovy_deg: float, height: int) -> float:
 
 
 def project_point(
-    point: np.ndarray, cam_pos: np.ndarray, cam_mat: np.ndarray, fovy_deg: float,
-    width: int, height: int,
+    point: np.ndarray,
+    cam_pos: np.ndarray,
+    cam_mat: np.ndarray,
+    fovy_deg: float,
+    width: int,
+    height: int,
 ) -> tuple[np.ndarray, bool]:
     """Pinhole projection of a world point into a MuJoCo camera.
 

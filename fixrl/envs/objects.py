@@ -65,7 +65,9 @@ class ObjectSpec:
         }[self.shape]()
 
 
-def _entry_error(path: Path, index: int, entry: object, field: str, why: str) -> ValueError:
+def _entry_error(
+    path: Path, index: int, entry: object, field: str, why: str
+) -> ValueError:
     name = entry.get("name", "?") if isinstance(entry, dict) else "?"
     return ValueError(f"{path}: object #{index} ({name!r}): field {field!r}: {why}")
 
@@ -78,10 +80,16 @@ def _parse_entry(path: Path, index: int, entry: object) -> ObjectSpec:
             raise _entry_error(path, index, entry, field, "missing")
     name, shape, size, color = (entry[k] for k in ("name", "shape", "size", "color"))
     if not isinstance(name, str) or not name.isidentifier():
-        raise _entry_error(path, index, entry, "name", f"must be an identifier, got {name!r}")
+        raise _entry_error(
+            path, index, entry, "name", f"must be an identifier, got {name!r}"
+        )
     if shape not in SHAPE_SIZES:
         raise _entry_error(
-            path, index, entry, "shape", f"must be one of {sorted(SHAPE_SIZES)}, got {shape!r}"
+            path,
+            index,
+            entry,
+            "shape",
+            f"must be one of {sorted(SHAPE_SIZES)}, got {shape!r}",
         )
     expected = SHAPE_SIZES[shape]
     if (
@@ -90,17 +98,24 @@ def _parse_entry(path: Path, index: int, entry: object) -> ObjectSpec:
         or not all(isinstance(v, (int, float)) and 0 < v <= MAX_SIZE_M for v in size)
     ):
         raise _entry_error(
-            path, index, entry, "size",
-            f"a {shape} needs {len(expected)} numbers {list(expected)} in (0, {MAX_SIZE_M}] m,"
-            f" got {size!r}",
+            path,
+            index,
+            entry,
+            "size",
+            f"a {shape} needs {len(expected)} numbers {list(expected)}"
+            f" in (0, {MAX_SIZE_M}] m, got {size!r}",
         )
     if (
         not isinstance(color, list)
         or len(color) != 3
         or not all(isinstance(v, (int, float)) and 0 <= v <= 1 for v in color)
     ):
-        raise _entry_error(path, index, entry, "color", f"needs 3 numbers in [0, 1], got {color!r}")
-    return ObjectSpec(name, shape, tuple(float(v) for v in size), tuple(float(v) for v in color))
+        raise _entry_error(
+            path, index, entry, "color", f"needs 3 numbers in [0, 1], got {color!r}"
+        )
+    return ObjectSpec(
+        name, shape, tuple(float(v) for v in size), tuple(float(v) for v in color)
+    )
 
 
 def load_object_file(path: str | Path) -> tuple[ObjectSpec, ...]:

@@ -7,12 +7,30 @@ drawn side by side in one offscreen buffer and read back with a single
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import mujoco
 import numpy as np
 
 from fixrl.envs.scene import HEAD_GROUP, OBJECT_GROUP
+
+
+def gl_context(width: int, height: int):
+    """An offscreen GL context of the backend named by ``MUJOCO_GL`` now.
+
+    ``mujoco.GLContext`` is fixed when ``mujoco`` is first imported: a script that
+    imports ``mujoco`` before ``fixrl`` (the isort order) gets GLFW, which fails on a
+    headless machine although ``import fixrl`` has set ``MUJOCO_GL=egl`` since.
+    """
+    backend = os.environ.get("MUJOCO_GL", "").lower()
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    else:
+        GLContext = mujoco.GLContext  # noqa: N806
+    return GLContext(width, height)
 
 
 class MultiCameraRenderer:
@@ -31,7 +49,7 @@ class MultiCameraRenderer:
                 "<global offwidth/offheight> in assets/stereo_head.xml"
             )
         self._model, self._size = model, size
-        self._gl = mujoco.GLContext(size * n, size)
+        self._gl = gl_context(size * n, size)
         self._gl.make_current()
         self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
@@ -56,13 +74,23 @@ class MultiCameraRenderer:
         """One uint8 (size, size, 3) RGB image per camera (row 0 at the top)."""
         self._gl.make_current()
         for cam, viewport in zip(self._cameras, self._viewports, strict=True):
-            mujoco.mjv_updateScene(self._model, data, self.option, self._perturb, cam,
-                                   mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+            mujoco.mjv_updateScene(
+                self._model,
+                data,
+                self.option,
+                self._perturb,
+                cam,
+                mujoco.mjtCatBit.mjCAT_ALL,
+                self._scene,
+            )
             mujoco.mjr_render(viewport, self._scene, self._context)
         mujoco.mjr_readPixels(self._buffer, None, self._full, self._context)
         flipped = self._buffer[::-1]  # OpenGL's row 0 is the bottom
         s = self._size
-        return [np.ascontiguousarray(flipped[:, i * s:(i + 1) * s]) for i in range(len(self._cameras))]
+        return [
+            np.ascontiguousarray(flipped[:, i * s : (i + 1) * s])
+            for i in range(len(self._cameras))
+        ]
 
     def close(self) -> None:
         if self._gl is not None:

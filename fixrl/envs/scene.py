@@ -1,4 +1,4 @@
-"""Build the MuJoCo model: the static scene of ``assets/stereo_head.xml`` + one object set.
+"""Build the MuJoCo model: the static scene (``assets/stereo_head.xml``) + objects.
 
 Each object is a mocap body whose geoms are in ``OBJECT_GROUP``; the simulator shows
 the episode's object by moving it into ``VISIBLE_GROUP`` and hides the others, so one
@@ -42,22 +42,35 @@ def scene_hash(*extra: object) -> str:
 def _cone_mesh(radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:
     """Vertices/faces of a cone whose centroid (h/4 above the base) is the origin."""
     angles = np.linspace(0, 2 * math.pi, MESH_SEGMENTS, endpoint=False)
-    base = np.stack([radius * np.cos(angles), radius * np.sin(angles),
-                     np.full_like(angles, -height / 4)], axis=1)
+    base = np.stack(
+        [
+            radius * np.cos(angles),
+            radius * np.sin(angles),
+            np.full_like(angles, -height / 4),
+        ],
+        axis=1,
+    )
     apex, centre = [0, 0, 0.75 * height], [0, 0, -height / 4]
     vertices = np.vstack([base, apex, centre])
     n = MESH_SEGMENTS
-    faces = [(i, (i + 1) % n, n) for i in range(n)] + [((i + 1) % n, i, n + 1) for i in range(n)]
+    faces = [(i, (i + 1) % n, n) for i in range(n)] + [
+        ((i + 1) % n, i, n + 1) for i in range(n)
+    ]
     return vertices, np.array(faces)
 
 
 def _torus_mesh(major: float, tube: float) -> tuple[np.ndarray, np.ndarray]:
     """Vertices/faces of a torus lying flat, centred at the origin."""
     n, m = MESH_SEGMENTS, MESH_SEGMENTS // 2
-    u, v = np.meshgrid(np.linspace(0, 2 * math.pi, n, endpoint=False),
-                       np.linspace(0, 2 * math.pi, m, endpoint=False), indexing="ij")
+    u, v = np.meshgrid(
+        np.linspace(0, 2 * math.pi, n, endpoint=False),
+        np.linspace(0, 2 * math.pi, m, endpoint=False),
+        indexing="ij",
+    )
     ring = major + tube * np.cos(v)
-    vertices = np.stack([ring * np.cos(u), ring * np.sin(u), tube * np.sin(v)], -1).reshape(-1, 3)
+    vertices = np.stack(
+        [ring * np.cos(u), ring * np.sin(u), tube * np.sin(v)], -1
+    ).reshape(-1, 3)
     faces = []
     for i in range(n):
         for j in range(m):
@@ -72,15 +85,27 @@ def _fmt(values: np.ndarray | Sequence[float]) -> str:
 
 
 def _add_object(worldbody: ET.Element, asset: ET.Element, obj: ObjectSpec) -> None:
-    body = ET.SubElement(worldbody, "body", name=f"object_{obj.name}", mocap="true",
-                         pos=_fmt(PARKED_POSITION))
-    geom = {"name": f"object_{obj.name}_geom", "rgba": _fmt([*obj.color, 1.0]),
-            "group": str(OBJECT_GROUP), "contype": "0", "conaffinity": "0"}
+    body = ET.SubElement(
+        worldbody,
+        "body",
+        name=f"object_{obj.name}",
+        mocap="true",
+        pos=_fmt(PARKED_POSITION),
+    )
+    geom = {
+        "name": f"object_{obj.name}_geom",
+        "rgba": _fmt([*obj.color, 1.0]),
+        "group": str(OBJECT_GROUP),
+        "contype": "0",
+        "conaffinity": "0",
+    }
     if obj.shape in ("cone", "torus"):
         make = _cone_mesh if obj.shape == "cone" else _torus_mesh
         vertices, faces = make(*obj.size)
         mesh_name = f"object_{obj.name}_mesh"
-        ET.SubElement(asset, "mesh", name=mesh_name, vertex=_fmt(vertices), face=_fmt(faces))
+        ET.SubElement(
+            asset, "mesh", name=mesh_name, vertex=_fmt(vertices), face=_fmt(faces)
+        )
         geom.update(type="mesh", mesh=mesh_name)
     else:
         geom.update(type=obj.shape, size=_fmt(obj.size))

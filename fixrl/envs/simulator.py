@@ -7,6 +7,7 @@ the privileged ground truth. ``StereoFixationEnv`` (TorchRL) and
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,12 +18,28 @@ from fixrl.envs import geometry
 from fixrl.envs.objects import ObjectSpec, load_object_set
 from fixrl.envs.render import MultiCameraRenderer
 from fixrl.envs.scene import (
-    OBJECT_GROUP, PARKED_POSITION, VISIBLE_GROUP, build_model, scene_hash,
+    OBJECT_GROUP,
+    PARKED_POSITION,
+    VISIBLE_GROUP,
+    build_model,
+    scene_hash,
 )
 
 CAMERAS = ("left_camera", "right_camera")
 JOINT_NAMES = ("left_pan", "right_pan", "tilt")  # q = (J1, J2, J3), Fig. 2
 FULL_IMAGE_SIZE = 200  # the paper's 200 x 200 cameras
+
+
+def fixation_error(uv_left: np.ndarray, uv_right: np.ndarray) -> float:
+    """e_p (eq. 11) of two projections given in the 200 x 200 frame."""
+    centre = FULL_IMAGE_SIZE / 2
+    return float(
+        (
+            math.hypot(uv_left[0] - centre, uv_left[1] - centre)
+            + math.hypot(uv_right[0] - centre, uv_right[1] - centre)
+        )
+        / 2
+    )
 
 
 @dataclass(frozen=True)
@@ -46,7 +63,9 @@ class HeadConfig:
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         if not 8 <= self.image_size <= 400:
-            raise ValueError(f"image_size must be in [8, 400] px, got {self.image_size}")
+            raise ValueError(
+                f"image_size must be in [8, 400] px, got {self.image_size}"
+            )
         if not self.max_step_rad > 0:
             raise ValueError(f"max_step_rad must be > 0, got {self.max_step_rad}")
 
@@ -60,33 +79,52 @@ class StereoHeadSim:
         empty_table: show no object (autoencoder pretraining data, SII-C1a).
     """
 
-    def __init__(self, object_set: str | Path = "train", config: HeadConfig | None = None,
-                 empty_table: bool = False):
+    def __init__(
+        self,
+        object_set: str | Path = "train",
+        config: HeadConfig | None = None,
+        empty_table: bool = False,
+    ):
         self.config = config or HeadConfig()
         self.empty_table = empty_table
         self.objects: tuple[ObjectSpec, ...] = load_object_set(object_set)
         self.model = build_model(self.objects)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._qpos_adr = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
-                                   for n in JOINT_NAMES])
-        joint_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES]
+        self._qpos_adr = np.array(
+            [
+                m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+                for n in JOINT_NAMES
+            ]
+        )
+        joint_ids = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES
+        ]
         self.joint_low = m.jnt_range[joint_ids, 0].copy()
         self.joint_high = m.jnt_range[joint_ids, 1].copy()
-        self._cam_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, c) for c in CAMERAS]
+        self._cam_ids = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, c) for c in CAMERAS
+        ]
         self._fovy = [float(m.cam_fovy[i]) for i in self._cam_ids]
         self._table_top_z = self._geom_top("table_top")
-        self._object_mocap = [m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY,
-                                                               f"object_{o.name}")]
-                              for o in self.objects]
-        self._object_geom = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"object_{o.name}_geom")
-                             for o in self.objects]
+        self._object_mocap = [
+            m.body_mocapid[
+                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"object_{o.name}")
+            ]
+            for o in self.objects
+        ]
+        self._object_geom = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"object_{o.name}_geom")
+            for o in self.objects
+        ]
         self.object_index: int | None = None
         self._renderer: MultiCameraRenderer | None = None
         initial = np.asarray(self.config.initial_joints, dtype=float)
         if np.any(initial < self.joint_low) or np.any(initial > self.joint_high):
-            raise ValueError(f"initial_joints {initial} outside the joint limits "
-                             f"[{self.joint_low}, {self.joint_high}]")
+            raise ValueError(
+                f"initial_joints {initial} outside the joint limits "
+                f"[{self.joint_low}, {self.joint_high}]"
+            )
         self.set_joints(initial)
 
     # -- state --------------------------------------------------------------------
@@ -104,7 +142,9 @@ class StereoHeadSim:
         """Set q, clamped at the joint limits; returns the applied configuration."""
         q = np.asarray(q, dtype=float)
         if q.shape != (3,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"joints must be 3 finite numbers (left pan, right pan, tilt), got {q}")
+            raise ValueError(
+                f"joints must be 3 finite numbers (left pan, right pan, tilt), got {q}"
+            )
         q = np.clip(q, self.joint_low, self.joint_high)
         self.data.qpos[self._qpos_adr] = q
         mujoco.mj_kinematics(self.model, self.data)
@@ -115,13 +155,15 @@ class StereoHeadSim:
         """q <- clamp(q + clip(Delta q)) (the action of SII-B1)."""
         delta_q = np.asarray(delta_q, dtype=float)
         if delta_q.shape != (3,) or not np.all(np.isfinite(delta_q)):
-            raise ValueError(f"the action Delta q must be 3 finite numbers, got {delta_q}")
+            raise ValueError(
+                f"the action Delta q must be 3 finite numbers, got {delta_q}"
+            )
         bound = self.config.max_step_rad
         return self.set_joints(self.joints + np.clip(delta_q, -bound, bound))
 
     def place_object(self, rng: np.random.Generator, index: int | None = None) -> None:
-        """Park all objects, then put one (random unless ``index``) at a uniformly random
-        position and yaw in the placement region, resting on the tabletop."""
+        """Park all objects, then put one (random unless ``index``) at a uniformly
+        random position and yaw in the placement region, resting on the tabletop."""
         m, d = self.model, self.data
         for mocap, geom in zip(self._object_mocap, self._object_geom, strict=True):
             d.mocap_pos[mocap] = PARKED_POSITION
@@ -145,7 +187,9 @@ class StereoHeadSim:
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         """(left, right) uint8 RGB images; the GL context is created on first use."""
         if self._renderer is None:
-            self._renderer = MultiCameraRenderer(self.model, CAMERAS, self.config.image_size)
+            self._renderer = MultiCameraRenderer(
+                self.model, CAMERAS, self.config.image_size
+            )
         left, right = self._renderer.render(self.data)
         return left, right
 
@@ -162,9 +206,12 @@ class StereoHeadSim:
     def project(self, point: np.ndarray) -> list[tuple[np.ndarray, bool]]:
         """Exact projection of a world point in both cameras: [(uv, in_view)] * 2."""
         size = self.config.image_size
-        return [geometry.project_point(point, self.data.cam_xpos[i], self.data.cam_xmat[i],
-                                       fovy, size, size)
-                for i, fovy in zip(self._cam_ids, self._fovy, strict=True)]
+        return [
+            geometry.project_point(
+                point, self.data.cam_xpos[i], self.data.cam_xmat[i], fovy, size, size
+            )
+            for i, fovy in zip(self._cam_ids, self._fovy, strict=True)
+        ]
 
     def projections_px(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(uv_left, uv_right, in_view[2]) of the object's centre of gravity in the full
@@ -180,11 +227,10 @@ class StereoHeadSim:
     def fixation_error_px(self) -> float:
         """e_p (eq. 11): mean over cameras of ||P_pr^c - P_I^c||, 200 x 200 frame."""
         uv_l, uv_r, _ = self.projections_px()
-        centre = np.full(2, FULL_IMAGE_SIZE / 2)
-        return float((np.linalg.norm(uv_l - centre) + np.linalg.norm(uv_r - centre)) / 2)
+        return fixation_error(uv_l, uv_r)
 
     def oracle_joints(self) -> np.ndarray:
-        """The joint configuration fixating the object exactly (clamped at the limits)."""
+        """The configuration fixating the object exactly (clamped at the limits)."""
         if self.object_position is None:
             raise RuntimeError("no object on the table (empty_table=True)")
         q = geometry.fixating_joints(self.object_position, *self.optical_centres())
@@ -192,8 +238,13 @@ class StereoHeadSim:
 
     def scene_hash(self) -> str:
         """Hash of what the empty-table images depend on (scene file and image size)."""
-        return scene_hash(self.config.image_size, self.config.region_x, self.config.region_y,
-                          tuple(self.joint_low), tuple(self.joint_high))
+        return scene_hash(
+            self.config.image_size,
+            self.config.region_x,
+            self.config.region_y,
+            tuple(self.joint_low),
+            tuple(self.joint_high),
+        )
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -201,5 +252,7 @@ class StereoHeadSim:
             self._renderer = None
 
     def __getstate__(self):
-        raise TypeError("StereoHeadSim holds a GL context and cannot be pickled; "
-                        "build it inside each process")
+        raise TypeError(
+            "StereoHeadSim holds a GL context and cannot be pickled; "
+            "build it inside each process"
+        )

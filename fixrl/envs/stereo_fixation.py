@@ -18,7 +18,12 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from fixrl import keys
-from fixrl.envs.simulator import FULL_IMAGE_SIZE, HeadConfig, StereoHeadSim
+from fixrl.envs.simulator import (
+    FULL_IMAGE_SIZE,
+    HeadConfig,
+    StereoHeadSim,
+    fixation_error,
+)
 
 
 class StereoFixationEnv(EnvBase):
@@ -36,13 +41,21 @@ class StereoFixationEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, object_set: str | Path = "train", *, seed: int | None = None,
-                 max_steps: int = 35, image_size: int = FULL_IMAGE_SIZE,
-                 max_step_rad: float = 0.1, empty_table: bool = False,
-                 device: str | torch.device = "cpu"):
+    def __init__(
+        self,
+        object_set: str | Path = "train",
+        *,
+        seed: int | None = None,
+        max_steps: int = 35,
+        image_size: int = FULL_IMAGE_SIZE,
+        max_step_rad: float = 0.1,
+        empty_table: bool = False,
+        device: str | torch.device = "cpu",
+    ):
         super().__init__(device=device, batch_size=torch.Size([]))
-        self.config = HeadConfig(max_steps=max_steps, image_size=image_size,
-                                 max_step_rad=max_step_rad)
+        self.config = HeadConfig(
+            max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
+        )
         self.sim = StereoHeadSim(object_set, self.config, empty_table=empty_table)
         self._rng = np.random.default_rng(seed)
         self._t = 0
@@ -57,20 +70,30 @@ class StereoFixationEnv(EnvBase):
         uv = Unbounded((2,), dtype=torch.float32, device=dev)
         flag = Categorical(2, (1,), dtype=torch.bool, device=dev)
         truth = Composite(
-            projection_left=uv, projection_right=uv.clone(), in_view_left=flag,
-            in_view_right=flag.clone(), fixation_error_px=Unbounded((1,), device=dev),
+            projection_left=uv,
+            projection_right=uv.clone(),
+            in_view_left=flag,
+            in_view_right=flag.clone(),
+            fixation_error_px=Unbounded((1,), device=dev),
             device=dev,
         )
         self.observation_spec = Composite(
-            {keys.PIXELS_LEFT: pixels, keys.PIXELS_RIGHT: pixels.clone(),
-             keys.JOINTS: Bounded(low, high, (3,), dtype=torch.float32, device=dev),
-             keys.TRUTH: truth}, device=dev,
+            {
+                keys.PIXELS_LEFT: pixels,
+                keys.PIXELS_RIGHT: pixels.clone(),
+                keys.JOINTS: Bounded(low, high, (3,), dtype=torch.float32, device=dev),
+                keys.TRUTH: truth,
+            },
+            device=dev,
         )
         bound = self.config.max_step_rad
         self.action_spec = Bounded(-bound, bound, (3,), dtype=torch.float32, device=dev)
         self.reward_spec = Unbounded((1,), dtype=torch.float32, device=dev)
         self.done_spec = Composite(
-            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), device=dev
+            done=flag.clone(),
+            terminated=flag.clone(),
+            truncated=flag.clone(),
+            device=dev,
         )
 
     # -- named task quantities -----------------------------------------------------
@@ -93,49 +116,57 @@ class StereoFixationEnv(EnvBase):
         return self.sim.oracle_joints()
 
     # -- EnvBase ----------------------------------------------------------------------
-    def _observation(self) -> TensorDict:
+    def _observation(self, truncated: bool) -> TensorDict:
+        """Observation, privileged truth and done flags, built in one go on the env's
+        device: ``EnvBase.step`` copies a device-less TensorDict with ``.to(device)``
+        (0.25 ms per step here) and each later ``set`` is validated again."""
         left, right = self.sim.render()
         uv_l, uv_r, in_view = self.sim.projections_px()
-        dev = self.device
-        f32 = torch.float32
-        truth = TensorDict(
-            projection_left=torch.as_tensor(uv_l, dtype=f32, device=dev),
-            projection_right=torch.as_tensor(uv_r, dtype=f32, device=dev),
-            in_view_left=torch.tensor([bool(in_view[0])], device=dev),
-            in_view_right=torch.tensor([bool(in_view[1])], device=dev),
-            fixation_error_px=torch.tensor([self.sim.fixation_error_px()], dtype=f32, device=dev),
-        )
+        dev, f32 = self.device, torch.float32
+        flag = torch.tensor([truncated], device=dev)
         return TensorDict(
-            {keys.PIXELS_LEFT: torch.from_numpy(left).to(dev),
-             keys.PIXELS_RIGHT: torch.from_numpy(right).to(dev),
-             keys.JOINTS: torch.as_tensor(self.sim.joints, dtype=f32, device=dev),
-             keys.TRUTH: truth},
+            {
+                keys.PIXELS_LEFT: torch.from_numpy(left).to(dev),
+                keys.PIXELS_RIGHT: torch.from_numpy(right).to(dev),
+                keys.JOINTS: torch.as_tensor(self.sim.joints, dtype=f32, device=dev),
+                keys.TRUTH: {
+                    "projection_left": torch.as_tensor(uv_l, dtype=f32, device=dev),
+                    "projection_right": torch.as_tensor(uv_r, dtype=f32, device=dev),
+                    "in_view_left": torch.as_tensor(in_view[:1], device=dev),
+                    "in_view_right": torch.as_tensor(in_view[1:], device=dev),
+                    "fixation_error_px": torch.tensor(
+                        [fixation_error(uv_l, uv_r)], dtype=f32, device=dev
+                    ),
+                },
+                "done": flag,
+                "truncated": flag.clone(),
+                "terminated": torch.zeros(1, dtype=torch.bool, device=dev),
+            },
+            batch_size=self.batch_size,
+            device=dev,
         )
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase | None = None, **kwargs
+    ) -> TensorDictBase:
         # Algorithm 1, lines 5-6: a new random object, then back to s_0
         self.sim.place_object(self._rng)
         self.sim.set_joints(np.asarray(self.config.initial_joints, dtype=float))
         self._t = 0
-        out = self._observation()
-        out.set("done", torch.zeros(1, dtype=torch.bool, device=self.device))
-        out.set("terminated", torch.zeros(1, dtype=torch.bool, device=self.device))
-        out.set("truncated", torch.zeros(1, dtype=torch.bool, device=self.device))
-        return out
+        return self._observation(truncated=False)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(keys.ACTION).detach().cpu().double().numpy().reshape(-1)
         if not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be finite, got {action}: check the policy output")
+            raise ValueError(
+                f"action must be finite, got {action}: check the policy "
+                "output (the env does not clamp NaN or inf)"
+            )
         self.sim.apply_action(action)
         self._t += 1
-        out = self._observation()
-        truncated = self._t >= self.config.max_steps
-        dev = self.device
-        out.set(keys.REWARD, torch.zeros(1, dtype=torch.float32, device=dev))
-        out.set("done", torch.tensor([truncated], device=dev))
-        out.set("terminated", torch.zeros(1, dtype=torch.bool, device=dev))
-        out.set("truncated", torch.tensor([truncated], device=dev))
+        out = self._observation(truncated=self._t >= self.config.max_steps)
+        # the env is reward-free: the reward case is a choice of transforms
+        out.set(keys.REWARD, torch.zeros(1, dtype=torch.float32, device=self.device))
         return out
 
     def _set_seed(self, seed: int | None) -> None:

@@ -1,7 +1,13 @@
-"""Autoencoder pretraining on the empty table (SII-C1a): databases, training, loading."""
+"""Autoencoder pretraining on the empty table (SII-C1a): data, training, loading."""
 
 from fixrl.pretrain.data import GridSpec, cache_dir, load_or_build_database
 from fixrl.pretrain.train import PretrainConfig, load_autoencoders, pretrain
 
-__all__ = ["GridSpec", "PretrainConfig", "cache_dir", "load_autoencoders",
-           "load_or_build_database", "pretrain"]
+__all__ = [
+    "GridSpec",
+    "PretrainConfig",
+    "cache_dir",
+    "load_autoencoders",
+    "load_or_build_database",
+    "pretrain",
+]

@@ -1,11 +1,12 @@
 """The autoencoders' pretraining databases D^left, D^right (SII-C1a).
 
 For each camera, a regular grid of configurations between the joint limits, rendered
-on the empty table and converted to 50 x 50 gray (``fixrl.transforms.grayscale.to_gray``,
-the function the ``DownsampleGray`` transform uses). A camera's image depends only on
-its own pan and the shared tilt, so the grid is per camera over (its pan, tilt): a
-grid over all three joints would repeat each view. One render serves both cameras:
-q = (pan_left[i], pan_right[i], tilt[j]) keeps each camera's own grid point.
+on the empty table and converted to 50 x 50 gray by
+``fixrl.transforms.grayscale.to_gray``, the function ``DownsampleGray`` uses. A
+camera's image depends only on its own pan and the shared tilt, so the grid is per
+camera over (its pan, tilt): a grid over all three joints would repeat each view.
+One render serves both cameras: q = (pan_left[i], pan_right[i], tilt[j]) keeps each
+camera's own grid point.
 
 Databases are cached as uint8 ``.npy`` files under ``cache_dir()/data/<key>/``, with
 ``<key>`` a hash of the scene (``StereoHeadSim.scene_hash()``), the grid and the gray
@@ -63,7 +64,7 @@ def database_key(scene_hash: str, spec: GridSpec) -> str:
 
 
 def grid_joints(sim: StereoHeadSim, spec: GridSpec) -> np.ndarray:
-    """(n_pan * n_tilt, 3) configurations q = (pan_l[i], pan_r[i], tilt[j]), tilt fastest."""
+    """(n_pan * n_tilt, 3) configurations q = (pan_l[i], pan_r[i], tilt[j])."""
     low, high = sim.joint_low, sim.joint_high
     pan_l = np.linspace(low[0], high[0], spec.n_pan)
     pan_r = np.linspace(low[1], high[1], spec.n_pan)
@@ -72,14 +73,18 @@ def grid_joints(sim: StereoHeadSim, spec: GridSpec) -> np.ndarray:
     return np.stack([pan_l[i.ravel()], pan_r[i.ravel()], tilt[j.ravel()]], axis=1)
 
 
-def render_database(sim: StereoHeadSim, spec: GridSpec,
-                    progress: bool = True) -> dict[str, np.ndarray]:
-    """Render the grid on ``sim`` (an empty-table sim): {"left"|"right": uint8 (N, S, S)}."""
+def render_database(
+    sim: StereoHeadSim, spec: GridSpec, progress: bool = True
+) -> dict[str, np.ndarray]:
+    """Render the grid on an empty-table ``sim``: {"left"|"right": uint8 (N, S, S)}."""
     q_all = grid_joints(sim, spec)
-    out = {c: np.empty((len(q_all), spec.gray_size, spec.gray_size), np.uint8)
-           for c in CAMERAS}
-    for n, q in enumerate(tqdm(q_all, desc="render empty table", disable=not progress,
-                               unit="view")):
+    out = {
+        c: np.empty((len(q_all), spec.gray_size, spec.gray_size), np.uint8)
+        for c in CAMERAS
+    }
+    for n, q in enumerate(
+        tqdm(q_all, desc="render empty table", disable=not progress, unit="view")
+    ):
         sim.set_joints(q)
         for camera, image in zip(CAMERAS, sim.render(), strict=True):
             out[camera][n] = to_gray(image, spec.gray_size)
@@ -87,15 +92,20 @@ def render_database(sim: StereoHeadSim, spec: GridSpec,
     return out
 
 
-def load_or_build_database(spec: GridSpec | None = None, *,
-                           cache: str | os.PathLike | None = None,
-                           progress: bool = True) -> tuple[dict[str, np.ndarray], str]:
+def load_or_build_database(
+    spec: GridSpec | None = None,
+    *,
+    cache: str | os.PathLike | None = None,
+    progress: bool = True,
+) -> tuple[dict[str, np.ndarray], str]:
     """The databases of ``spec`` from the cache, rendered and stored first if missing.
 
     Returns ({"left", "right": uint8 (N, S, S), "joints": (N, 3)}, scene_hash).
     """
     spec = spec or GridSpec()
-    sim = StereoHeadSim("train", HeadConfig(image_size=spec.image_size), empty_table=True)
+    sim = StereoHeadSim(
+        "train", HeadConfig(image_size=spec.image_size), empty_table=True
+    )
     try:
         scene = sim.scene_hash()
         folder = cache_dir(cache) / "data" / database_key(scene, spec)

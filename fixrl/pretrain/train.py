@@ -55,16 +55,19 @@ def checkpoint_dir(scene_hash: str, cache: str | os.PathLike | None = None) -> P
 
 
 @torch.no_grad()
-def evaluate_mse(model: TiedAutoencoder, images: torch.Tensor, batch: int = 1000) -> float:
+def evaluate_mse(
+    model: TiedAutoencoder, images: torch.Tensor, batch: int = 1000
+) -> float:
     """Mean squared reconstruction error over (N, 1, S, S) images."""
     model.eval()
     total = sum(float(((model(x) - x) ** 2).sum()) for x in images.split(batch))
     return total / images.numel()
 
 
-def train_autoencoder(images: np.ndarray, cfg: PretrainConfig,
-                      desc: str = "autoencoder") -> tuple[TiedAutoencoder, dict]:
-    """Adam on uint8 (N, S, S) images with a held-out split; returns (model, metrics)."""
+def train_autoencoder(
+    images: np.ndarray, cfg: PretrainConfig, desc: str = "autoencoder"
+) -> tuple[TiedAutoencoder, dict]:
+    """Adam on uint8 (N, S, S) images, a held-out split; returns (model, metrics)."""
     gen = torch.Generator().manual_seed(cfg.seed)
     x = torch.from_numpy(images).float().div_(255.0).unsqueeze(1)
     order = torch.randperm(len(x), generator=gen)
@@ -74,7 +77,9 @@ def train_autoencoder(images: np.ndarray, cfg: PretrainConfig,
     model = TiedAutoencoder(cfg.model, image_size=images.shape[-1])
     optim = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, steps, eta_min=0.05 * cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+        optim, steps, eta_min=0.05 * cfg.lr
+    )
     bar = tqdm(range(cfg.epochs), desc=desc, disable=not cfg.progress, unit="epoch")
     start, history = time.perf_counter(), []
     for _ in bar:
@@ -87,45 +92,84 @@ def train_autoencoder(images: np.ndarray, cfg: PretrainConfig,
             loss.backward()
             optim.step()
             sched.step()
-            running += float(loss) * len(idx)
+            running += float(loss.detach()) * len(idx)
         val_mse = evaluate_mse(model, val)
         history.append({"train_mse": running / len(train), "val_mse": val_mse})
         bar.set_postfix(train=f"{running / len(train):.2e}", val=f"{val_mse:.2e}")
-    metrics = {"train_mse": evaluate_mse(model, train), "val_mse": evaluate_mse(model, val),
-               "train_seconds": time.perf_counter() - start, "n_train": len(train),
-               "n_val": n_val, "history": history}
+    metrics = {
+        "train_mse": evaluate_mse(model, train),
+        "val_mse": evaluate_mse(model, val),
+        "train_seconds": time.perf_counter() - start,
+        "n_train": len(train),
+        "n_val": n_val,
+        "history": history,
+    }
     return model.eval(), metrics
 
 
-def pretrain(cfg: PretrainConfig | None = None) -> dict:
-    """Build (or load) both databases, train both autoencoders, save the checkpoints."""
-    cfg = cfg or PretrainConfig()
-    torch.set_num_threads(cfg.threads)
+def _pretrain(cfg: PretrainConfig) -> dict:
     start = time.perf_counter()
-    data, scene = load_or_build_database(cfg.grid, cache=cfg.cache, progress=cfg.progress)
+    data, scene = load_or_build_database(
+        cfg.grid, cache=cfg.cache, progress=cfg.progress
+    )
     data_seconds = time.perf_counter() - start
     folder = checkpoint_dir(scene, cfg.cache)
     folder.mkdir(parents=True, exist_ok=True)
-    report = {"scene_hash": scene, "checkpoint_dir": str(folder),
-              "data_seconds": data_seconds, "cameras": {}}
+    report = {
+        "scene_hash": scene,
+        "checkpoint_dir": str(folder),
+        "data_seconds": data_seconds,
+        "cameras": {},
+    }
     for camera in CAMERAS:
-        model, metrics = train_autoencoder(data[camera], cfg, desc=f"autoencoder {camera}")
-        torch.save({"state_dict": model.state_dict(), "config": model.config.to_dict(),
-                    "scene_hash": scene, "camera": camera, "grid": asdict(cfg.grid),
-                    "train_mse": metrics["train_mse"], "val_mse": metrics["val_mse"],
-                    "epochs": cfg.epochs}, folder / f"{camera}.pt")
+        model, metrics = train_autoencoder(
+            data[camera], cfg, desc=f"autoencoder {camera}"
+        )
+        torch.save(
+            {
+                "state_dict": model.state_dict(),
+                "config": model.config.to_dict(),
+                "scene_hash": scene,
+                "camera": camera,
+                "grid": asdict(cfg.grid),
+                "train_mse": metrics["train_mse"],
+                "val_mse": metrics["val_mse"],
+                "epochs": cfg.epochs,
+            },
+            folder / f"{camera}.pt",
+        )
         report["cameras"][camera] = metrics
     report["total_seconds"] = time.perf_counter() - start
     summary = {k: v for k, v in report.items() if k != "cameras"}
-    summary["cameras"] = {c: {k: v for k, v in m.items() if k != "history"}
-                          for c, m in report["cameras"].items()}
+    summary["cameras"] = {
+        c: {k: v for k, v in m.items() if k != "history"}
+        for c, m in report["cameras"].items()
+    }
     (folder / "report.json").write_text(json.dumps(report, indent=2))
     return summary
 
 
-def load_autoencoders(scene_hash: str, cache: str | os.PathLike | None = None, *,
-                      map_location: str | torch.device = "cpu"
-                      ) -> tuple[TiedAutoencoder, TiedAutoencoder]:
+def pretrain(cfg: PretrainConfig | None = None) -> dict:
+    """Build (or load) both databases, train both autoencoders, save the checkpoints.
+
+    Returns a summary (scene hash, checkpoint folder, seconds, train/val MSE per
+    camera); the full report with the per-epoch history goes to ``report.json``.
+    """
+    cfg = cfg or PretrainConfig()
+    previous = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        return _pretrain(cfg)
+    finally:
+        torch.set_num_threads(previous)  # leave the caller's setting as it was
+
+
+def load_autoencoders(
+    scene_hash: str,
+    cache: str | os.PathLike | None = None,
+    *,
+    map_location: str | torch.device = "cpu",
+) -> tuple[TiedAutoencoder, TiedAutoencoder]:
     """The (left, right) pretrained autoencoders of a scene, in eval mode.
 
     Raises FileNotFoundError naming ``python -m fixrl.pretrain`` when a checkpoint is
@@ -137,18 +181,23 @@ def load_autoencoders(scene_hash: str, cache: str | os.PathLike | None = None, *
         path = folder / f"{camera}.pt"
         if not path.is_file():
             others = sorted(p.name for p in folder.parent.glob("*") if p != folder)
-            stale = f" (checkpoints exist only for other scenes {others}: stale)" \
-                if others else ""
+            stale = (
+                f" (checkpoints exist only for other scenes {others}: stale)"
+                if others
+                else ""
+            )
             raise FileNotFoundError(
                 f"no pretrained {camera} autoencoder for scene {scene_hash} at {path}"
                 f"{stale}; make one with `{COMMAND}` (same --image-size/--gray-size as "
-                "the env, --out for another cache folder)")
+                "the env, --out for another cache folder)"
+            )
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
         if ckpt.get("scene_hash") != scene_hash:
             raise ValueError(
                 f"stale autoencoder checkpoint {path}: made for scene "
                 f"{ckpt.get('scene_hash')}, the env's scene is {scene_hash}; rerun "
-                f"`{COMMAND}`")
+                f"`{COMMAND}`"
+            )
         model = TiedAutoencoder(AutoencoderConfig(**ckpt["config"]))
         model.load_state_dict(ckpt["state_dict"])
         models.append(model.eval())

@@ -33,7 +33,8 @@ def set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
 
 
-def save_checkpoint(path: Path, state: dict, buffer, fingerprint: str, step: int) -> None:
+def save_checkpoint(path: Path, state: dict, buffer, fingerprint: str, step: int,
+                    **info) -> None:
     """Write ``path`` atomically: a crash mid-write leaves the previous checkpoint."""
     path = Path(path)
     tmp, old = path.with_name(path.name + ".tmp"), path.with_name(path.name + ".old")
@@ -41,7 +42,8 @@ def save_checkpoint(path: Path, state: dict, buffer, fingerprint: str, step: int
     tmp.mkdir(parents=True)
     torch.save(state, tmp / "state.pt")
     buffer.dumps(tmp / "buffer")
-    (tmp / MANIFEST).write_text(json.dumps({"step": step, "fingerprint": fingerprint}))
+    manifest = {"step": step, "fingerprint": fingerprint, **info}
+    (tmp / MANIFEST).write_text(json.dumps(manifest))
     if path.exists():
         shutil.rmtree(old, ignore_errors=True)
         path.rename(old)

@@ -1,9 +1,9 @@
-"""``AnomalyDetection``: the object position from the autoencoder's error (Fig. 4, eqs. 5-6).
+"""``AnomalyDetection``: the object from the autoencoder's error (Fig. 4, eqs. 5-6).
 
 Per camera: I_hat = A_psi(I_gray); error map |I - I_hat|; the N = 150 pixels of
 largest error P_j with weights I(j) = their error values; the kernel density
 
-    p(i) = 1/N sum_j I(j) K(P_i - P_j),  K(D) = 1/(2 pi) exp(-0.5 ||D||^2 / h^2)  (eq. 5)
+    p(i) = 1/N sum_j I(j) K(P_i - P_j),  K(D) = exp(-0.5 ||D||^2 / h^2) / (2 pi)  (5)
 
 and the detection P_O = P_k, k = argmax_i p(i) (eq. 6). Weighting by the error (not by
 the image brightness) matters: bright floor and table areas would outweigh dark
@@ -30,8 +30,13 @@ from fixrl.envs.simulator import FULL_IMAGE_SIZE
 N_TOP = 150  # N of eq. 6
 
 
-def kde_detect(error_map: torch.Tensor, *, n_top: int = N_TOP, bandwidth: float = 1.0,
-               squared_norm: bool = True) -> torch.Tensor:
+def kde_detect(
+    error_map: torch.Tensor,
+    *,
+    n_top: int = N_TOP,
+    bandwidth: float = 1.0,
+    squared_norm: bool = True,
+) -> torch.Tensor:
     """Eqs. 5-6 on (..., H, W) error maps -> (..., 2) positions (col, row) of P_O.
 
     Returned positions are pixel centres of the map, (col + 0.5, row + 0.5).
@@ -63,28 +68,42 @@ class AnomalyDetection(Transform):
 
     Keyword Args:
         in_keys: gray images (..., 1, S, S), default ``(GRAY_LEFT, GRAY_RIGHT)``.
-        out_keys: detections (..., 2) as (u, v), default ``(DETECTION_LEFT, DETECTION_RIGHT)``.
+        out_keys: detections (..., 2) as (u, v), default
+            ``(DETECTION_LEFT, DETECTION_RIGHT)``.
         n_top: N, the number of largest-error pixels (150).
         bandwidth: kernel standard deviation in gray-map pixels (1.0, unit variance).
-        squared_norm: Gaussian ``exp(-0.5 d^2)`` (True) or eq. 5 literally ``exp(-0.5 d)``.
+        squared_norm: Gaussian ``exp(-0.5 d^2)`` (True) or eq. 5 literally
+            ``exp(-0.5 d)`` (False).
         frame_size: side of the frame the detections are written in (200).
-        error_map_keys: if given, also write the error maps |I - I_hat| (..., S, S) there
-            (e.g. ``(ERROR_MAP_LEFT, ERROR_MAP_RIGHT)``), for figures.
+        error_map_keys: if given, also write the error maps |I - I_hat| (..., S, S)
+            there (e.g. ``(ERROR_MAP_LEFT, ERROR_MAP_RIGHT)``), for figures.
     """
 
-    def __init__(self, autoencoders: Sequence[nn.Module], *,
-                 in_keys: Sequence = (keys.GRAY_LEFT, keys.GRAY_RIGHT),
-                 out_keys: Sequence = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
-                 n_top: int = N_TOP, bandwidth: float = 1.0, squared_norm: bool = True,
-                 frame_size: int = FULL_IMAGE_SIZE,
-                 error_map_keys: Sequence | None = None):
+    def __init__(
+        self,
+        autoencoders: Sequence[nn.Module],
+        *,
+        in_keys: Sequence = (keys.GRAY_LEFT, keys.GRAY_RIGHT),
+        out_keys: Sequence = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
+        n_top: int = N_TOP,
+        bandwidth: float = 1.0,
+        squared_norm: bool = True,
+        frame_size: int = FULL_IMAGE_SIZE,
+        error_map_keys: Sequence | None = None,
+    ):
         if not len(autoencoders) == len(in_keys) == len(out_keys):
-            raise ValueError(f"need one autoencoder per in_key/out_key, got "
-                             f"{len(autoencoders)}, {in_keys}, {out_keys}")
+            raise ValueError(
+                f"need one autoencoder per in_key/out_key, got "
+                f"{len(autoencoders)}, {in_keys}, {out_keys}"
+            )
         if error_map_keys is not None and len(error_map_keys) != len(in_keys):
-            raise ValueError(f"error_map_keys {error_map_keys} must match in_keys {in_keys}")
+            raise ValueError(
+                f"error_map_keys {error_map_keys} must match in_keys {in_keys}"
+            )
         if n_top < 1 or bandwidth <= 0:
-            raise ValueError(f"need n_top >= 1 and bandwidth > 0, got {n_top}, {bandwidth}")
+            raise ValueError(
+                f"need n_top >= 1 and bandwidth > 0, got {n_top}, {bandwidth}"
+            )
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
         self.autoencoders = nn.ModuleList(autoencoders).eval().requires_grad_(False)
         self.n_top, self.bandwidth, self.squared_norm = n_top, bandwidth, squared_norm
@@ -92,8 +111,9 @@ class AnomalyDetection(Transform):
         self.error_map_keys = list(error_map_keys) if error_map_keys else None
 
     @classmethod
-    def from_pretrained(cls, scene_hash: str, cache: str | None = None,
-                        **kwargs) -> AnomalyDetection:
+    def from_pretrained(
+        cls, scene_hash: str, cache: str | None = None, **kwargs
+    ) -> AnomalyDetection:
         """Load the cached autoencoders of a scene (``python -m fixrl.pretrain``)."""
         from fixrl.pretrain.train import load_autoencoders  # no import cycle at load
 
@@ -106,30 +126,40 @@ class AnomalyDetection(Transform):
         return self
 
     @torch.no_grad()
-    def detect(self, gray: torch.Tensor, camera: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(..., 1, S, S) gray -> ((..., 2) detection in the frame, (..., S, S) error)."""
+    def detect(
+        self, gray: torch.Tensor, camera: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(..., 1, S, S) gray -> ((..., 2) frame detection, (..., S, S) error map)."""
         ae = self.autoencoders[camera]
         error = (gray - ae(gray)).abs().squeeze(-3)
-        position = kde_detect(error, n_top=self.n_top, bandwidth=self.bandwidth,
-                              squared_norm=self.squared_norm)
+        position = kde_detect(
+            error,
+            n_top=self.n_top,
+            bandwidth=self.bandwidth,
+            squared_norm=self.squared_norm,
+        )
         return position * (self.frame_size / error.shape[-1]), error
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for c, (in_key, out_key) in enumerate(zip(self.in_keys, self.out_keys, strict=True)):
+        for c, (in_key, out_key) in enumerate(
+            zip(self.in_keys, self.out_keys, strict=True)
+        ):
             gray = next_tensordict.get(in_key, None)
             if gray is None:
                 if self.missing_tolerance:
                     continue
-                raise KeyError(f"{in_key!r} not found: put DownsampleGray before "
-                               "AnomalyDetection")
+                raise KeyError(
+                    f"{in_key!r} not found: put DownsampleGray before AnomalyDetection"
+                )
             position, error = self.detect(gray, c)
             next_tensordict.set(out_key, position)
             if self.error_map_keys:
                 next_tensordict.set(self.error_map_keys[c], error)
         return next_tensordict
 
-    def _reset(self, tensordict: TensorDictBase,
-               tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         return self._call(tensordict_reset)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -139,12 +169,16 @@ class AnomalyDetection(Transform):
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        for c, (in_key, out_key) in enumerate(zip(self.in_keys, self.out_keys, strict=True)):
+        for c, (in_key, out_key) in enumerate(
+            zip(self.in_keys, self.out_keys, strict=True)
+        ):
             spec = observation_spec[in_key]
             lead = spec.shape[:-3]
-            observation_spec[out_key] = Unbounded((*lead, 2), dtype=torch.float32,
-                                                  device=spec.device)
+            observation_spec[out_key] = Unbounded(
+                (*lead, 2), dtype=torch.float32, device=spec.device
+            )
             if self.error_map_keys:
                 observation_spec[self.error_map_keys[c]] = Unbounded(
-                    (*lead, *spec.shape[-2:]), dtype=torch.float32, device=spec.device)
+                    (*lead, *spec.shape[-2:]), dtype=torch.float32, device=spec.device
+                )
         return observation_spec

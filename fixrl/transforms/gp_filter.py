@@ -56,6 +56,8 @@ class GPOutlierFilter(Transform):
             fitted and ``n_flagged`` counted, but every transition is kept.
         iterations, lr: Adam steps and learning rate of the marginal-likelihood fit.
         n_grid: points of the cached grid.
+        n_hyper: hyperparameters learnt on a subset of this many training points,
+            the posterior conditioned on all (see ``fit_detection_change_gp``).
     """
 
     def __init__(
@@ -68,9 +70,10 @@ class GPOutlierFilter(Transform):
         trim_iterations: int = 0,
         likelihood: str = "gaussian",
         enabled: bool = True,
-        iterations: int = 75,
+        iterations: int = 100,
         lr: float = 0.1,
         n_grid: int = 512,
+        n_hyper: int | None = 256,
         detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
         joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
         inlier_key: NestedKey = keys.INLIER,
@@ -91,7 +94,8 @@ class GPOutlierFilter(Transform):
         self.n_gp, self.threshold_px, self.n_cameras = n_gp, threshold_px, n_cameras
         self.refit_every, self.trim_iterations = refit_every, trim_iterations
         self.likelihood, self.enabled = likelihood, enabled
-        self.fit_kwargs = dict(iterations=iterations, lr=lr, n_grid=n_grid)
+        self.fit_kwargs = dict(iterations=iterations, lr=lr, n_grid=n_grid,
+                               n_hyper=n_hyper)
         self.detection_change_key, self.joint_step_key = detection_change_key, joint_step_key
         self.inlier_key = inlier_key
         scalar = dict(dtype=torch.long)

@@ -8,6 +8,7 @@ may differ. Batching fits both in one set of Adam steps.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import gpytorch
@@ -16,6 +17,21 @@ import torch
 # gpytorch switches from Cholesky to CG/Lanczos above 800 points by default; N_gp =
 # 1000 is small enough for an exact Cholesky, which is faster and deterministic here.
 MAX_CHOLESKY_SIZE = 4096
+
+
+@contextmanager
+def _one_thread():
+    """Run the fit on one intra-op thread, then restore the setting.
+
+    The matrices are small (<= 1000 x 1000): on the shared 2-core CPU two threads made
+    the same fit 10x slower (1.4 s vs 19 s median) by oversubscription.
+    """
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 @dataclass(frozen=True)
@@ -51,9 +67,11 @@ def fit_detection_change_gp(
     x: torch.Tensor,
     y: torch.Tensor,
     *,
-    iterations: int = 75,
+    iterations: int = 100,
     lr: float = 0.1,
     n_grid: int = 512,
+    n_hyper: int | None = 256,
+    seed: int = 0,
 ) -> GPFitResult:
     """Fit f per camera by maximising the exact marginal likelihood with Adam.
 
@@ -63,6 +81,12 @@ def fit_detection_change_gp(
         iterations: Adam steps (a modest number: the fit must stay <= 10 s).
         lr: Adam learning rate.
         n_grid: points of the dense grid the posterior mean is cached on.
+        n_hyper: the hyperparameters are learnt on a random subset of this many
+            points (``None``: all); the posterior is then conditioned on *all* of
+            them. The marginal likelihood costs O(n^3) per Adam step: 1000 points
+            took 0.1-0.5 s a step on the shared 2-core CPU (5-50 s a fit), 256 points
+            a few ms, and three hyperparameters per camera need far fewer points.
+        seed: seed of the subset draw (the fit is deterministic).
     """
     if x.ndim != 1 or y.ndim != 2 or y.shape[0] != x.shape[0]:
         raise ValueError(f"need x (n,) and y (n, n_cameras), got {tuple(x.shape)} "
@@ -76,19 +100,25 @@ def fit_detection_change_gp(
     y_mean, y_std = y.mean(0), y.std(0).clamp_min(1e-6)
     xs = (x / x_scale).unsqueeze(-1).expand(n_cam, -1, 1).contiguous()
     ys = ((y - y_mean) / y_std).T.contiguous()
+    sub = torch.arange(x.shape[0])
+    if n_hyper is not None and n_hyper < x.shape[0]:
+        gen = torch.Generator().manual_seed(seed)
+        sub = torch.randperm(x.shape[0], generator=gen)[:n_hyper]
     likelihood = gpytorch.likelihoods.GaussianLikelihood(batch_shape=torch.Size([n_cam]))
-    model = _BatchedExactGP(xs, ys, likelihood, n_cam).double()
+    model = _BatchedExactGP(xs[:, sub], ys[:, sub], likelihood, n_cam).double()
     model.train()
     likelihood.train()
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
     # enable_grad: the filter decides under no_grad, and fits from inside that call
-    with gpytorch.settings.max_cholesky_size(MAX_CHOLESKY_SIZE), torch.enable_grad():
+    with (gpytorch.settings.max_cholesky_size(MAX_CHOLESKY_SIZE), torch.enable_grad(),
+          _one_thread()):
         for _ in range(iterations):
             optimizer.zero_grad()
-            loss = -mll(model(xs), ys).sum()
+            loss = -mll(model(xs[:, sub]), ys[:, sub]).sum()
             loss.backward()
             optimizer.step()
+        model.set_train_data(xs, ys, strict=False)  # condition on all points
         model.eval()
         likelihood.eval()
         grid_hi = float(x.max())

@@ -1,4 +1,4 @@
-"""``DownsampleGray``: camera RGB 200 x 200 -> grayscale 50 x 50 in [0, 1] (Fig. 4, step 1).
+"""``DownsampleGray``: camera RGB 200 x 200 -> gray 50 x 50 in [0, 1] (Fig. 4, step 1).
 
 The same conversion (``to_gray``) builds the autoencoders' pretraining databases
 (SII-C1a, ``fixrl.pretrain.data``), so the autoencoder sees at run time exactly the
@@ -41,7 +41,7 @@ def to_gray_batch(images: np.ndarray, size: int = GRAY_SIZE) -> np.ndarray:
 
 
 class DownsampleGray(Transform):
-    """Per camera, uint8 (..., H, W, 3) pixels -> float32 (..., 1, size, size) in [0, 1].
+    """Per camera, uint8 (..., H, W, 3) pixels -> float32 (..., 1, size, size), [0, 1].
 
     Keyword Args:
         in_keys: the RGB images, default ``(PIXELS_LEFT, PIXELS_RIGHT)``.
@@ -52,11 +52,17 @@ class DownsampleGray(Transform):
     replay buffer's transform), on the root and on the ``"next"`` entry.
     """
 
-    def __init__(self, *, in_keys: Sequence = (keys.PIXELS_LEFT, keys.PIXELS_RIGHT),
-                 out_keys: Sequence = (keys.GRAY_LEFT, keys.GRAY_RIGHT),
-                 size: int = GRAY_SIZE):
+    def __init__(
+        self,
+        *,
+        in_keys: Sequence = (keys.PIXELS_LEFT, keys.PIXELS_RIGHT),
+        out_keys: Sequence = (keys.GRAY_LEFT, keys.GRAY_RIGHT),
+        size: int = GRAY_SIZE,
+    ):
         if len(in_keys) != len(out_keys):
-            raise ValueError(f"in_keys {in_keys} and out_keys {out_keys} differ in length")
+            raise ValueError(
+                f"in_keys {in_keys} and out_keys {out_keys} differ in length"
+            )
         if size < 1:
             raise ValueError(f"size must be >= 1 px, got {size}")
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
@@ -64,14 +70,17 @@ class DownsampleGray(Transform):
 
     def _apply_transform(self, pixels: torch.Tensor) -> torch.Tensor:
         if pixels.dtype != torch.uint8 or pixels.shape[-1] != 3:
-            raise ValueError(f"expected uint8 (..., H, W, 3) pixels, got {pixels.dtype} "
-                             f"{tuple(pixels.shape)}")
+            raise ValueError(
+                f"expected uint8 (..., H, W, 3) pixels, got {pixels.dtype} "
+                f"{tuple(pixels.shape)}"
+            )
         gray = to_gray_batch(pixels.detach().cpu().numpy(), self.size)
         out = torch.from_numpy(gray).to(pixels.device, torch.float32).div_(255.0)
         return out.unsqueeze(-3)
 
-    def _reset(self, tensordict: TensorDictBase,
-               tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         return self._call(tensordict_reset)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -84,6 +93,7 @@ class DownsampleGray(Transform):
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             spec = observation_spec[in_key]
             shape = (*spec.shape[:-3], 1, self.size, self.size)
-            observation_spec[out_key] = Bounded(0.0, 1.0, shape, dtype=torch.float32,
-                                                device=spec.device)
+            observation_spec[out_key] = Bounded(
+                0.0, 1.0, shape, dtype=torch.float32, device=spec.device
+            )
         return observation_spec

@@ -21,8 +21,9 @@ from fixrl import keys
 from fixrl.envs.simulator import FULL_IMAGE_SIZE
 
 
-def fixation_reward(position: torch.Tensor, centre: torch.Tensor,
-                    d_max: float) -> torch.Tensor:
+def fixation_reward(
+    position: torch.Tensor, centre: torch.Tensor, d_max: float
+) -> torch.Tensor:
     """r^c = 2((d_max - ||P_O - P_I||) / d_max - 1/2), clamped to [-1, 1] (eq. 7 / 9).
 
     (..., 2) positions -> (..., 1) rewards; a NaN position (object behind the camera or
@@ -34,7 +35,9 @@ def fixation_reward(position: torch.Tensor, centre: torch.Tensor,
 
 
 class _RewardTerm(Transform):
-    """Writes terms (observation spec) at reset and step; adds them to ``reward`` at step."""
+    """Writes terms (observation spec) at reset and step, adds them to ``reward``."""
+
+    _accumulate = True  # add to an existing total (False: set it)
 
     def __init__(self, in_keys: Sequence, out_keys: Sequence, reward_key):
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
@@ -53,13 +56,14 @@ class _RewardTerm(Transform):
         values = self._write_terms(next_tensordict)
         total = torch.stack(values).sum(0)
         previous = next_tensordict.get(self.reward_key, None)
-        if previous is not None and getattr(self, "_accumulate", True):
+        if previous is not None and self._accumulate:
             total = total + previous
         next_tensordict.set(self.reward_key, total)
         return next_tensordict
 
-    def _reset(self, tensordict: TensorDictBase,
-               tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         self._write_terms(tensordict_reset)  # no reward at reset, only the terms
         return tensordict_reset
 
@@ -82,7 +86,7 @@ class _RewardTerm(Transform):
 
 
 class FixationReward(_RewardTerm):
-    """Per-camera fixation reward and their sum (eqs. 7-8; eqs. 9-10 via ``supervised``).
+    """Per-camera fixation rewards and their sum (eqs. 7-8; 9-10 via ``supervised``).
 
     Keyword Args:
         in_keys: (left, right) positions P^c in the frame, default the detections
@@ -97,12 +101,19 @@ class FixationReward(_RewardTerm):
 
     _accumulate = False  # the first reward term: it sets the total
 
-    def __init__(self, *, in_keys: Sequence = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
-                 out_keys: Sequence = (keys.REWARD_LEFT, keys.REWARD_RIGHT),
-                 reward_key=keys.REWARD, frame_size: int = FULL_IMAGE_SIZE,
-                 d_max: float | None = None):
+    def __init__(
+        self,
+        *,
+        in_keys: Sequence = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
+        out_keys: Sequence = (keys.REWARD_LEFT, keys.REWARD_RIGHT),
+        reward_key=keys.REWARD,
+        frame_size: int = FULL_IMAGE_SIZE,
+        d_max: float | None = None,
+    ):
         if len(in_keys) != len(out_keys):
-            raise ValueError(f"in_keys {in_keys} and out_keys {out_keys} differ in length")
+            raise ValueError(
+                f"in_keys {in_keys} and out_keys {out_keys} differ in length"
+            )
         d_max = frame_size / math.sqrt(2) if d_max is None else float(d_max)
         if not d_max > 0:
             raise ValueError(f"d_max must be > 0 px, got {d_max}")
@@ -117,15 +128,25 @@ class FixationReward(_RewardTerm):
         return cls(in_keys=(keys.PROJECTION_LEFT, keys.PROJECTION_RIGHT), **kwargs)
 
     def terms(self, tensordict: TensorDictBase) -> list[torch.Tensor]:
-        return [fixation_reward(tensordict.get(k).to(torch.float32),
-                                self.centre.to(tensordict.device or "cpu"), self.d_max)
-                for k in self.in_keys]
+        return [
+            fixation_reward(
+                tensordict.get(k).to(torch.float32),
+                self.centre.to(tensordict.device or "cpu"),
+                self.d_max,
+            )
+            for k in self.in_keys
+        ]
 
     def _term_spec(self, observation_spec: Composite) -> Composite:
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             spec = observation_spec[in_key]
-            observation_spec[out_key] = Bounded(-1.0, 1.0, (*spec.shape[:-1], 1),
-                                                dtype=torch.float32, device=spec.device)
+            observation_spec[out_key] = Bounded(
+                -1.0,
+                1.0,
+                (*spec.shape[:-1], 1),
+                dtype=torch.float32,
+                device=spec.device,
+            )
         return observation_spec
 
 
@@ -142,12 +163,20 @@ class VergencePenalty(_RewardTerm):
         out_key: the term, default ``REWARD_VERGENCE``.
         reward_key: the total it is added to, default ``"reward"``.
         v_min, v_max: allowed vergence range in radians (0 and 20 deg).
-        weight: the penalty's size (0.5: a quarter of the fixation reward's range [-2, 2]).
+        weight: the penalty's size (0.5: a quarter of the fixation reward's range
+            [-2, 2]).
     """
 
-    def __init__(self, *, joints_key=keys.JOINTS, out_key=keys.REWARD_VERGENCE,
-                 reward_key=keys.REWARD, v_min: float = 0.0,
-                 v_max: float = math.radians(20.0), weight: float = 0.5):
+    def __init__(
+        self,
+        *,
+        joints_key=keys.JOINTS,
+        out_key=keys.REWARD_VERGENCE,
+        reward_key=keys.REWARD,
+        v_min: float = 0.0,
+        v_max: float = math.radians(20.0),
+        weight: float = 0.5,
+    ):
         if not v_min < v_max:
             raise ValueError(f"need v_min < v_max (rad), got [{v_min}, {v_max}]")
         if weight < 0:
@@ -164,6 +193,10 @@ class VergencePenalty(_RewardTerm):
     def _term_spec(self, observation_spec: Composite) -> Composite:
         spec = observation_spec[self.in_keys[0]]
         observation_spec[self.out_keys[0]] = Bounded(
-            -self.weight, 0.0, (*spec.shape[:-1], 1), dtype=torch.float32,
-            device=spec.device)
+            -self.weight,
+            0.0,
+            (*spec.shape[:-1], 1),
+            dtype=torch.float32,
+            device=spec.device,
+        )
         return observation_spec

@@ -1,0 +1,157 @@
+"""Training iterations/s: the TorchRL recipe vs a bare PyTorch loop doing the same work.
+
+One iteration = one env step at 200 x 200 (two renders) + the reward stack (gray,
+autoencoder, detection, eqs. 7-8, vergence, Delta Det, GP filter in the TorchRL
+pipeline) + one DDPG update at N_b = 16. The bare loop calls the simulator, the same
+gray/detection/reward functions and the same networks directly, with a tensor ring
+buffer and a hand-written DDPG update; the ratio measures TorchRL's assembly cost.
+Both run side by side, alternating, and medians are reported.
+
+    python benchmarks/bench_train.py [--steps 1500] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes"))
+
+import ddpg_filtered  # noqa: E402
+import ddpg_parts  # noqa: E402
+
+from fixrl.envs.simulator import StereoHeadSim  # noqa: E402
+from fixrl.models.actor_critic import FixationActor, FixationCritic  # noqa: E402
+from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder  # noqa: E402
+from fixrl.transforms.anomaly import kde_detect  # noqa: E402
+from fixrl.transforms.grayscale import to_gray  # noqa: E402
+from fixrl.transforms.reward import fixation_reward  # noqa: E402
+
+
+def autoencoders():
+    return [TiedAutoencoder(AutoencoderConfig()).eval() for _ in range(2)]
+
+
+def torchrl_pipeline(steps: int, warmup: int) -> float:
+    """Iterations/s of ddpg_filtered's own loop (collector, buffer, DDPGLoss)."""
+    run = Path(tempfile.mkdtemp(prefix="bench_train_"))
+    cfg = ddpg_filtered.Config(total_steps=warmup + steps, learning_starts=16,
+                               checkpoint_every=35 * 10 ** 7, wandb=False,
+                               progress=False, run_dir=str(run), log_every=10 ** 9,
+                               n_gp=max(100, warmup // 2))
+    env = ddpg_parts.build_env(cfg, object_set="train", seed=0, training=True,
+                               autoencoders=autoencoders())
+    agent = ddpg_parts.Agent(cfg, env)
+    logs = ddpg_parts.Logs(cfg, run)
+    marks = {}
+    original = agent.update
+
+    def timed_update(batch):
+        if agent.n_updates == warmup:
+            marks["start"] = time.perf_counter()
+        out = original(batch)
+        marks["end"] = time.perf_counter()
+        return out
+
+    agent.update = timed_update
+    ddpg_parts.collect_and_learn(cfg, env, agent, logs, run, "bench")
+    elapsed = marks["end"] - marks["start"]
+    logs.close()
+    env.close()
+    shutil.rmtree(run, ignore_errors=True)
+    return (agent.n_updates - warmup) / elapsed
+
+
+def bare_loop(steps: int, warmup: int, batch: int = 16, gamma: float = 0.9) -> float:
+    """The same work without TorchRL: simulator calls, tensors, a hand-written update."""
+    sim = StereoHeadSim("train")
+    rng = np.random.default_rng(0)
+    aes = autoencoders()
+    actor, critic = FixationActor(0.1), FixationCritic(0.1)
+    target = copy.deepcopy(critic)
+    opt_q = torch.optim.Adam(critic.parameters(), 1e-3)
+    opt_pi = torch.optim.Adam(actor.parameters(), 1e-4)
+    n = warmup + steps
+    obs_l, obs_r = torch.zeros(n + 1, 1, 50, 50), torch.zeros(n + 1, 1, 50, 50)
+    joints, acts, rews = torch.zeros(n + 1, 3), torch.zeros(n, 3), torch.zeros(n, 1)
+    centre = torch.tensor([100.0, 100.0])
+
+    def observe(i):
+        left, right = sim.render()
+        obs_l[i, 0] = torch.from_numpy(to_gray(left)).float() / 255
+        obs_r[i, 0] = torch.from_numpy(to_gray(right)).float() / 255
+        joints[i] = torch.as_tensor(sim.joints, dtype=torch.float32)
+
+    sim.place_object(rng)
+    observe(0)
+    start = None
+    for t in range(n):
+        if t == warmup:
+            start = time.perf_counter()
+        actor.eval()
+        with torch.no_grad():
+            a = actor(obs_l[t:t + 1], obs_r[t:t + 1], joints[t:t + 1])[0]
+        a = (a + 0.02 * torch.randn(3)).clamp(-0.1, 0.1)
+        sim.apply_action(a.double().numpy())
+        observe(t + 1)
+        with torch.no_grad():
+            reward = 0.0
+            for ae, img in zip(aes, (obs_l, obs_r), strict=True):
+                err = (img[t + 1] - ae(img[t + 1:t + 2])[0]).abs()[0]
+                reward += fixation_reward(kde_detect(err) * 4, centre, 141.42)
+        acts[t], rews[t] = a, reward
+        if t + 1 < batch:
+            continue
+        actor.train()
+        critic.train()
+        target.train()
+        idx = torch.randint(0, t + 1, (batch,))
+        s = (obs_l[idx], obs_r[idx], joints[idx])
+        s2 = (obs_l[idx + 1], obs_r[idx + 1], joints[idx + 1])
+        with torch.no_grad():
+            y = rews[idx] + gamma * target(*s2, actor(*s2))  # eq. 3
+        loss_q = 0.5 * (critic(*s, acts[idx]) - y).pow(2).mean()
+        opt_q.zero_grad()
+        loss_q.backward()
+        opt_q.step()
+        loss_pi = -critic(*s, actor(*s)).mean()  # eq. 4
+        opt_pi.zero_grad()
+        loss_pi.backward()
+        opt_pi.step()
+        if t % 100 == 0:
+            target.load_state_dict(critic.state_dict())
+    sim.close()
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--warmup", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    ours, bare = [], []
+    for _ in range(args.repeats):
+        ours.append(torchrl_pipeline(args.steps, args.warmup))
+        bare.append(bare_loop(args.steps, args.warmup))
+    out = {"torchrl_iter_per_s": float(np.median(ours)), "bare_iter_per_s": float(np.median(bare)),
+           "ratio": float(np.median(ours) / np.median(bare)), "runs_torchrl": ours,
+           "runs_bare": bare, "steps": args.steps, "threads": args.threads,
+           "minutes_for_150k": 150_000 / float(np.median(ours)) / 60}
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

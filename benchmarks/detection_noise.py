@@ -1,0 +1,177 @@
+"""Detection-noise study (Fig. 6): random exploration on the training set, detection
+error ||P_O^c - P_pr^c|| against the exact projection, its histogram, impulse rate.
+
+    python benchmarks/detection_noise.py [--episodes 40] [--seed 0] \
+        [--out runs/detection_noise]
+
+Writes into ``--out``: ``error_over_time.png``, ``error_histogram.png``,
+``summary.json`` (median/mean/p90 error, impulse rate, per camera and per object,
+over the camera-states with the object in view) and ``stream.npz``, the raw stream,
+one row per visited state (reset states included), T rows:
+
+    detection (T, 2, 2)  [left/right, (u, v)] in the 200 x 200 frame
+    projection (T, 2, 2) exact projections, same layout (NaN behind a camera)
+    in_view (T, 2) bool, joints (T, 3) q = (J1, J2, J3) rad, action (T, 3) the Delta q
+    that led to the state (NaN at reset), episode (T,), step (T,) 0 at reset,
+    object (T,) index into the set; object_names (K,) str.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torchrl.envs import Compose, TransformedEnv  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from fixrl import keys  # noqa: E402
+from fixrl.envs import StereoFixationEnv  # noqa: E402
+from fixrl.transforms import AnomalyDetection, DownsampleGray  # noqa: E402
+
+IMPULSE_PX = 20.0  # an "impulse": a detection this far from the truth (Fig. 6)
+CAMS = (
+    (keys.DETECTION_LEFT, keys.PROJECTION_LEFT, keys.IN_VIEW_LEFT),
+    (keys.DETECTION_RIGHT, keys.PROJECTION_RIGHT, keys.IN_VIEW_RIGHT),
+)
+
+
+def explore(env: TransformedEnv, episodes: int, steps: int) -> dict[str, np.ndarray]:
+    """Uniformly random actions, ``episodes`` x ``steps``; the visited states."""
+    rows = {
+        k: []
+        for k in (
+            "detection",
+            "projection",
+            "in_view",
+            "joints",
+            "action",
+            "episode",
+            "step",
+            "object",
+        )
+    }
+
+    def record(td, action, episode, step):
+        rows["detection"].append([td[d].numpy() for d, _, _ in CAMS])
+        rows["projection"].append([td[p].numpy() for _, p, _ in CAMS])
+        rows["in_view"].append([bool(td[v]) for _, _, v in CAMS])
+        rows["joints"].append(td[keys.JOINTS].numpy())
+        rows["action"].append(action)
+        rows["episode"].append(episode)
+        rows["step"].append(step)
+        rows["object"].append(env.base_env.sim.object_index)
+
+    for episode in tqdm(range(episodes), desc="random exploration", unit="episode"):
+        td = env.reset()
+        record(td, np.full(3, np.nan), episode, 0)
+        for step in range(1, steps + 1):
+            td = env.rand_step(td)
+            record(td["next"], td[keys.ACTION].numpy(), episode, step)
+            td = td["next"]
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def summarise(stream: dict[str, np.ndarray], names: list[str]) -> dict:
+    """Error statistics over the camera-states with the object in view."""
+    err = np.linalg.norm(stream["detection"] - stream["projection"], axis=-1)  # (T, 2)
+    seen = stream["in_view"]
+
+    def stats(e: np.ndarray) -> dict:
+        if e.size == 0:
+            return {"n": 0}
+        return {
+            "n": int(e.size),
+            "median_px": float(np.median(e)),
+            "mean_px": float(e.mean()),
+            "p90_px": float(np.percentile(e, 90)),
+            "impulse_rate": float((e > IMPULSE_PX).mean()),
+        }
+
+    out = {
+        "all": stats(err[seen]),
+        "left": stats(err[:, 0][seen[:, 0]]),
+        "right": stats(err[:, 1][seen[:, 1]]),
+        "both_in_view_states": int(seen.all(1).sum()),
+        "states": int(len(err)),
+        "impulse_threshold_px": IMPULSE_PX,
+        "per_object": {},
+    }
+    for k, name in enumerate(names):
+        mask = seen & (stream["object"] == k)[:, None]
+        out["per_object"][name] = stats(err[mask])
+    return out
+
+
+def plot(stream: dict[str, np.ndarray], out: Path, window: int = 400) -> None:
+    """Fig. 6-like error over time (first ``window`` states) and the error histogram."""
+    err = np.linalg.norm(stream["detection"] - stream["projection"], axis=-1)
+    err = np.where(stream["in_view"], err, np.nan)
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    for c, name in enumerate(("left", "right")):
+        ax.plot(err[:window, c], lw=0.8, label=name)
+    ax.axhline(
+        IMPULSE_PX, color="k", ls="--", lw=0.8, label=f"impulse > {IMPULSE_PX:g} px"
+    )
+    ax.set(
+        xlabel="state (random exploration, object in view)",
+        ylabel="detection error (px, 200x200)",
+        yscale="log",
+    )
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "error_over_time.png", dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    flat = err[np.isfinite(err)]
+    ax.hist(flat, bins=np.arange(0, max(flat.max(), IMPULSE_PX) + 2, 2.0))
+    ax.axvline(IMPULSE_PX, color="k", ls="--", lw=0.8)
+    ax.set(
+        xlabel="detection error (px, 200x200)",
+        ylabel="camera-states",
+        yscale="log",
+        title=f"median {np.median(flat):.2f} px, "
+        f"impulses {(flat > IMPULSE_PX).mean():.1%}",
+    )
+    fig.tight_layout()
+    fig.savefig(out / "error_histogram.png", dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--episodes", type=int, default=40)
+    p.add_argument("--steps", type=int, default=35, help="N_eps, steps per episode")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--object-set", default="train")
+    p.add_argument("--out", default="runs/detection_noise")
+    p.add_argument("--cache", default=None, help="fixrl cache with the autoencoders")
+    a = p.parse_args()
+    torch.manual_seed(a.seed)  # rand_step samples the action spec with torch
+    torch.set_num_threads(1)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = StereoFixationEnv(a.object_set, seed=a.seed, max_steps=a.steps)
+    detect = AnomalyDetection.from_pretrained(base.sim.scene_hash(), a.cache)
+    env = TransformedEnv(base, Compose(DownsampleGray(), detect))
+    stream = explore(env, a.episodes, a.steps)
+    names = [o.name for o in base.sim.objects]
+    np.savez_compressed(out / "stream.npz", object_names=np.array(names), **stream)
+    summary = summarise(stream, names)
+    summary["config"] = vars(a)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    plot(stream, out)
+    print(json.dumps({k: summary[k] for k in ("all", "left", "right", "states")}))
+    base.close()
+
+
+if __name__ == "__main__":
+    main()

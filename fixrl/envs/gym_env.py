@@ -1,0 +1,138 @@
+"""``GymStereoFixationEnv``: the stereo head world as a gymnasium env (SII-B).
+
+The same world as ``StereoFixationEnv`` (both are thin adapters around
+``StereoHeadSim``), for users of other RL libraries. Registered at import of
+``fixrl.envs`` as ``fixrl/StereoFixation-v0``::
+
+    import gymnasium, fixrl.envs
+    env = gymnasium.make("fixrl/StereoFixation-v0", image_size=64)
+
+Observations (S of SII-B1): a ``Dict`` of ``pixels_left``/``pixels_right`` (uint8
+H x W x 3) and ``joints`` (q, float32, 3). Action: Delta q (float32, 3), each
+component in [-max_step_rad, max_step_rad]. Reward 0 (the reward is a choice of the
+experiment). Episodes end as *truncated* after ``max_steps`` = N_eps = 35 steps.
+
+``info`` holds **privileged** ground truth (the policy must never read it): the exact
+projections of the object's centre of gravity in the 200 x 200 frame, whether they
+lie in the image, and ``fixation_error_px`` (e_p, eq. 11).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from fixrl.envs.simulator import FULL_IMAGE_SIZE, HeadConfig, StereoHeadSim
+
+GYM_ID = "fixrl/StereoFixation-v0"
+
+
+class GymStereoFixationEnv(gymnasium.Env):
+    """Binocular fixation of a random tabletop object by a 3-joint stereo head.
+
+    Args:
+        object_set: ``"train"``, ``"test"``, ``"all"`` or a path to a JSON set file.
+        max_steps: N_eps, steps per episode (Table I: 35).
+        image_size: side of the camera images (200 in the paper; small for tests).
+        max_step_rad: bound of each action component (rad).
+        empty_table: no object (autoencoder pretraining, SII-C1a).
+        render_mode: ``None`` or ``"rgb_array"`` (left and right views side by side).
+
+    Seed with ``reset(seed=...)``; the object choice and placement then come from
+    gymnasium's ``np_random`` generator.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        object_set: str | Path = "train",
+        *,
+        max_steps: int = 35,
+        image_size: int = FULL_IMAGE_SIZE,
+        max_step_rad: float = 0.1,
+        empty_table: bool = False,
+        render_mode: str | None = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.config = HeadConfig(
+            max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
+        )
+        self.sim = StereoHeadSim(object_set, self.config, empty_table=empty_table)
+        s = image_size
+        pixels = spaces.Box(0, 255, (s, s, 3), dtype=np.uint8)
+        self.observation_space = spaces.Dict(
+            {
+                "pixels_left": pixels,
+                "pixels_right": spaces.Box(0, 255, (s, s, 3), dtype=np.uint8),
+                "joints": spaces.Box(
+                    self.sim.joint_low.astype(np.float32),
+                    self.sim.joint_high.astype(np.float32),
+                    dtype=np.float32,
+                ),
+            }
+        )
+        self.action_space = spaces.Box(
+            -max_step_rad, max_step_rad, (3,), dtype=np.float32
+        )
+        self._t = 0
+        self._frame: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        left, right = self.sim.render()
+        self._frame = (left, right)
+        return {
+            "pixels_left": left,
+            "pixels_right": right,
+            "joints": self.sim.joints.astype(np.float32),
+        }
+
+    def _info(self) -> dict[str, Any]:
+        """Privileged ground truth (never for the policy): projections and e_p."""
+        uv_l, uv_r, in_view = self.sim.projections_px()
+        return {
+            "projection_left": uv_l,
+            "projection_right": uv_r,
+            "in_view_left": bool(in_view[0]),
+            "in_view_right": bool(in_view[1]),
+            "fixation_error_px": self.sim.fixation_error_px(),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Algorithm 1, lines 5-6: a new random object, then the head back to s_0."""
+        super().reset(seed=seed)
+        self.sim.place_object(self.np_random)
+        self.sim.set_joints(np.asarray(self.config.initial_joints, dtype=float))
+        self._t = 0
+        return self._observation(), self._info()
+
+    def step(self, action):
+        action = np.asarray(action, dtype=float)
+        if action.shape != (3,) or not np.all(np.isfinite(action)):
+            raise ValueError(
+                f"action must be 3 finite numbers (Delta q, rad), got {action}: "
+                "check the policy output"
+            )
+        self.sim.apply_action(action)
+        self._t += 1
+        truncated = self._t >= self.config.max_steps
+        return self._observation(), 0.0, False, truncated, self._info()
+
+    def render(self) -> np.ndarray | None:
+        """The last (left | right) views side by side (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            return None
+        left, right = self._frame if self._frame is not None else self.sim.render()
+        return np.concatenate([left, right], axis=1)
+
+    def close(self) -> None:
+        self.sim.close()

@@ -1,0 +1,113 @@
+"""Tests of the anomaly detection (Fig. 4, eqs. 5-6): synthetic error maps, renders."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from fixrl import keys
+from fixrl.transforms.anomaly import AnomalyDetection, kde_detect
+
+
+def _blob_map(centre=(30, 12), size=50, sigma=2.0, seed=0):
+    """A Gaussian blob of error at ``centre`` = (col, row) plus weak uniform noise."""
+    rng = np.random.default_rng(seed)
+    rows, cols = np.mgrid[0:size, 0:size]
+    blob = 0.5 * np.exp(
+        -((cols - centre[0]) ** 2 + (rows - centre[1]) ** 2) / (2 * sigma**2)
+    )
+    return torch.tensor(blob + 0.05 * rng.random((size, size)), dtype=torch.float32)
+
+
+def test_planted_blob_found_at_its_centre():
+    """The detection is the centre pixel of a planted blob (pixel centre, +0.5)."""
+    pos = kde_detect(_blob_map())
+    assert pos.tolist() == [30.5, 12.5]
+
+
+def test_isolated_bright_pixels_do_not_move_the_detection():
+    """Three isolated maximal pixels leave the KDE on the blob; a plain argmax moves."""
+    error = _blob_map()
+    for col, row in [(5, 40), (45, 45), (8, 3)]:
+        error[row, col] = 1.0
+    pos = kde_detect(error)
+    flat = int(error.flatten().argmax())
+    argmax = [flat % 50 + 0.5, flat // 50 + 0.5]
+    assert pos.tolist() == [30.5, 12.5]
+    assert math.dist(argmax, [30.5, 12.5]) > 20  # the plain argmax lands on a spike
+
+
+def test_unsquared_norm_also_finds_blob_and_batches():
+    """Eq. 5 read literally (unsquared norm) works too; batch dims are kept."""
+    maps = torch.stack([_blob_map((30, 12)), _blob_map((10, 40), seed=1)])
+    pos = kde_detect(maps[None], squared_norm=False)
+    assert pos.shape == (1, 2, 2)
+    assert pos[0].tolist() == [[30.5, 12.5], [10.5, 40.5]]
+
+
+def test_n_top_out_of_range_is_refused():
+    """n_top beyond the map size raises an error naming the bound."""
+    with pytest.raises(ValueError, match=r"n_top must be in \[1, 2500\]"):
+        kde_detect(_blob_map(), n_top=3000)
+
+
+class _Mean(torch.nn.Module):
+    """A stand-in autoencoder reconstructing every image as its mean gray."""
+
+    def forward(self, x):
+        return x.mean(dim=(-1, -2), keepdim=True).expand_as(x)
+
+
+def test_transform_scales_to_full_frame_and_keeps_error_map():
+    """A dark square at (col 20, row 35) of a 50 map is detected at (82, 142) in 200."""
+    gray = torch.full((1, 50, 50), 0.8)
+    gray[:, 33:38, 18:23] = 0.0
+    t = AnomalyDetection(
+        [_Mean(), _Mean()], error_map_keys=(keys.ERROR_MAP_LEFT, keys.ERROR_MAP_RIGHT)
+    )
+    from tensordict import TensorDict
+
+    td = t(TensorDict({keys.GRAY_LEFT: gray, keys.GRAY_RIGHT: gray.clone()}, []))
+    assert td[keys.DETECTION_LEFT].tolist() == [82.0, 142.0]
+    assert td[keys.ERROR_MAP_LEFT].shape == (50, 50)
+
+
+def test_end_to_end_tiny_autoencoder_detects_better_than_chance(tmp_path):
+    """On real renders, a tiny pretrained AE's detection is within 25 px of the truth
+    far more often than a uniformly random guess (chance ~5 %)."""
+    from torchrl.envs import Compose, TransformedEnv
+
+    from fixrl.envs import StereoFixationEnv
+    from fixrl.models import AutoencoderConfig
+    from fixrl.pretrain import GridSpec, PretrainConfig, load_autoencoders, pretrain
+    from fixrl.transforms import DownsampleGray
+
+    cfg = PretrainConfig(
+        grid=GridSpec(12, 12, 64, 16),
+        model=AutoencoderConfig(16, 4, 128, 32),
+        epochs=100,
+        batch_size=16,
+        lr=3e-3,
+        cache=str(tmp_path),
+        progress=False,
+        threads=1,
+    )
+    summary = pretrain(cfg)
+    assert summary["cameras"]["left"]["val_mse"] < 0.01
+    env = StereoFixationEnv(seed=1, image_size=64)
+    aes = load_autoencoders(env.sim.scene_hash(), tmp_path)
+    env = TransformedEnv(env, Compose(DownsampleGray(size=16), AnomalyDetection(aes)))
+    errors = []
+    for _ in range(30):
+        td = env.reset()  # a new random object, seen from s_0
+        for det, proj, seen in (
+            (keys.DETECTION_LEFT, keys.PROJECTION_LEFT, keys.IN_VIEW_LEFT),
+            (keys.DETECTION_RIGHT, keys.PROJECTION_RIGHT, keys.IN_VIEW_RIGHT),
+        ):
+            if td[seen].item():
+                errors.append(float((td[det] - td[proj]).norm()))
+    chance = math.pi * 25**2 / 200**2
+    hit_rate = float(np.mean(np.array(errors) < 25))
+    assert len(errors) >= 30 and hit_rate > 4 * chance
+    env.close()

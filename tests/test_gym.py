@@ -1,0 +1,71 @@
+"""The gymnasium adapter: env checker, registration, seeding, truncation, info."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from fixrl.envs import GYM_ID, GymStereoFixationEnv
+
+SIZE = 32
+
+
+def test_check_env():
+    """gymnasium's own env checker passes (spaces, seeding, determinism, render)."""
+    # made from the registry so that the checker can also try the other render modes
+    env = gymnasium.make(
+        GYM_ID, object_set="all", image_size=SIZE, render_mode="rgb_array"
+    ).unwrapped
+    check_env(env, skip_render_check=False)
+    frame = env.render()
+    env.close()
+    assert frame.shape == (SIZE, 2 * SIZE, 3) and frame.dtype == np.uint8
+
+
+def test_registered_id_makes_env():
+    """``gymnasium.make("fixrl/StereoFixation-v0")`` builds the env with kwargs."""
+    assert GYM_ID == "fixrl/StereoFixation-v0" and GYM_ID in gymnasium.registry
+    env = gymnasium.make(GYM_ID, image_size=SIZE, max_steps=4)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert isinstance(env.unwrapped, GymStereoFixationEnv)
+    steps, truncated = 0, False
+    while not truncated:
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        steps += 1
+        assert not terminated and reward == 0.0
+    env.close()
+    assert steps == 4
+
+
+def test_reset_seed_reproduces_and_differs():
+    """reset(seed=s) gives the same first observation; another seed differs."""
+    env = GymStereoFixationEnv("all", image_size=SIZE)
+    first = [env.reset(seed=s)[0]["pixels_left"] for s in (1, 1, 2)]
+    env.close()
+    assert np.array_equal(first[0], first[1])
+    assert not np.array_equal(first[0], first[2])
+
+
+def test_info_is_privileged_truth():
+    """info carries e_p (eq. 11) and projections, equal to the simulator's."""
+    env = GymStereoFixationEnv("train", image_size=SIZE)
+    _, info = env.reset(seed=3)
+    assert info["fixation_error_px"] == pytest.approx(env.sim.fixation_error_px())
+    assert info["in_view_left"] and info["in_view_right"]
+    env.sim.set_joints(env.sim.oracle_joints())
+    _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    env.close()
+    assert info["fixation_error_px"] < 1e-6
+
+
+def test_non_finite_action_raises():
+    """A NaN action fails with a clear ValueError, not a silent clamp."""
+    env = GymStereoFixationEnv("train", image_size=SIZE)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0, 0], dtype=np.float32))
+    env.close()
+    assert env.config.max_steps == 35

@@ -1,0 +1,88 @@
+"""End-to-end tests of recipes/ddpg_filtered.py on tiny instances (real env, real AE)."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+
+import ddpg_filtered  # noqa: E402
+from ddpg_parts import buffer_size  # noqa: E402
+
+
+def tiny(run_dir: Path, **overrides) -> ddpg_filtered.Config:
+    return ddpg_filtered.build_config(
+        ddpg_filtered.Config, {"preset": "tiny", "run_dir": str(run_dir), "progress": False,
+                               **overrides}, ddpg_filtered.PRESETS)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    path = tmp_path_factory.mktemp("fixrl_cache")
+    mp.setenv("FIXRL_CACHE", str(path))
+    yield path
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def full_run(cache, tmp_path_factory):
+    run = tmp_path_factory.mktemp("runs") / "uninterrupted"
+    table = ddpg_filtered.main(tiny(run))
+    return run, table
+
+
+def _manifest(run: Path) -> dict:
+    return json.loads((run / "checkpoint" / "manifest.json").read_text())
+
+
+def _rows(run: Path) -> int:
+    return len((run / "fixation_error.csv").read_text().splitlines()) - 1
+
+
+def test_tiny_run_writes_logs_checkpoint_and_table(full_run):
+    """A tiny filtered run leaves CSV, offline wandb, a checkpoint and a finite table."""
+    run, table = full_run
+    assert (run / "config.json").is_file()
+    assert _rows(run) == 350
+    assert list((run / "metrics").rglob("*.csv")), "no CSV metrics written"
+    assert list((run / "wandb").glob("offline-run-*")), "no offline wandb run"
+    assert _manifest(run)["step"] == 350
+    stats = json.loads((run / "evaluation" / "table.json").read_text())
+    assert set(stats) == {"train", "test"}
+    assert all(math.isfinite(stats[s][k]) for s in stats for k in ("mean", "median", "std"))
+    assert table == stats
+    assert (run / "evaluation" / "cdf.png").stat().st_size > 0
+    assert (run / "evaluation" / "evaluation.gif").stat().st_size > 0
+
+
+def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
+    """Stopped half-way then resumed: same final step and buffer size as uninterrupted."""
+    run, _ = full_run
+    other = tmp_path / "interrupted"
+    assert ddpg_filtered.main(tiny(other, stop_after=175)) == {}
+    assert _manifest(other)["step"] == 175
+    ddpg_filtered.main(tiny(other, resume=True))
+    assert _manifest(other)["step"] == _manifest(run)["step"] == 350
+    assert _rows(other) == _rows(run)
+    sizes = [json.loads((r / "evaluation" / "table.json").read_text()) for r in (run, other)]
+    assert sizes[0].keys() == sizes[1].keys()
+    assert buffer_size(other / "checkpoint") == buffer_size(run / "checkpoint")
+
+
+def test_resume_with_other_options_fails_clearly(full_run):
+    """A checkpoint from another configuration is refused with an explicit message."""
+    run, _ = full_run
+    with pytest.raises(RuntimeError, match="another configuration"):
+        ddpg_filtered.main(tiny(run, resume=True, gamma=0.5))
+
+
+def test_bad_options_fail_clearly(tmp_path):
+    """Invalid reward case and misaligned checkpoint period name the value and the fix."""
+    with pytest.raises(ValueError, match="reward must be"):
+        ddpg_filtered.main(tiny(tmp_path, reward="magic"))
+    with pytest.raises(ValueError, match="multiple of"):
+        ddpg_filtered.main(tiny(tmp_path, checkpoint_every=100))

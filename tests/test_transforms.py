@@ -1,0 +1,114 @@
+"""The transform contract: TransformedEnv + check_env_specs, Compose, replay buffers."""
+
+import pytest
+import torch
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from fixrl import keys
+from fixrl.envs import StereoFixationEnv
+from fixrl.models import TiedAutoencoder
+from fixrl.transforms import (
+    AnomalyDetection,
+    DownsampleGray,
+    FixationReward,
+    VergencePenalty,
+)
+
+SIZE, GRAY = 64, 16
+
+
+def _stack():
+    aes = [
+        TiedAutoencoder(image_size=GRAY, conv_channels=2, hidden=32, code=8)
+        for _ in range(2)
+    ]
+    return [
+        DownsampleGray(size=GRAY),
+        AnomalyDetection(aes),
+        FixationReward(),
+        VergencePenalty(),
+    ]
+
+
+@pytest.fixture(scope="module")
+def base_env():
+    env = StereoFixationEnv(seed=0, image_size=SIZE, max_steps=5)
+    yield env
+    env.close()
+
+
+def _env(base, *transforms):
+    return TransformedEnv(base, Compose(*transforms))
+
+
+@pytest.mark.parametrize("case", ["gray", "gray+detect", "supervised", "vergence"])
+def test_each_transform_passes_check_env_specs(base_env, case):
+    """Each transform alone (with what it needs) keeps the env's specs consistent."""
+    gray, detect, _, _ = _stack()
+    transforms = {
+        "gray": [gray],
+        "gray+detect": [gray, detect],
+        "supervised": [FixationReward.supervised()],
+        "vergence": [VergencePenalty()],
+    }[case]
+    env = _env(base_env, *transforms)
+    check_env_specs(env, seed=0)
+    out = env.observation_spec.keys(True, True)
+    expected = {
+        "gray": keys.GRAY_LEFT,
+        "gray+detect": keys.DETECTION_RIGHT,
+        "supervised": keys.REWARD_LEFT,
+        "vergence": keys.REWARD_VERGENCE,
+    }[case]
+    assert expected in out
+
+
+def test_full_stack_specs_reset_and_terms_add_up(base_env):
+    """Full Compose: specs hold, the first obs has a detection, the terms add up."""
+    env = _env(base_env, *_stack())
+    check_env_specs(env, seed=0)
+    assert env.observation_spec[keys.GRAY_LEFT].shape == (1, GRAY, GRAY)
+    td = env.reset()
+    assert td[keys.DETECTION_LEFT].shape == (2,)
+    assert 0 <= float(td[keys.DETECTION_LEFT].min()) <= 200
+    roll = env.rollout(4)
+    nxt = roll["next"]
+    total = nxt[keys.REWARD_LEFT] + nxt[keys.REWARD_RIGHT] + nxt[keys.REWARD_VERGENCE]
+    assert torch.allclose(nxt[keys.REWARD], total)
+    assert roll[keys.GRAY_LEFT].dtype == torch.float32
+    assert float(roll[keys.GRAY_LEFT].max()) <= 1.0
+
+
+def test_stack_on_replay_buffer_batch(base_env):
+    """As a replay buffer's transform, the stack relabels sampled raw transitions."""
+    raw = base_env.rollout(6)
+    rb = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(10), batch_size=4, transform=Compose(*_stack())
+    )
+    rb.extend(raw)
+    batch = rb.sample()
+    nxt = batch["next"]
+    assert batch[keys.GRAY_RIGHT].shape == (4, 1, GRAY, GRAY)
+    assert nxt[keys.DETECTION_LEFT].shape == (4, 2)
+    total = nxt[keys.REWARD_LEFT] + nxt[keys.REWARD_RIGHT] + nxt[keys.REWARD_VERGENCE]
+    assert torch.allclose(nxt[keys.REWARD], total)
+
+
+def test_supervised_reward_matches_projections(base_env):
+    """FixationReward.supervised() in an env scores the exact projections (eq. 9)."""
+    env = _env(base_env, FixationReward.supervised())
+    nxt = env.rollout(3)["next"]
+    centre = torch.tensor([100.0, 100.0])
+    d = (nxt[keys.PROJECTION_LEFT] - centre).norm(dim=-1, keepdim=True)
+    expected = (2 * ((141.4214 - d) / 141.4214 - 0.5)).clamp(-1, 1)
+    assert torch.allclose(nxt[keys.REWARD_LEFT], expected, atol=1e-4)
+
+
+def test_anomaly_state_dict_holds_both_autoencoders():
+    """The autoencoders are registered submodules (state_dict) and stay in eval mode."""
+    detect = _stack()[1]
+    detect.train()
+    assert any(k.startswith("autoencoders.1.") for k in detect.state_dict())
+    assert not detect.autoencoders[0].training
