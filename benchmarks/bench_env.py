@@ -1,12 +1,13 @@
 """Env steps/s with random actions vs a bare MuJoCo loop (issue 2 targets).
 
-    python benchmarks/bench_env.py [--steps 1000] [--repeats 7] [--image-size 200]
+    python benchmarks/bench_env.py [--steps 500] [--repeats 11] [--image-size 200]
 
 Prints ONE JSON line: ``env_steps_per_s`` (``StereoFixationEnv`` through
 ``EnvBase.step_and_maybe_reset``, two renders per step, resets included),
 ``bare_steps_per_s`` (a plain ``mujoco.Renderer`` loop rendering the same two cameras
-of the same model after setting qpos) and their ``ratio``; medians over repeats, the
-two loops interleaved so that load from other processes hits both alike.
+of the same model after setting qpos) and their ``ratio``: medians over repeats, the
+two loops interleaved; ``ratio`` is the median of the per-repeat ratios (each pair
+runs back to back, under the same load from other processes).
 Targets: >= 250 env steps/s and ratio >= 0.85 at 200 x 200.
 
 ``bench_env_steps(env, n)`` takes any TorchRL env, e.g. the env wrapped in the
@@ -38,10 +39,11 @@ from fixrl.envs.simulator import CAMERAS, JOINT_NAMES  # noqa: E402
 def bench_env_steps(env: EnvBase, n: int, *, warmup: int = 20) -> float:
     """Steps/s of ``n`` random-action steps of ``env`` (resets at episode ends)."""
     td = env.reset()
+    action_spec = env.action_spec  # a property that walks the output spec: once
     for i in range(warmup + n):
         if i == warmup:
             start = time.perf_counter()
-        td.set("action", env.action_spec.rand())
+        td.set("action", action_spec.rand())
         _, td = env.step_and_maybe_reset(td)
     return n / (time.perf_counter() - start)
 
@@ -86,8 +88,8 @@ def bench_bare_steps(
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=1000, help="steps per repeat")
-    parser.add_argument("--repeats", type=int, default=7, help="repeats (median)")
+    parser.add_argument("--steps", type=int, default=500, help="steps per repeat")
+    parser.add_argument("--repeats", type=int, default=11, help="repeats (median)")
     parser.add_argument("--image-size", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args(argv)
@@ -99,10 +101,13 @@ def main(argv: list[str] | None = None) -> dict:
         bare_rates.append(bench_bare_steps(env, args.steps))
     env.close()
     env_rate, bare_rate = statistics.median(env_rates), statistics.median(bare_rates)
+    # each (env, bare) pair ran back to back under the same load from other processes
+    paired = [e / b for e, b in zip(env_rates, bare_rates, strict=True)]
     result = {
         "env_steps_per_s": round(env_rate, 1),
         "bare_steps_per_s": round(bare_rate, 1),
-        "ratio": round(env_rate / bare_rate, 3),
+        "ratio": round(statistics.median(paired), 3),
+        "ratio_of_medians": round(env_rate / bare_rate, 3),
         "image_size": args.image_size,
         "steps": args.steps,
         "repeats": args.repeats,

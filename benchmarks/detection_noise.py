@@ -154,13 +154,20 @@ def main() -> None:
     p.add_argument("--object-set", default="train")
     p.add_argument("--out", default="runs/detection_noise")
     p.add_argument("--cache", default=None, help="fixrl cache with the autoencoders")
+    p.add_argument("--unsquared-norm", action="store_true", help="eq. 5 literally")
+    p.add_argument("--bandwidth", type=float, default=1.0, help="kernel sd, map px")
     a = p.parse_args()
     torch.manual_seed(a.seed)  # rand_step samples the action spec with torch
     torch.set_num_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     base = StereoFixationEnv(a.object_set, seed=a.seed, max_steps=a.steps)
-    detect = AnomalyDetection.from_pretrained(base.sim.scene_hash(), a.cache)
+    detect = AnomalyDetection.from_pretrained(
+        base.sim.scene_hash(),
+        a.cache,
+        squared_norm=not a.unsquared_norm,
+        bandwidth=a.bandwidth,
+    )
     env = TransformedEnv(base, Compose(DownsampleGray(), detect))
     stream = explore(env, a.episodes, a.steps)
     names = [o.name for o in base.sim.objects]

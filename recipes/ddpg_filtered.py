@@ -164,7 +164,9 @@ def main(cfg: Config) -> dict:
     # env + transforms (the reward case is a choice of transforms)
     env = build_env(cfg, object_set="train", seed=cfg.seed, training=True)
 
-    # agent: actor, critic, exploration, loss, target updater, optimizers
+    # agent: actor, critic, exploration, loss, target updater, optimizers; seeded
+    # again so that a first-use autoencoder pretraining does not shift its streams
+    seed_everything(cfg.seed)
     agent = Agent(cfg, env)
     if cfg.eval_only:
         agent.load_policy(Path(cfg.checkpoint))

@@ -229,14 +229,17 @@ def collect_and_learn(cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_di
         agent.load_state_dict(state["agent"])
         if filt is not None:
             filt.load_state_dict(state["filter"])
-        set_rng_state(state["rng"])
-        env.base_env._rng.bit_generator.state = state["env_rng"]
+        # the collector's first reset replays the episode that followed the checkpoint
+        env.base_env.set_generator_state(state["env_rng"])
         step = state["step"]
         print(f"resumed {run_dir} at step {step} (buffer {len(buffer)})")
     if step >= cfg.total_steps:
         return True
     collector = Collector(env, agent.explore, frames_per_batch=cfg.frames_per_batch,
                           total_frames=cfg.total_steps - step, device=cfg.device)
+    if step:
+        # after the collector's construction, which runs the policy once (noise draws)
+        set_rng_state(state["rng"])
     bar = tqdm(total=cfg.total_steps, initial=step, disable=not cfg.progress, desc=cfg.reward,
                dynamic_ncols=True)
     t0, window, smoothed = time.time(), [], None
@@ -263,7 +266,7 @@ def collect_and_learn(cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_di
             window = []
         if step % cfg.checkpoint_every == 0 or step >= cfg.total_steps:
             state = {"agent": agent.state_dict(), "rng": rng_state(), "step": step,
-                     "env_rng": env.base_env._rng.bit_generator.state,
+                     "env_rng": env.base_env.episode_rng_state,
                      "filter": filt.state_dict() if filt is not None else None}
             save_checkpoint(ckpt, state, buffer, fingerprint, step, buffer_size=len(buffer),
                             dropped=int(buffer.n_dropped))

@@ -13,12 +13,13 @@ from fixrl.envs import StereoFixationEnv
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter
 
-N_GP = 200  # small N_gp keeps the tests fast; the default (1000) is benchmarked
+N_GP = 1000  # the paper's N_gp for the detection test (a fit takes ~1-2 s)
+N_SMALL = 200  # a small N_gp for the bookkeeping tests
 PX_PER_RAD = 190.0  # about the focal length of the 200 x 200 cameras
 
 
 def synthetic_stream(n: int, *, seed: int = 0, impulse_rate: float = 0.03):
-    """(||dq||, Delta Det (n, 2), planted impulse mask): Delta Det ~ k ||dq|| + noise."""
+    """(||dq||, Delta Det (n, 2), planted impulses): Delta Det ~ k ||dq|| + noise."""
     g = torch.Generator().manual_seed(seed)
     x = torch.rand(n, generator=g) * 0.17
     y = PX_PER_RAD * x[:, None] + torch.randn(n, 2, generator=g) * 1.5
@@ -35,8 +36,8 @@ def as_transitions(x, y) -> TensorDict:
     return TensorDict({"next": nxt}, batch_size=[x.shape[0]])
 
 
-def counting_filter(**kwargs) -> GPOutlierFilter:
-    filt = GPOutlierFilter(n_gp=N_GP, **kwargs)
+def counting_filter(n_gp: int = N_GP, **kwargs) -> GPOutlierFilter:
+    filt = GPOutlierFilter(n_gp=n_gp, **kwargs)
     filt.fit_calls = 0
     fit = filt.fit
 
@@ -57,13 +58,13 @@ def decide(filt, x, y, chunk: int = 37) -> torch.Tensor:
 
 @pytest.fixture(scope="module")
 def fitted_run():
-    x, y, impulse = synthetic_stream(1200)
+    x, y, impulse = synthetic_stream(2 * N_GP)
     filt = counting_filter()
-    return filt, x, y, impulse, decide(filt, x, y)
+    return filt, x, y, impulse, decide(filt, x, y, chunk=137)
 
 
 def test_planted_impulses_removed_ordinary_kept(fitted_run):
-    """After N_gp, planted impulses are removed (recall, precision) and the rest kept."""
+    """After N_gp, planted impulses are removed (recall, precision), the rest kept."""
     _, _, _, impulse, keep = fitted_run
     removed, true = ~keep[N_GP:], impulse[N_GP:]
     recall = (removed & true).sum() / true.sum()
@@ -77,13 +78,13 @@ def test_everything_kept_before_n_gp_and_fit_once(fitted_run):
     filt, _, _, impulse, keep = fitted_run
     assert keep[:N_GP].all() and impulse[:N_GP].any()
     assert filt.fit_calls == 1 and int(filt.n_fits) == 1 and bool(filt.fitted)
-    assert int(filt.n_seen) == 1200 and int(filt.n_flagged) == int((~keep).sum())
+    assert int(filt.n_seen) == 2 * N_GP and int(filt.n_flagged) == int((~keep).sum())
 
 
 def test_fit_happens_at_exactly_n_gp():
     """Not fitted after N_gp - 1 transitions, fitted right after the N_gp-th."""
-    x, y, _ = synthetic_stream(N_GP)
-    filt = counting_filter()
+    x, y, _ = synthetic_stream(N_SMALL)
+    filt = counting_filter(N_SMALL)
     decide(filt, x[:-1], y[:-1])
     assert not bool(filt.fitted) and filt.fit_calls == 0
     decide(filt, x[-1:], y[-1:])
@@ -91,7 +92,7 @@ def test_fit_happens_at_exactly_n_gp():
 
 
 def test_state_dict_round_trip_same_decisions(fitted_run):
-    """A new instance loaded from state_dict takes the same decisions, without fitting."""
+    """A new instance loaded from state_dict decides the same, without fitting."""
     filt, *_ = fitted_run
     x, y, _ = synthetic_stream(300, seed=1)
     clone = counting_filter()
@@ -102,11 +103,21 @@ def test_state_dict_round_trip_same_decisions(fitted_run):
 
 def test_refit_every_and_disabled_pass_through():
     """refit_every refits on schedule; enabled=False keeps all but counts flags."""
-    x, y, impulse = synthetic_stream(2 * N_GP + 10)
-    filt = counting_filter(refit_every=N_GP // 2, enabled=False)
+    x, y, impulse = synthetic_stream(2 * N_SMALL + 10)
+    filt = counting_filter(N_SMALL, refit_every=N_SMALL // 2, enabled=False)
     keep = decide(filt, x, y)
-    assert keep.all() and int(filt.n_flagged) >= int(impulse[N_GP:].sum()) // 2
-    assert filt.fit_calls == 3  # at N_GP, N_GP * 1.5 and N_GP * 2
+    assert keep.all() and int(filt.n_flagged) >= int(impulse[N_SMALL:].sum()) // 2
+    assert filt.fit_calls == 3  # at N_SMALL, 1.5 N_SMALL and 2 N_SMALL
+
+
+def test_trimming_recovers_from_impulses_in_the_training_set():
+    """trim_iterations=1 (beyond the paper): fit, drop flagged rows, refit."""
+    x, y, impulse = synthetic_stream(N_SMALL + 1000)
+    filt = GPOutlierFilter(n_gp=N_SMALL, trim_iterations=1)
+    removed, true = ~decide(filt, x, y)[N_SMALL:], impulse[N_SMALL:]
+    assert (removed & true).sum() / removed.sum() >= 0.9
+    assert (removed & true).sum() / true.sum() >= 0.95
+    assert float(filt.noise.max()) < 10.0  # px^2: the impulses are out of the fit
 
 
 def test_nan_detection_rejected_and_batch_shape_kept(fitted_run):

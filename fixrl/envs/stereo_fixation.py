@@ -9,6 +9,7 @@ truth is written under the ``"truth"`` prefix (see ``fixrl.keys``).
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -150,6 +151,7 @@ class StereoFixationEnv(EnvBase):
         self, tensordict: TensorDictBase | None = None, **kwargs
     ) -> TensorDictBase:
         # Algorithm 1, lines 5-6: a new random object, then back to s_0
+        self.episode_rng_state = copy.deepcopy(self._rng.bit_generator.state)
         self.sim.place_object(self._rng)
         self.sim.set_joints(np.asarray(self.config.initial_joints, dtype=float))
         self._t = 0
@@ -168,6 +170,12 @@ class StereoFixationEnv(EnvBase):
         # the env is reward-free: the reward case is a choice of transforms
         out.set(keys.REWARD, torch.zeros(1, dtype=torch.float32, device=self.device))
         return out
+
+    def set_generator_state(self, state: dict) -> None:
+        """Restore the env's generator, e.g. to ``episode_rng_state`` (the state before
+        the current episode's reset) so that the next reset replays that episode's
+        object and placement: how a resumed run continues exactly where it stopped."""
+        self._rng.bit_generator.state = copy.deepcopy(state)
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)

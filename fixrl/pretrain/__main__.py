@@ -3,8 +3,8 @@
 Examples::
 
     python -m fixrl.pretrain        # paper settings: 100 x 100 grid, 50 x 50 gray
-    python -m fixrl.pretrain --grid 10 --image-size 64 --gray-size 16 --epochs 2 \
-        --out /tmp/c
+    python -m fixrl.pretrain --grid 10 --image-size 64 --gray-size 16 --epochs 2
+    python -m fixrl.pretrain --out /tmp/cache  # another cache folder
 """
 
 from __future__ import annotations

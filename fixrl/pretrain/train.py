@@ -32,18 +32,19 @@ class PretrainConfig:
     """The per-camera (pan, tilt) grid and image sizes of the databases."""
     model: AutoencoderConfig = field(default_factory=AutoencoderConfig)
     """Autoencoder sizes (``image_size`` is forced to ``grid.gray_size``)."""
-    epochs: int = 30
+    epochs: int = 25
     """Passes over the training split."""
-    batch_size: int = 64
+    batch_size: int = 32
     """Images per Adam step."""
-    lr: float = 1e-3
+    lr: float = 3e-3
     """Adam learning rate, cosine-annealed to 5 % of it."""
     val_fraction: float = 0.1
     """Held-out share of each database (random views, not a grid block)."""
     seed: int = 0
     """Seeds the split, the initialisation and the batch order."""
-    threads: int = 2
-    """torch intra-op threads (the machine's 2 cores)."""
+    threads: int = 1
+    """torch intra-op threads. 1: on the shared 2-core machine, 2 threads collapsed to
+    72 s an epoch while another job held a core (1 thread: about 6 s)."""
     cache: str | None = None
     """Cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``)."""
     progress: bool = True

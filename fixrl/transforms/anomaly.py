@@ -52,7 +52,9 @@ def kde_detect(
     dist = torch.cdist(points, points) / bandwidth
     if squared_norm:
         dist = dist.square()
-    kernel = torch.exp(-0.5 * dist) / (2 * math.pi)
+    # far pairs are clamped at exp(-80) ~ 1e-35 instead of underflowing through
+    # denormals (20x slower on CPU); their share of p(i) is negligible either way
+    kernel = torch.exp((-0.5 * dist).clamp_(min=-80.0)) / (2 * math.pi)
     density = (kernel @ weights.unsqueeze(-1)).squeeze(-1) / n_top  # p(i), eq. 5
     best = density.argmax(dim=-1)  # k, eq. 6
     chosen = points.gather(1, best[:, None, None].expand(-1, 1, 2)).squeeze(1)
@@ -126,24 +128,24 @@ class AnomalyDetection(Transform):
         return self
 
     @torch.no_grad()
-    def detect(
-        self, gray: torch.Tensor, camera: int
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(..., 1, S, S) gray -> ((..., 2) frame detection, (..., S, S) error map)."""
-        ae = self.autoencoders[camera]
-        error = (gray - ae(gray)).abs().squeeze(-3)
+    def error_map(self, gray: torch.Tensor, camera: int) -> torch.Tensor:
+        """(..., 1, S, S) gray -> (..., S, S) error map |I - A_psi(I)| (Fig. 4)."""
+        return (gray - self.autoencoders[camera](gray)).abs().squeeze(-3)
+
+    @torch.no_grad()
+    def locate(self, error: torch.Tensor) -> torch.Tensor:
+        """(..., S, S) error maps -> (..., 2) full-frame detections (eqs. 5-6)."""
         position = kde_detect(
             error,
             n_top=self.n_top,
             bandwidth=self.bandwidth,
             squared_norm=self.squared_norm,
         )
-        return position * (self.frame_size / error.shape[-1]), error
+        return position * (self.frame_size / error.shape[-1])
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for c, (in_key, out_key) in enumerate(
-            zip(self.in_keys, self.out_keys, strict=True)
-        ):
+        errors = {}
+        for c, in_key in enumerate(self.in_keys):
             gray = next_tensordict.get(in_key, None)
             if gray is None:
                 if self.missing_tolerance:
@@ -151,8 +153,13 @@ class AnomalyDetection(Transform):
                 raise KeyError(
                     f"{in_key!r} not found: put DownsampleGray before AnomalyDetection"
                 )
-            position, error = self.detect(gray, c)
-            next_tensordict.set(out_key, position)
+            errors[c] = self.error_map(gray, c)
+        if not errors:
+            return next_tensordict
+        # one KDE call for all cameras (half the per-call overhead at batch 1)
+        positions = self.locate(torch.stack(list(errors.values()))).unbind(0)
+        for (c, error), position in zip(errors.items(), positions, strict=True):
+            next_tensordict.set(self.out_keys[c], position)
             if self.error_map_keys:
                 next_tensordict.set(self.error_map_keys[c], error)
         return next_tensordict

@@ -19,6 +19,9 @@ from torchrl.envs.transforms import Transform
 
 from fixrl import keys
 
+# the joints that move each camera: q = (J1, J2, J3) = (left pan, right pan, tilt)
+CAMERA_JOINTS = ((0, 2), (1, 2))
+
 
 class DetectionChange(Transform):
     """Write Delta Det (per camera) and ||Delta q||_2 into the ``"next"`` data.
@@ -39,6 +42,10 @@ class DetectionChange(Transform):
     Keyword Args:
         detection_keys: the per-camera detection keys (u, v), 200 x 200 frame.
         joints_key: the joint configuration q.
+        camera_joints: beyond the paper: per camera, the indices of the joints that
+            move it (``CAMERA_JOINTS`` = left pan + tilt, right pan + tilt); the step
+            norm is then per camera, shape ``(*batch, n_cameras)``. ``None`` (the
+            paper): ||Delta q||_2 over all joints, shape ``(*batch, 1)``.
         detection_change_key: output, Delta Det per camera.
         joint_step_key: output, ||Delta q||_2.
     """
@@ -46,20 +53,27 @@ class DetectionChange(Transform):
     def __init__(
         self,
         *,
-        detection_keys: Sequence[NestedKey] = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
+        detection_keys: Sequence[NestedKey] = (
+            keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
         joints_key: NestedKey = keys.JOINTS,
+        camera_joints: Sequence[Sequence[int]] | None = None,
         detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
         joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
     ):
         detection_keys = list(detection_keys)
         if not detection_keys:
             raise ValueError("detection_keys must name at least one camera, got []")
+        if camera_joints is not None and len(camera_joints) != len(detection_keys):
+            raise ValueError(f"camera_joints needs one joint list per camera "
+                             f"({len(detection_keys)}), got {camera_joints}")
         super().__init__(
             in_keys=[*detection_keys, joints_key],
             out_keys=[detection_change_key, joint_step_key],
         )
         self.detection_keys = detection_keys
         self.joints_key = joints_key
+        self.camera_joints = None if camera_joints is None else [
+            list(j) for j in camera_joints]
         self.detection_change_key = detection_change_key
         self.joint_step_key = joint_step_key
 
@@ -73,9 +87,17 @@ class DetectionChange(Transform):
             dim=-1,
         )
         step = after.get(self.joints_key) - before.get(self.joints_key)
-        norm = torch.linalg.vector_norm(step, dim=-1, keepdim=True)
+        if self.camera_joints is None:
+            norm = torch.linalg.vector_norm(step, dim=-1, keepdim=True)
+        else:
+            norm = torch.stack([torch.linalg.vector_norm(step[..., j], dim=-1)
+                                for j in self.camera_joints], dim=-1)
         after.set(self.detection_change_key, change.to(torch.float32))
         after.set(self.joint_step_key, norm.to(torch.float32))
+
+    @property
+    def _step_dim(self) -> int:
+        return 1 if self.camera_joints is None else len(self.camera_joints)
 
     def _step(
         self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
@@ -88,8 +110,10 @@ class DetectionChange(Transform):
     ) -> TensorDictBase:
         shape, dev = tensordict_reset.shape, tensordict_reset.device
         n_cam = len(self.detection_keys)
-        tensordict_reset.set(self.detection_change_key, torch.zeros(*shape, n_cam, device=dev))
-        tensordict_reset.set(self.joint_step_key, torch.zeros(*shape, 1, device=dev))
+        tensordict_reset.set(self.detection_change_key,
+                             torch.zeros(*shape, n_cam, device=dev))
+        tensordict_reset.set(self.joint_step_key,
+                             torch.zeros(*shape, self._step_dim, device=dev))
         return tensordict_reset
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -104,6 +128,6 @@ class DetectionChange(Transform):
             (*observation_spec.shape, n_cam), dtype=torch.float32, device=dev
         )
         observation_spec[self.joint_step_key] = Unbounded(
-            (*observation_spec.shape, 1), dtype=torch.float32, device=dev
+            (*observation_spec.shape, self._step_dim), dtype=torch.float32, device=dev
         )
         return observation_spec

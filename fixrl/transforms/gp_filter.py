@@ -96,10 +96,11 @@ class GPOutlierFilter(Transform):
         self.likelihood, self.enabled = likelihood, enabled
         self.fit_kwargs = dict(iterations=iterations, lr=lr, n_grid=n_grid,
                                n_hyper=n_hyper)
-        self.detection_change_key, self.joint_step_key = detection_change_key, joint_step_key
+        self.detection_change_key = detection_change_key
+        self.joint_step_key = joint_step_key
         self.inlier_key = inlier_key
         scalar = dict(dtype=torch.long)
-        self.register_buffer("train_x", torch.full((n_gp,), float("nan")))
+        self.register_buffer("train_x", torch.full((n_gp, n_cameras), float("nan")))
         self.register_buffer("train_y", torch.full((n_gp, n_cameras), float("nan")))
         self.register_buffer("n_seen", torch.zeros((), **scalar))
         self.register_buffer("n_flagged", torch.zeros((), **scalar))
@@ -113,7 +114,7 @@ class GPOutlierFilter(Transform):
 
     # -- the model ----------------------------------------------------------------
     def predict(self, joint_step: torch.Tensor) -> torch.Tensor:
-        """f(||Delta q||_2) per camera, (m,) -> (m, n_cameras) px; needs a fit."""
+        """f(||Delta q||_2) per camera, (m,) or (m, n_cameras) -> (m, n_cameras) px."""
         if not bool(self.fitted):
             raise RuntimeError(f"the GP is fitted after n_gp={self.n_gp} transitions, "
                                f"only {int(self.n_seen)} seen so far")
@@ -126,7 +127,7 @@ class GPOutlierFilter(Transform):
     def fit(self) -> None:
         """Alg. 1, line 16: train f on the finite transitions of the window."""
         x, y = self.train_x, self.train_y
-        keep = torch.isfinite(x) & torch.isfinite(y).all(-1)
+        keep = torch.isfinite(x).all(-1) & torch.isfinite(y).all(-1)
         if int(keep.sum()) < MIN_FIT_POINTS:
             raise RuntimeError(f"only {int(keep.sum())} finite transitions among the "
                                f"{self.n_gp} of the window: check the detection keys")
@@ -141,7 +142,7 @@ class GPOutlierFilter(Transform):
                 break
             keep = inlier
         self.fitted.fill_(True)
-        self.n_fits += 1
+        self.n_fits.add_(1)
         self.last_fit_at.copy_(self.n_seen)
 
     def _install(self, result) -> None:
@@ -166,41 +167,54 @@ class GPOutlierFilter(Transform):
         n_before = 0 if bool(self.fitted) else min(m, self.n_gp - int(self.n_seen))
         if n_before > 0:
             self._record(x[:n_before], y[:n_before])
-            self.n_seen += n_before
+            self.n_seen.add_(n_before)
             if int(self.n_seen) == self.n_gp:
                 self.fit()
-        if n_before < m:
-            xa, ya = x[n_before:], y[n_before:]
-            inlier = (self.residual(ya, xa) < self.threshold_px).all(-1)
-            self.n_flagged += int((~inlier).sum())
-            if self.enabled:
-                keep[n_before:] = inlier
+        start = n_before
+        while start < m:
+            # split at the refit boundaries so a refit happens exactly on schedule
+            end = m
             if self.refit_every is not None:
-                self._record(xa, ya)
-            self.n_seen += m - n_before
-            if (self.refit_every is not None
-                    and int(self.n_seen - self.last_fit_at) >= self.refit_every):
-                self.fit()
+                due = int(self.last_fit_at) + self.refit_every - int(self.n_seen)
+                end = min(m, start + max(due, 1))
+            keep[start:end] = self._judge(x[start:end], y[start:end])
+            start = end
         return keep
 
-    def _apply(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        change = next_tensordict.get(self.detection_change_key)
-        step = next_tensordict.get(self.joint_step_key)
+    def _judge(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """cond after the fit; records the rows, refits when ``refit_every`` is due."""
+        inlier = (self.residual(y, x) < self.threshold_px).all(-1)
+        self.n_flagged.add_((~inlier).sum())
+        if self.refit_every is not None:
+            self._record(x, y)
+        self.n_seen.add_(x.shape[0])
+        if (self.refit_every is not None
+                and int(self.n_seen - self.last_fit_at) >= self.refit_every):
+            self.fit()
+        return inlier if self.enabled else torch.ones_like(inlier)
+
+    def _filter(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        change = next_tensordict.get(self.detection_change_key, default=None)
+        step = next_tensordict.get(self.joint_step_key, default=None)
+        if change is None or step is None:
+            raise KeyError(f"GPOutlierFilter needs {self.detection_change_key!r} and "
+                           f"{self.joint_step_key!r}: put DetectionChange before it")
         if change.shape[-1] != self.n_cameras:
             raise ValueError(f"{self.detection_change_key!r} has {change.shape[-1]} "
                              f"cameras, the filter was built with n_cameras="
                              f"{self.n_cameras}")
         batch = change.shape[:-1]
+        # (*batch, 1) = the paper's ||Delta q||_2; (*batch, n_cameras) = per camera
+        step = step.reshape(-1, step.shape[-1]).float().expand(-1, self.n_cameras)
         with torch.no_grad():
-            keep = self._decide(step.reshape(-1).float(),
-                                change.reshape(-1, self.n_cameras).float())
+            keep = self._decide(step, change.reshape(-1, self.n_cameras).float())
         next_tensordict.set(self.inlier_key, keep.reshape(*batch, 1))
         return next_tensordict
 
     # -- Transform hooks ------------------------------------------------------------
     def _step(self, tensordict: TensorDictBase,
               next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._apply(next_tensordict)
+        return self._filter(next_tensordict)
 
     def _reset(self, tensordict: TensorDictBase,
                tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -211,7 +225,7 @@ class GPOutlierFilter(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """On transitions (``"next"`` holds the t+1 keys), e.g. a recorded stream."""
-        self._apply(tensordict.get("next"))
+        self._filter(tensordict.get("next"))
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

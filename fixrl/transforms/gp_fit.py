@@ -76,7 +76,8 @@ def fit_detection_change_gp(
     """Fit f per camera by maximising the exact marginal likelihood with Adam.
 
     Args:
-        x: (n,) ||Delta q||_2 of the training transitions (finite).
+        x: (n,) ||Delta q||_2 of the training transitions (finite), or (n, n_cameras)
+            for a per-camera input (see ``DetectionChange(camera_joints=...)``).
         y: (n, n_cameras) Delta Det of the same transitions (finite).
         iterations: Adam steps (a modest number: the fit must stay <= 10 s).
         lr: Adam learning rate.
@@ -88,23 +89,26 @@ def fit_detection_change_gp(
             a few ms, and three hyperparameters per camera need far fewer points.
         seed: seed of the subset draw (the fit is deterministic).
     """
-    if x.ndim != 1 or y.ndim != 2 or y.shape[0] != x.shape[0]:
-        raise ValueError(f"need x (n,) and y (n, n_cameras), got {tuple(x.shape)} "
-                         f"and {tuple(y.shape)}")
+    if x.ndim == 1:
+        x = x.unsqueeze(-1)
+    if y.ndim != 2 or x.shape[0] != y.shape[0] or x.shape[1] not in (1, y.shape[1]):
+        raise ValueError(f"need x (n,) or (n, n_cameras) and y (n, n_cameras), got "
+                         f"{tuple(x.shape)} and {tuple(y.shape)}")
     if x.shape[0] < 2:
         raise ValueError(f"need at least 2 finite transitions to fit, got {x.shape[0]}")
     n_cam = y.shape[1]
-    x, y = x.double(), y.double()
+    x, y = x.expand(-1, n_cam).double(), y.double()
     # standardise both sides so the default priors/initial values are sensible
     x_scale = x.std().clamp_min(1e-6)
     y_mean, y_std = y.mean(0), y.std(0).clamp_min(1e-6)
-    xs = (x / x_scale).unsqueeze(-1).expand(n_cam, -1, 1).contiguous()
+    xs = (x / x_scale).T.unsqueeze(-1).contiguous()  # (n_cam, n, 1)
     ys = ((y - y_mean) / y_std).T.contiguous()
     sub = torch.arange(x.shape[0])
     if n_hyper is not None and n_hyper < x.shape[0]:
         gen = torch.Generator().manual_seed(seed)
         sub = torch.randperm(x.shape[0], generator=gen)[:n_hyper]
-    likelihood = gpytorch.likelihoods.GaussianLikelihood(batch_shape=torch.Size([n_cam]))
+    batch = torch.Size([n_cam])
+    likelihood = gpytorch.likelihoods.GaussianLikelihood(batch_shape=batch)
     model = _BatchedExactGP(xs[:, sub], ys[:, sub], likelihood, n_cam).double()
     model.train()
     likelihood.train()
@@ -130,7 +134,9 @@ def fit_detection_change_gp(
     return GPFitResult(
         grid_mean=(mean.T * y_std + y_mean).float(),
         grid_hi=grid_hi,
-        lengthscale=(kernel.base_kernel.lengthscale.reshape(n_cam) * x_scale).detach().float(),
+        lengthscale=(kernel.base_kernel.lengthscale.reshape(n_cam) * x_scale)
+        .detach()
+        .float(),
         outputscale=(kernel.outputscale.reshape(n_cam) * y_std**2).detach().float(),
         noise=(likelihood.noise.reshape(n_cam) * y_std**2).detach().float(),
         mean_constant=(model.mean_module.constant.reshape(n_cam) * y_std + y_mean)
@@ -146,13 +152,16 @@ def interpolate_grid(grid_mean: torch.Tensor, grid_hi: torch.Tensor,
     Args:
         grid_mean: (n_grid, n_cameras) posterior mean on linspace(0, grid_hi, n_grid).
         grid_hi: scalar, the grid's upper end.
-        x: (m,) inputs; beyond the grid the edge value is used (a GP mean would decay
-            to the constant mean, which is wrong for larger moves).
+        x: (m,) or (m, n_cameras) inputs; beyond the grid the edge value is used (a
+            GP mean would decay to the constant mean, which is wrong for larger moves).
     Returns: (m, n_cameras)
     """
-    n_grid = grid_mean.shape[0]
+    n_grid, n_cam = grid_mean.shape
+    if x.ndim == 1:
+        x = x.unsqueeze(-1)
     pos = (x / grid_hi.clamp_min(1e-12) * (n_grid - 1)).clamp(0, n_grid - 1)
-    pos = torch.nan_to_num(pos, nan=0.0)
+    pos = torch.nan_to_num(pos, nan=0.0).expand(-1, n_cam)
     lo = pos.floor().long().clamp(max=n_grid - 2)
-    w = (pos - lo).unsqueeze(-1)
-    return grid_mean[lo] * (1 - w) + grid_mean[lo + 1] * w
+    w = pos - lo
+    cam = torch.arange(n_cam, device=x.device)
+    return grid_mean[lo, cam] * (1 - w) + grid_mean[lo + 1, cam] * w

@@ -1,0 +1,1 @@
+"""Code shared by the recipes: replay buffer, checkpoints, evaluation, updates."""
