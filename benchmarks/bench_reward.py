@@ -2,6 +2,7 @@
 FixationReward + VergencePenalty, both cameras), against the bare env step.
 
     python benchmarks/bench_reward.py [--repeats 7] [--steps 200] [--threads 1]
+        [--no-stacked] [--refine-steps 3]
 
 Prints one JSON line: the stack's ms per step (median over repeats, transforms alone
 on rendered observations), each stage's ms, the bare env step's ms and the ratio.
@@ -28,6 +29,7 @@ from fixrl.transforms import (
     FixationReward,
     VergencePenalty,
 )
+from fixrl.transforms.anomaly import REFINE_STEPS
 
 
 def _median_ms(fn, steps: int, repeats: int) -> float:
@@ -49,6 +51,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--random-weights", action="store_true")
+    p.add_argument(
+        "--no-stacked", action="store_true", help="one autoencoder call per camera"
+    )
+    p.add_argument(
+        "--refine-steps", type=int, default=REFINE_STEPS, help="0: eq. 6 literally"
+    )
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     env = StereoFixationEnv("train", seed=0)
@@ -59,7 +67,7 @@ def main() -> None:
     )
     stages = [
         DownsampleGray(),
-        AnomalyDetection(aes),
+        AnomalyDetection(aes, stacked=not a.no_stacked, refine_steps=a.refine_steps),
         FixationReward(),
         VergencePenalty(),
     ]
@@ -101,6 +109,8 @@ def main() -> None:
                 "repeats": a.repeats,
                 "steps": a.steps,
                 "random_weights": a.random_weights,
+                "stacked": not a.no_stacked,
+                "refine_steps": a.refine_steps,
             }
         )
     )

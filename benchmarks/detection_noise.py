@@ -2,7 +2,7 @@
 error ||P_O^c - P_pr^c|| against the exact projection, its histogram, impulse rate.
 
     python benchmarks/detection_noise.py [--episodes 40] [--seed 0] \
-        [--out runs/detection_noise]
+        [--refine-steps 3] [--out runs/detection_noise]
 
 Writes into ``--out``: ``error_over_time.png``, ``error_histogram.png``,
 ``summary.json`` (median/mean/p90 error, impulse rate, per camera and per object,
@@ -34,6 +34,7 @@ from tqdm.auto import tqdm  # noqa: E402
 from fixrl import keys  # noqa: E402
 from fixrl.envs import StereoFixationEnv  # noqa: E402
 from fixrl.transforms import AnomalyDetection, DownsampleGray  # noqa: E402
+from fixrl.transforms.anomaly import REFINE_BANDWIDTH, REFINE_STEPS  # noqa: E402
 
 IMPULSE_PX = 20.0  # an "impulse": a detection this far from the truth (Fig. 6)
 CAMS = (
@@ -156,6 +157,15 @@ def main() -> None:
     p.add_argument("--cache", default=None, help="fixrl cache with the autoencoders")
     p.add_argument("--unsquared-norm", action="store_true", help="eq. 5 literally")
     p.add_argument("--bandwidth", type=float, default=1.0, help="kernel sd, map px")
+    p.add_argument(
+        "--refine-steps",
+        type=int,
+        default=REFINE_STEPS,
+        help="mean-shift steps after the argmax (0: eq. 6 literally, the cell centre)",
+    )
+    p.add_argument(
+        "--refine-bandwidth", type=float, default=REFINE_BANDWIDTH, help="map px"
+    )
     a = p.parse_args()
     torch.manual_seed(a.seed)  # rand_step samples the action spec with torch
     torch.set_num_threads(1)
@@ -167,6 +177,8 @@ def main() -> None:
         a.cache,
         squared_norm=not a.unsquared_norm,
         bandwidth=a.bandwidth,
+        refine_steps=a.refine_steps,
+        refine_bandwidth=a.refine_bandwidth,
     )
     env = TransformedEnv(base, Compose(DownsampleGray(), detect))
     stream = explore(env, a.episodes, a.steps)

@@ -37,3 +37,6 @@ REWARD_VERGENCE = "reward_vergence"  # vergence penalty (SIII-C, first trick)
 DETECTION_CHANGE_PX = "detection_change_px"  # Delta Det per camera, SII-C3
 JOINT_STEP_NORM = "joint_step_norm"  # ||Delta q||_2 of the executed move
 INLIER = "inlier"  # GP outlier filter decision (Algorithm 1, line 3)
+# the last k-1 raw reward terms of the episode, (n_terms, k-1), NaN-padded: the state
+# of RewardMedianFilter (beyond the paper, its ref. [11])
+REWARD_MEDIAN_HISTORY = "reward_median_history"

@@ -90,8 +90,8 @@ class Config:
     """Seed of Python, NumPy, torch and the envs."""
     device: str = "cpu"
     """Torch device of the learner ('cpu' or 'cuda')."""
-    threads: int = 2
-    """torch intra-op threads."""
+    threads: int = 1
+    """torch intra-op threads (1: two threads collapse when the other core is busy)."""
     run_dir: str = ""
     """Run folder; default runs/ddpg_<reward>_s<seed>."""
     resume: bool = False
@@ -110,6 +110,15 @@ class Config:
     """Autoencoder epochs when they must be trained first (0: the pretraining default)."""
     stop_after: int = 0
     """Stop right after the checkpoint at this step, as if killed (tests resume; 0: off)."""
+    filter_trim: int = 0
+    """Beyond the paper: GP filter fit -> drop flagged -> refit, this many times (0: off)."""
+    gp_likelihood: str = "gaussian"
+    """Beyond the paper: GP fit likelihood, 'gaussian' (the paper) or 'student_t'."""
+    critic_loss: str = "l2"
+    """Critic loss of DDPGLoss: 'l2' (the paper), 'l1' or 'smooth_l1' (Huber)."""
+    reward_median_window: int = 0
+    """Beyond the paper: median of each camera's reward term over the last k steps of
+    the episode (after ref. [11]; 0: off, else k >= 2)."""
 
 
 PRESETS = {
@@ -125,7 +134,11 @@ def fingerprint(cfg: Config) -> str:
     """Hash of the options that must not change across a resume."""
     volatile = {"resume", "eval_only", "checkpoint", "progress", "device", "threads",
                 "eval_episodes", "video_episodes", "wandb", "stop_after"}
-    stable = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in volatile}
+    # options added after the first runs hash only when set, so older checkpoints resume
+    late = {"filter_trim": 0, "gp_likelihood": "gaussian", "critic_loss": "l2",
+            "reward_median_window": 0}
+    stable = {k: v for k, v in dataclasses.asdict(cfg).items()
+              if k not in volatile and late.get(k, object()) != v}
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -139,6 +152,15 @@ def validate(cfg: Config) -> None:
                          "fall on episode boundaries")
     if cfg.batch_size < 2:
         raise ValueError(f"batch_size must be >= 2 (batch norm), got {cfg.batch_size}")
+    if cfg.gp_likelihood not in ("gaussian", "student_t"):
+        raise ValueError(f"gp_likelihood must be 'gaussian' or 'student_t', got "
+                         f"{cfg.gp_likelihood!r}")
+    if cfg.critic_loss not in ("l2", "l1", "smooth_l1"):
+        raise ValueError(f"critic_loss must be 'l2', 'l1' or 'smooth_l1', got "
+                         f"{cfg.critic_loss!r}")
+    if cfg.reward_median_window == 1 or cfg.reward_median_window < 0 or cfg.filter_trim < 0:
+        raise ValueError(f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
+                         f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}")
     if cfg.eval_only and not cfg.checkpoint:
         raise ValueError("--eval-only needs --checkpoint PATH (a run's checkpoint folder)")
 

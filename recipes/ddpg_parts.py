@@ -37,6 +37,7 @@ from fixrl.transforms import (
 )
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter
+from fixrl.transforms.reward_median import RewardMedianFilter
 
 OBS_KEYS = (keys.GRAY_LEFT, keys.GRAY_RIGHT, keys.JOINTS)
 # what a transition keeps in the buffer (the pixels and the truth stay out)
@@ -61,12 +62,16 @@ def build_env(cfg, *, object_set: str, seed: int, training: bool,
         transforms.append(AnomalyDetection(autoencoders or _autoencoders(cfg, base)))
     if training:
         transforms.append(FixationReward() if weak else FixationReward.supervised())
+        if cfg.reward_median_window:  # beyond the paper (ablation case median_reward)
+            transforms.append(RewardMedianFilter(window=cfg.reward_median_window))
         if cfg.vergence_penalty:
             transforms.append(VergencePenalty())
         if weak:
             transforms += [DetectionChange(),
                            GPOutlierFilter(n_gp=cfg.n_gp, threshold_px=cfg.filter_threshold_px,
-                                           enabled=cfg.reward == "filtered")]
+                                           enabled=cfg.reward == "filtered",
+                                           trim_iterations=cfg.filter_trim,
+                                           likelihood=cfg.gp_likelihood)]
         transforms.append(RewardSum())
     return TransformedEnv(base, Compose(*transforms))
 
@@ -130,7 +135,7 @@ class Agent:
         self.explore = TensorDictSequential(self.actor, self.noise)
         # target network for Q only (SII-A3): delay_value=True, delay_actor=False
         self.loss = DDPGLoss(self.actor, self.critic, delay_actor=False, delay_value=True,
-                             loss_function="l2")
+                             loss_function=cfg.critic_loss)
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.updater = HardUpdateEvery(self.loss, every=cfg.target_update_every)
         self.critic_opt = torch.optim.Adam(self.loss.value_network_params.values(True, True),
@@ -246,6 +251,8 @@ def collect_and_learn(cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_di
     for batch in collector:
         errors = batch.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1).numpy()
         logs.fixation_errors(step + 1, errors)
+        if filt is None:  # supervised reward: no detection, every transition is kept
+            batch.set(("next", keys.INLIER), torch.ones(*batch.shape, 1, dtype=torch.bool))
         buffer.extend(batch.select(*STORED_KEYS, strict=False).reshape(-1))
         n = batch.numel()
         if len(buffer) >= cfg.learning_starts:

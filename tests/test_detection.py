@@ -64,13 +64,44 @@ def test_transform_scales_to_full_frame_and_keeps_error_map():
     gray = torch.full((1, 50, 50), 0.8)
     gray[:, 33:38, 18:23] = 0.0
     t = AnomalyDetection(
-        [_Mean(), _Mean()], error_map_keys=(keys.ERROR_MAP_LEFT, keys.ERROR_MAP_RIGHT)
+        [_Mean(), _Mean()],
+        error_map_keys=(keys.ERROR_MAP_LEFT, keys.ERROR_MAP_RIGHT),
+        refine_steps=0,  # eq. 6 literally: the argmax cell's centre
     )
     from tensordict import TensorDict
 
     td = t(TensorDict({keys.GRAY_LEFT: gray, keys.GRAY_RIGHT: gray.clone()}, []))
     assert td[keys.DETECTION_LEFT].tolist() == [82.0, 142.0]
     assert td[keys.ERROR_MAP_LEFT].shape == (50, 50)
+
+
+def test_mean_shift_refinement_finds_off_grid_blob_centre():
+    """A blob centred between pixels: the refinement lands within 0.1 map px of its
+    centre, the bare argmax (eq. 6, ``refine_steps=0``) only at a cell centre."""
+    centre = (30.3, 12.7)  # index coordinates; pixel centres are +0.5
+    truth = [centre[0] + 0.5, centre[1] + 0.5]
+    error = _blob_map(centre)
+    for col, row in [(5, 40), (45, 45), (8, 3)]:  # isolated spikes still ignored
+        error[row, col] = 1.0
+    literal = kde_detect(error).tolist()
+    refined = kde_detect(error, refine_steps=3, refine_bandwidth=3.0).tolist()
+    assert literal == [30.5, 13.5]
+    assert math.dist(refined, truth) < 0.1 < math.dist(literal, truth)
+    with pytest.raises(ValueError, match="refine_steps"):
+        kde_detect(error, refine_steps=-1)
+
+
+def test_transform_refinement_is_a_parameter():
+    """The transform's default refines; ``refine_steps=0`` is the literal argmax."""
+    from tensordict import TensorDict
+
+    gray = torch.full((1, 50, 50), 0.8)
+    gray[:, 33:38, 18:24] = 0.0  # an even-width square: centre between two cells
+    td = TensorDict({keys.GRAY_LEFT: gray, keys.GRAY_RIGHT: gray.clone()}, [])
+    refined = AnomalyDetection([_Mean(), _Mean()])(td.clone())
+    literal = AnomalyDetection([_Mean(), _Mean()], refine_steps=0)(td.clone())
+    assert refined[keys.DETECTION_LEFT] == pytest.approx([84.0, 142.0], abs=0.2)
+    assert literal[keys.DETECTION_LEFT].tolist() in ([82.0, 142.0], [86.0, 142.0])
 
 
 def test_end_to_end_tiny_autoencoder_detects_better_than_chance(tmp_path):

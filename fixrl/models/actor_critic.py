@@ -26,9 +26,9 @@ class NetConfig:
     """Side of the (grayscale) network input images."""
     in_channels: int = 2
     """Channels of the stacked stereo input: 2 for gray (left, right), 6 for RGB."""
-    channels: tuple[int, ...] = (16, 32, 32)
+    channels: tuple[int, ...] = (8, 16, 16)
     """Output channels of the stride-2 convolutions of the trunk."""
-    hidden: int = 200
+    hidden: int = 128
     """Width of the fully connected layers after the trunk."""
 
 

@@ -26,8 +26,12 @@ from torchrl.envs import Transform
 
 from fixrl import keys
 from fixrl.envs.simulator import FULL_IMAGE_SIZE
+from fixrl.models.stacked import StackedAutoencoders
 
 N_TOP = 150  # N of eq. 6
+REFINE_STEPS = 3  # mean-shift steps after the argmax (0: eq. 6 literally)
+REFINE_BANDWIDTH = 3.0  # their kernel sd, gray-map pixels
+STACKED_MAX_BATCH = 16  # per-camera batch up to which the stacked forward is used
 
 
 def kde_detect(
@@ -36,11 +40,23 @@ def kde_detect(
     n_top: int = N_TOP,
     bandwidth: float = 1.0,
     squared_norm: bool = True,
+    refine_steps: int = 0,
+    refine_bandwidth: float | None = None,
 ) -> torch.Tensor:
     """Eqs. 5-6 on (..., H, W) error maps -> (..., 2) positions (col, row) of P_O.
 
     Returned positions are pixel centres of the map, (col + 0.5, row + 0.5).
+    ``refine_steps`` > 0 (a refinement beyond eq. 6, off by default) moves P_O = P_k
+    by that many mean-shift steps x <- sum_j I(j) G(P_j - x) P_j / sum_j I(j) G(P_j - x)
+    over the same N weighted points, G a Gaussian of sd ``refine_bandwidth`` map
+    pixels (default ``bandwidth``): the error-weighted mean of the points near the
+    argmax, a sub-pixel position instead of the bare cell centre.
     """
+    if refine_steps < 0:
+        raise ValueError(f"refine_steps must be >= 0, got {refine_steps}")
+    refine_bandwidth = bandwidth if refine_bandwidth is None else refine_bandwidth
+    if not refine_bandwidth > 0:
+        raise ValueError(f"refine_bandwidth must be > 0, got {refine_bandwidth}")
     *lead, h, w = error_map.shape
     if not 1 <= n_top <= h * w:
         raise ValueError(f"n_top must be in [1, {h * w}], got {n_top}")
@@ -58,6 +74,10 @@ def kde_detect(
     density = (kernel @ weights.unsqueeze(-1)).squeeze(-1) / n_top  # p(i), eq. 5
     best = density.argmax(dim=-1)  # k, eq. 6
     chosen = points.gather(1, best[:, None, None].expand(-1, 1, 2)).squeeze(1)
+    for _ in range(refine_steps):  # mean shift from P_k (not part of eq. 6)
+        d2 = (points - chosen.unsqueeze(1)).square().sum(-1) / refine_bandwidth**2
+        w = weights * torch.exp((-0.5 * d2).clamp_(min=-80.0))  # P_k itself: w > 0
+        chosen = (w.unsqueeze(-1) * points).sum(1) / w.sum(-1, keepdim=True)
     return (chosen + 0.5).reshape(*lead, 2)
 
 
@@ -79,6 +99,13 @@ class AnomalyDetection(Transform):
         frame_size: side of the frame the detections are written in (200).
         error_map_keys: if given, also write the error maps |I - I_hat| (..., S, S)
             there (e.g. ``(ERROR_MAP_LEFT, ERROR_MAP_RIGHT)``), for figures.
+        refine_steps: mean-shift steps from the argmax P_k (``kde_detect``), a
+            sub-pixel refinement beyond eq. 6; 0 is the paper's bare argmax.
+        refine_bandwidth: sd of the refinement's Gaussian, gray-map pixels.
+        stacked: run all cameras' autoencoders in one batched call
+            (``StackedAutoencoders``) when they share a config and every camera's
+            image is there, for batches of at most ``STACKED_MAX_BATCH`` per
+            camera; same outputs as the per-camera calls up to float rounding.
     """
 
     def __init__(
@@ -92,6 +119,9 @@ class AnomalyDetection(Transform):
         squared_norm: bool = True,
         frame_size: int = FULL_IMAGE_SIZE,
         error_map_keys: Sequence | None = None,
+        refine_steps: int = REFINE_STEPS,
+        refine_bandwidth: float = REFINE_BANDWIDTH,
+        stacked: bool = True,
     ):
         if not len(autoencoders) == len(in_keys) == len(out_keys):
             raise ValueError(
@@ -102,15 +132,23 @@ class AnomalyDetection(Transform):
             raise ValueError(
                 f"error_map_keys {error_map_keys} must match in_keys {in_keys}"
             )
-        if n_top < 1 or bandwidth <= 0:
+        if n_top < 1 or bandwidth <= 0 or refine_steps < 0 or refine_bandwidth <= 0:
             raise ValueError(
-                f"need n_top >= 1 and bandwidth > 0, got {n_top}, {bandwidth}"
+                f"need n_top >= 1, bandwidth > 0, refine_steps >= 0 and "
+                f"refine_bandwidth > 0, got {n_top}, {bandwidth}, {refine_steps}, "
+                f"{refine_bandwidth}"
             )
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
         self.autoencoders = nn.ModuleList(autoencoders).eval().requires_grad_(False)
         self.n_top, self.bandwidth, self.squared_norm = n_top, bandwidth, squared_norm
         self.frame_size = frame_size
         self.error_map_keys = list(error_map_keys) if error_map_keys else None
+        self.refine_steps, self.refine_bandwidth = refine_steps, refine_bandwidth
+        configs = {getattr(ae, "config", None) for ae in self.autoencoders}
+        same = len(configs) == 1 and None not in configs
+        self._stacked = (
+            StackedAutoencoders(list(self.autoencoders)) if stacked and same else None
+        )
 
     @classmethod
     def from_pretrained(
@@ -140,6 +178,8 @@ class AnomalyDetection(Transform):
             n_top=self.n_top,
             bandwidth=self.bandwidth,
             squared_norm=self.squared_norm,
+            refine_steps=self.refine_steps,
+            refine_bandwidth=self.refine_bandwidth,
         )
         return position * (self.frame_size / error.shape[-1])
 
@@ -153,9 +193,22 @@ class AnomalyDetection(Transform):
                 raise KeyError(
                     f"{in_key!r} not found: put DownsampleGray before AnomalyDetection"
                 )
-            errors[c] = self.error_map(gray, c)
+            errors[c] = gray
         if not errors:
             return next_tensordict
+        grays = list(errors.values())
+        if (
+            self._stacked is not None
+            and len(errors) == len(self.autoencoders)
+            and grays[0][..., 0, 0, 0].numel() <= STACKED_MAX_BATCH
+            and all(g.shape == grays[0].shape for g in grays)
+        ):
+            gray = torch.stack(grays)
+            with torch.no_grad():
+                error = (gray - self._stacked(gray)).abs_().squeeze(-3)
+            errors = dict(zip(errors, error.unbind(0), strict=True))
+        else:
+            errors = {c: self.error_map(g, c) for c, g in errors.items()}
         # one KDE call for all cameras (half the per-call overhead at batch 1)
         positions = self.locate(torch.stack(list(errors.values()))).unbind(0)
         for (c, error), position in zip(errors.items(), positions, strict=True):

@@ -16,12 +16,15 @@ from torchrl.data import Categorical, Composite
 from torchrl.envs.transforms import Transform
 
 from fixrl import keys
-from fixrl.transforms.gp_fit import fit_detection_change_gp, interpolate_grid
+from fixrl.transforms.gp_fit import (
+    LIKELIHOODS,
+    fit_detection_change_gp,
+    interpolate_grid,
+)
 
 N_GP = 1000  # N_gp, Table I: transitions before the GP is trained
 THRESHOLD_PX = 10.0  # th, Table I, in the pixels of the 200 x 200 frame
 MIN_FIT_POINTS = 10  # fewer finite transitions than this: nothing to fit on
-LIKELIHOODS = ("gaussian",)
 
 
 class GPOutlierFilter(Transform):
@@ -51,7 +54,9 @@ class GPOutlierFilter(Transform):
             transitions after the first fit; ``None`` (the paper) fits exactly once.
         trim_iterations: beyond the paper: after a fit, drop the training rows it
             flags and refit, this many times (0 = the paper).
-        likelihood: ``"gaussian"`` (the paper); the hook for a robust likelihood.
+        likelihood: ``"gaussian"`` (the paper) or, beyond the paper,
+            ``"student_t"``: a robust fit whose mean the impulses in the training
+            window do not pull (see ``fixrl.transforms.gp_fit``).
         enabled: ``False`` = pass-through (the noisy reward case): the GP is still
             fitted and ``n_flagged`` counted, but every transition is kept.
         iterations, lr: Adam steps and learning rate of the marginal-likelihood fit.
@@ -95,7 +100,7 @@ class GPOutlierFilter(Transform):
         self.refit_every, self.trim_iterations = refit_every, trim_iterations
         self.likelihood, self.enabled = likelihood, enabled
         self.fit_kwargs = dict(iterations=iterations, lr=lr, n_grid=n_grid,
-                               n_hyper=n_hyper)
+                               n_hyper=n_hyper, likelihood=likelihood)
         self.detection_change_key = detection_change_key
         self.joint_step_key = joint_step_key
         self.inlier_key = inlier_key

@@ -4,6 +4,15 @@ One independent GP per camera, as a single batched gpytorch model
 (``batch_shape = (n_cameras,)``): the two cameras share the input but not the output,
 and a left camera only moves with J1 and J3, the right one with J2 and J3, so their f
 may differ. Batching fits both in one set of Adam steps.
+
+Beyond the paper, ``likelihood="student_t"`` makes the fit robust to the impulses in
+its own training window (a Gaussian mean is pulled towards them): the Gaussian fit
+gives the hyperparameters, then the posterior mean under Student-t noise is found by
+iteratively reweighted Gaussian fits (EM for the t likelihood as a scale mixture of
+Gaussians, i.e. a Student-t M-estimator), each an exact GP with per-point noise
+sigma^2 / w_i (gpytorch ``FixedNoiseGaussianLikelihood``). gpytorch's own
+``StudentTLikelihood`` needs variational inference (an ``ApproximateGP``): slower,
+stochastic, and more code for a 1-D regression whose mean is all the filter reads.
 """
 
 from __future__ import annotations
@@ -17,6 +26,9 @@ import torch
 # gpytorch switches from Cholesky to CG/Lanczos above 800 points by default; N_gp =
 # 1000 is small enough for an exact Cholesky, which is faster and deterministic here.
 MAX_CHOLESKY_SIZE = 4096
+LIKELIHOODS = ("gaussian", "student_t")
+STUDENT_T_DF = 4.0  # nu: heavy tails that still give a finite variance
+ROBUST_ITERATIONS = 10  # reweighting steps; the weights settle in a handful here
 
 
 @contextmanager
@@ -72,6 +84,8 @@ def fit_detection_change_gp(
     n_grid: int = 512,
     n_hyper: int | None = 256,
     seed: int = 0,
+    likelihood: str = "gaussian",
+    df: float = STUDENT_T_DF,
 ) -> GPFitResult:
     """Fit f per camera by maximising the exact marginal likelihood with Adam.
 
@@ -88,7 +102,14 @@ def fit_detection_change_gp(
             took 0.1-0.5 s a step on the shared 2-core CPU (5-50 s a fit), 256 points
             a few ms, and three hyperparameters per camera need far fewer points.
         seed: seed of the subset draw (the fit is deterministic).
+        likelihood: ``"gaussian"`` (the paper) or ``"student_t"`` (robust mean,
+            see the module docstring); ``noise`` is then the t scale sigma^2.
+        df: degrees of freedom nu of the Student-t likelihood.
     """
+    if likelihood not in LIKELIHOODS:
+        raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
+    if not df > 0:
+        raise ValueError(f"df must be > 0, got {df}")
     if x.ndim == 1:
         x = x.unsqueeze(-1)
     if y.ndim != 2 or x.shape[0] != y.shape[0] or x.shape[1] not in (1, y.shape[1]):
@@ -108,12 +129,12 @@ def fit_detection_change_gp(
         gen = torch.Generator().manual_seed(seed)
         sub = torch.randperm(x.shape[0], generator=gen)[:n_hyper]
     batch = torch.Size([n_cam])
-    likelihood = gpytorch.likelihoods.GaussianLikelihood(batch_shape=batch)
-    model = _BatchedExactGP(xs[:, sub], ys[:, sub], likelihood, n_cam).double()
+    gaussian = gpytorch.likelihoods.GaussianLikelihood(batch_shape=batch)
+    model = _BatchedExactGP(xs[:, sub], ys[:, sub], gaussian, n_cam).double()
     model.train()
-    likelihood.train()
+    gaussian.train()
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    mll = gpytorch.mlls.ExactMarginalLogLikelihood(likelihood, model)
+    mll = gpytorch.mlls.ExactMarginalLogLikelihood(gaussian, model)
     # enable_grad: the filter decides under no_grad, and fits from inside that call
     with (gpytorch.settings.max_cholesky_size(MAX_CHOLESKY_SIZE), torch.enable_grad(),
           _one_thread()):
@@ -124,12 +145,16 @@ def fit_detection_change_gp(
             optimizer.step()
         model.set_train_data(xs, ys, strict=False)  # condition on all points
         model.eval()
-        likelihood.eval()
+        gaussian.eval()
         grid_hi = float(x.max())
         grid = torch.linspace(0.0, grid_hi, n_grid, dtype=torch.float64) / x_scale
         grid = grid.unsqueeze(-1).expand(n_cam, -1, 1)
-        with torch.no_grad(), gpytorch.settings.fast_pred_var():
-            mean = model(grid).mean  # (n_cam, n_grid), standardised
+        noise = gaussian.noise.detach().reshape(n_cam)
+        if likelihood == "student_t":
+            mean, noise = _student_t_mean(model, xs, ys, grid, df)
+        else:
+            with torch.no_grad(), gpytorch.settings.fast_pred_var():
+                mean = model(grid).mean  # (n_cam, n_grid), standardised
     kernel = model.covar_module
     return GPFitResult(
         grid_mean=(mean.T * y_std + y_mean).float(),
@@ -138,11 +163,48 @@ def fit_detection_change_gp(
         .detach()
         .float(),
         outputscale=(kernel.outputscale.reshape(n_cam) * y_std**2).detach().float(),
-        noise=(likelihood.noise.reshape(n_cam) * y_std**2).detach().float(),
+        noise=(noise * y_std**2).float(),
         mean_constant=(model.mean_module.constant.reshape(n_cam) * y_std + y_mean)
         .detach()
         .float(),
     )
+
+
+def _student_t_mean(model: _BatchedExactGP, xs: torch.Tensor, ys: torch.Tensor,
+                    grid: torch.Tensor, df: float,
+                    iterations: int = ROBUST_ITERATIONS,
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Posterior mean on ``grid`` under y_i = f(x_i) + t_nu(0, sigma^2) noise.
+
+    EM with the kernel of the fitted Gaussian ``model`` held fixed: E-step weights
+    w_i = (nu + 1) / (nu + r_i^2 / sigma^2) from the residuals r_i = y_i - f(x_i);
+    M-step sigma^2 = mean(w_i r_i^2) and f = the exact GP mean with noise
+    sigma^2 / w_i per point. An impulse (large r_i) gets a small weight, i.e. a large
+    noise, and stops pulling f. Returns (mean (n_cam, n_grid), sigma^2 (n_cam,)),
+    standardised units.
+    """
+    n_cam, n = ys.shape
+    sigma2 = model.likelihood.noise.detach().reshape(n_cam, 1)
+    weights = torch.ones_like(ys)
+    lik = gpytorch.likelihoods.FixedNoiseGaussianLikelihood(
+        noise=(sigma2 / weights).clone(), batch_shape=torch.Size([n_cam])).double()
+    robust = _BatchedExactGP(xs, ys, lik, n_cam).double()
+    robust.mean_module.load_state_dict(model.mean_module.state_dict())
+    robust.covar_module.load_state_dict(model.covar_module.state_dict())
+    robust.eval()
+    lik.eval()
+    points = torch.cat([xs, grid], dim=1)  # the training points and the grid at once
+    for i in range(iterations + 1):
+        with torch.no_grad(), gpytorch.settings.skip_posterior_variances():
+            f = robust(points).mean
+        if i == iterations:
+            break
+        r2 = (ys - f[:, :n]) ** 2
+        weights = (df + 1.0) / (df + r2 / sigma2)
+        sigma2 = (weights * r2).mean(-1, keepdim=True).clamp_min(1e-8)
+        lik.noise = sigma2 / weights
+        robust.set_train_data(xs, ys, strict=False)  # drops the cached solve
+    return f[:, n:], sigma2.reshape(n_cam)
 
 
 def interpolate_grid(grid_mean: torch.Tensor, grid_hi: torch.Tensor,

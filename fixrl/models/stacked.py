@@ -1,0 +1,98 @@
+"""``StackedAutoencoders``: several same-size ``TiedAutoencoder`` s in one call.
+
+The reward stack runs one autoencoder per camera on every env step; at batch 1 each
+forward is a handful of small kernels, so two separate calls pay the per-op overhead
+twice. ``StackedAutoencoders`` holds the members' weights stacked along a leading
+camera dim and runs them together: one grouped convolution and one batched matmul
+(``baddbmm``) per layer. Same arithmetic as the members' own forwards, up to float
+rounding (the tests check the outputs agree to 1e-6 and the detections exactly).
+
+No weight is copied per call: the members' parameters are re-pointed at views of the
+stacked tensors, so they stay one storage (``load_state_dict`` on a member, which
+copies in place, updates the stack too). If a member's parameters are replaced (e.g.
+``.to(device)``), the next call notices and re-stacks once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+
+from fixrl.models.autoencoder import TiedAutoencoder
+
+
+class StackedAutoencoders:
+    """Runs C ``TiedAutoencoder`` s of one config on (C, ..., 1, S, S) inputs.
+
+    Not an ``nn.Module``: the members stay registered where they are (e.g. in
+    ``AnomalyDetection.autoencoders``), so ``state_dict`` holds each weight once.
+    Inference only (use under ``torch.no_grad``).
+    """
+
+    def __init__(self, autoencoders: Sequence[TiedAutoencoder]):
+        self.members = list(autoencoders)
+        if not self.members:
+            raise ValueError("need at least one autoencoder")
+        configs = {m.config for m in self.members}
+        if len(configs) != 1:
+            raise ValueError(f"autoencoders differ in config: {configs}")
+        self.config = self.members[0].config
+        self.names = [n for n, _ in self.members[0].named_parameters()]
+        self.stacked: dict[str, torch.Tensor] = {}
+        self._link()
+
+    def _params(self, member: TiedAutoencoder) -> dict[str, torch.Tensor]:
+        return dict(member.named_parameters())
+
+    def _link(self) -> None:
+        """Stack the members' weights and point each member's parameters at its view."""
+        params = [self._params(m) for m in self.members]
+        for name in self.names:
+            stack = torch.stack([p[name].detach() for p in params])
+            self.stacked[name] = stack
+            for c, p in enumerate(params):
+                p[name].data = stack[c]
+        self._ptrs = self._current_ptrs()
+
+    def _current_ptrs(self) -> list[int]:
+        return [p.data_ptr() for m in self.members for p in self._params(m).values()]
+
+    def linked(self) -> bool:
+        """Whether the members' parameters are still the views of the stack."""
+        return self._current_ptrs() == self._ptrs
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """(C, ..., 1, S, S) -> reconstructions, same shape; camera c by member c."""
+        if not self.linked():
+            self._link()
+        n_cam, s = len(self.members), self.config.image_size
+        if x.shape[0] != n_cam or x.shape[-3:] != (1, s, s):
+            raise ValueError(
+                f"expected ({n_cam}, ..., 1, {s}, {s}) inputs, got {tuple(x.shape)}"
+            )
+        w = self.stacked
+        lead = x.shape[1:-3]
+        flat = x.reshape(n_cam, -1, s, s)  # (C, B, S, S)
+        batch = flat.shape[1]
+        ch = self.config.conv_channels
+        h = F.conv2d(
+            flat.transpose(0, 1),  # (B, C, S, S): camera c is conv group c
+            w["conv.weight"].reshape(n_cam * ch, 1, 5, 5),
+            w["conv.bias"].reshape(n_cam * ch),
+            stride=2,
+            padding=2,
+            groups=n_cam,
+        )
+        h = F.relu(h).reshape(batch, n_cam, -1).transpose(0, 1)  # (C, B, F)
+        h = F.relu(_linear(h, w["fc_in.weight"], w["fc_in.bias"]))
+        z = _linear(h, w["tied_weight"], w["code_bias"])
+        h = F.relu(torch.baddbmm(w["hidden_bias"].unsqueeze(1), z, w["tied_weight"]))
+        out = torch.sigmoid(_linear(h, w["fc_out.weight"], w["fc_out.bias"]))
+        return out.reshape(n_cam, *lead, 1, s, s)
+
+
+def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """Batched ``F.linear``: (C, B, in) x (C, out, in) + (C, out) -> (C, B, out)."""
+    return torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))

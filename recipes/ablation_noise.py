@@ -1,0 +1,250 @@
+"""The paper's reward-noise comparison (SIII-C, SIII-D: Fig. 8, Table II, Fig. 9).
+
+    python recipes/ablation_noise.py                     # 3 cases x 3 seeds, the paper
+    python recipes/ablation_noise.py --preset quick      # reduced budget (stated)
+    python recipes/ablation_noise.py --cases filtered trimmed robust_gp huber
+    python recipes/ablation_noise.py --workers 2         # two local runs at a time
+    python recipes/ablation_noise.py --ray-address auto  # Ray tasks on a cluster
+    python recipes/ablation_noise.py --report-only       # aggregate what is there
+    python recipes/ablation_noise.py --total-steps 20000 --batch-size 32
+                                    # any other learner option is passed through
+
+Each (case, seed) is one run of ``recipes/ddpg_filtered.py`` in its own folder
+``<sweep_dir>/<case>_s<seed>``, launched as a subprocess (a crash fails that run
+only; its output goes to ``train.log`` there). Rerunning the same command skips the
+finished runs (evaluation present, same options) and resumes the unfinished ones
+from their checkpoint. The report (``ablation_report.py``) reads only the run
+folders, wherever the runs ran.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shlex
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import ddpg_filtered  # noqa: E402  (the learner whose options a run takes)
+from ablation_report import write_report  # noqa: E402
+
+from fixrl.training.config import add_dataclass_arguments, build_config  # noqa: E402
+from fixrl.training.sweep import Job, forwarded_env, run_local, run_ray  # noqa: E402
+
+LEARNER = Path(__file__).resolve().parent / "ddpg_filtered.py"
+# case -> learner options; the first three are the paper's r_w, r_wf and r_s
+CASES = {
+    "noisy": ("--reward", "noisy"),
+    "filtered": ("--reward", "filtered"),
+    "supervised": ("--reward", "supervised"),
+    "trimmed": ("--reward", "filtered", "--filter-trim", "2"),
+    "robust_gp": ("--reward", "filtered", "--gp-likelihood", "student_t"),
+    "huber": ("--reward", "filtered", "--critic-loss", "smooth_l1"),
+    "median_reward": ("--reward", "noisy", "--reward-median-window", "3"),
+}
+# learner options that do not change what a run computes
+NOT_COMPARED = {"progress", "threads", "device", "resume", "wandb", "stop_after",
+                "eval_only", "checkpoint", "run_dir"}
+EVAL_ONLY = {"eval_episodes", "video_episodes"}  # changed: re-evaluate, not retrain
+
+
+@dataclass
+class AblationConfig:
+    """Options of the sweep; every other option is passed to the learner."""
+
+    cases: tuple[str, ...] = ("noisy", "filtered", "supervised")
+    """Reward cases: the paper's noisy (r_w), filtered (r_wf), supervised (r_s); beyond
+    it: trimmed (GP refit after dropping flagged rows, twice), robust_gp (Student-t GP
+    fit), huber (filtered + smooth-L1 critic loss), median_reward (noisy + a median of
+    each camera's reward over the last 3 steps, after [11])."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Seeds per case (the paper averages three experiments)."""
+    sweep_dir: str = "runs/ablation_noise"
+    """Folder of the run folders <case>_s<seed>."""
+    report_dir: str = ""
+    """Report folder; default <sweep_dir>/report."""
+    learner_preset: str = ""
+    """Preset of the learner for every run ('quick', 'tiny'; empty: the paper's)."""
+    total_steps: int = 0
+    """N_tot per run (0: the learner's or its preset's)."""
+    eval_episodes: int = 0
+    """Evaluation episodes per object set and run (0: the learner's or its preset's)."""
+    learner_args: str = ""
+    """More learner options as one string, e.g. '--batch-size 32'; options this
+    command does not know are appended here."""
+    threads: int = 1
+    """torch threads (and Ray CPUs) per run."""
+    workers: int = 1
+    """Local runs at a time (without --ray-address)."""
+    ray_address: str = ""
+    """Dispatch runs as Ray tasks: a cluster address ('auto', 'ray://host:10001') or
+    'local' to start a local Ray; empty: local processes."""
+    report_only: bool = False
+    """Run nothing; aggregate the finished runs."""
+    smoothing: float = 0.01
+    """alpha of the exponential smoothing of the Fig. 8 curves."""
+    reach_px: float = 10.0
+    """Threshold of the 'steps to reach e_p <= x px' learning-speed figure."""
+    oracle_placements: int = 2000
+    """Placements per object set for the geometric oracle floor (0: skip)."""
+
+
+PRESETS = {
+    "quick": {"learner_preset": "quick"},
+    "tiny": {"cases": ("noisy", "filtered"), "seeds": (0,), "learner_preset": "tiny",
+             "total_steps": 175, "eval_episodes": 2, "oracle_placements": 20,
+             "learner_args": "--video-episodes 0 --wandb false"},
+}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One (case, seed): its folder, learner options and what to do with it."""
+
+    case: str
+    seed: int
+    run_dir: Path
+    argv: tuple[str, ...]
+    action: str  # "done" (skip), "resume" or "new"
+
+
+def learner_argv(cfg: AblationConfig, case: str, seed: int, run_dir: Path) -> list[str]:
+    """The learner's command-line options for one run (case options last: they win)."""
+    argv = ["--preset", cfg.learner_preset] if cfg.learner_preset else []
+    if cfg.total_steps:
+        argv += ["--total-steps", str(cfg.total_steps)]
+    if cfg.eval_episodes:
+        argv += ["--eval-episodes", str(cfg.eval_episodes)]
+    argv += shlex.split(cfg.learner_args)
+    return [*argv, "--seed", str(seed), "--run-dir", str(run_dir), "--threads",
+            str(cfg.threads), "--progress", "false", *CASES[case]]
+
+
+def run_action(run_dir: Path, expected: dict) -> str:
+    """'done', 'resume' or 'new' for a run folder; refuses one with other options."""
+    saved_file = run_dir / "config.json"
+    if not saved_file.exists():
+        return "new"
+    # an option the learner did not have yet when the run started had its default
+    saved = {**dataclasses.asdict(ddpg_filtered.Config()),
+             **json.loads(saved_file.read_text())}
+    changed = {k for k in expected
+               if k not in NOT_COMPARED and saved.get(k) != expected[k]}
+    if changed - EVAL_ONLY:
+        diff = ", ".join(f"{k}: {saved.get(k)!r} -> {expected[k]!r}"
+                         for k in sorted(changed))
+        raise ValueError(f"{run_dir} was run with other options ({diff}); use another "
+                         "--sweep-dir or delete that run folder")
+    evaluation = run_dir / "evaluation"
+    finished = all((evaluation / f).exists()
+                   for f in ("table.json", "errors_train.csv", "errors_test.csv"))
+    if finished and not changed:
+        return "done"
+    if (run_dir / "checkpoint" / "manifest.json").exists():
+        return "resume"  # also re-evaluates a finished run whose evaluation changed
+    # killed before its first checkpoint: start again without the appended logs
+    (run_dir / "fixation_error.csv").unlink(missing_ok=True)
+    shutil.rmtree(run_dir / "metrics", ignore_errors=True)
+    return "new"
+
+
+def plan(cfg: AblationConfig) -> list[Run]:
+    """Every (case, seed) of the sweep, with its learner options and action."""
+    runs = []
+    for case in cfg.cases:
+        for seed in cfg.seeds:
+            run_dir = (Path(cfg.sweep_dir) / f"{case}_s{seed}").resolve()
+            argv = learner_argv(cfg, case, seed, run_dir)
+            learner = ddpg_filtered.parse_args(argv)  # bad learner options fail here
+            expected = json.loads(json.dumps(dataclasses.asdict(learner)))
+            action = run_action(run_dir, expected)
+            runs.append(Run(case, seed, run_dir, tuple(argv), action))
+    return runs
+
+
+def launch(cfg: AblationConfig, runs: list[Run]) -> list[dict]:
+    """Run the unfinished runs locally or on Ray; one result per launched run."""
+    env = forwarded_env(cfg.threads)
+    jobs = []
+    for run in runs:
+        if run.action == "done":
+            continue
+        run.run_dir.mkdir(parents=True, exist_ok=True)
+        resume = ("--resume", "true") if run.action == "resume" else ()
+        jobs.append(Job(name=run.run_dir.name, cwd=str(Path.cwd()), env=env,
+                        command=(sys.executable, str(LEARNER), *run.argv, *resume),
+                        log=str(run.run_dir / "train.log")))
+    if not jobs:
+        return []
+
+    def report(result: dict) -> None:
+        status = "ok" if result["returncode"] == 0 else f"FAILED ({result})"
+        print(f"[ablation] {result['name']}: {status}, "
+              f"{result.get('seconds', 0):.0f} s on {result.get('host', '?')}")
+
+    print(f"[ablation] launching {len(jobs)} run(s): {', '.join(j.name for j in jobs)}")
+    if cfg.ray_address:
+        return run_ray(jobs, cfg.ray_address, cfg.threads,
+                       local_cpus=cfg.workers * cfg.threads, on_done=report)
+    return run_local(jobs, cfg.workers, on_done=report)
+
+
+def validate(cfg: AblationConfig) -> None:
+    unknown = [c for c in cfg.cases if c not in CASES]
+    if unknown or not cfg.cases:
+        raise ValueError(f"unknown cases {unknown or '(none given)'}; choose from "
+                         f"{list(CASES)}")
+    if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
+        raise ValueError(f"seeds must be distinct and at least one, got {cfg.seeds}")
+    if cfg.workers < 1 or cfg.threads < 1:
+        raise ValueError(f"workers and threads must be >= 1, got {cfg.workers}, "
+                         f"{cfg.threads}")
+
+
+def main(cfg: AblationConfig) -> dict:
+    validate(cfg)
+    sweep = Path(cfg.sweep_dir)
+    sweep.mkdir(parents=True, exist_ok=True)
+    print(json.dumps(dataclasses.asdict(cfg), indent=2))
+    (sweep / "ablation_config.json").write_text(
+        json.dumps(dataclasses.asdict(cfg), indent=2) + "\n")
+
+    # plan: which runs are finished, which resume, which start; then run them
+    runs = plan(cfg)
+    results = [] if cfg.report_only else launch(cfg, runs)
+    failed = [r["name"] for r in results if r["returncode"] != 0]
+
+    # aggregate whatever is finished into the report folder
+    report_dir = Path(cfg.report_dir or sweep / "report")
+    by_case = {case: [r.run_dir for r in runs if r.case == case] for case in cfg.cases}
+    summary = write_report(report_dir, by_case, smoothing=cfg.smoothing,
+                           reach_px=cfg.reach_px,
+                           oracle_placements=cfg.oracle_placements)
+    print(f"[ablation] report: {report_dir / 'report.md'}"
+          + (f"; failed: {', '.join(failed)} (see their train.log)" if failed else ""))
+    return {"launched": [r["name"] for r in results], "failed": failed,
+            "skipped": [r.run_dir.name for r in runs if r.action == "done"], **summary}
+
+
+def parse_args(argv: list[str] | None = None) -> AblationConfig:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", choices=sorted(PRESETS), default=argparse.SUPPRESS,
+                        help="'quick' (the learner's quick preset), 'tiny' (tests)")
+    add_dataclass_arguments(parser, AblationConfig)
+    known, rest = parser.parse_known_args(argv)
+    values = vars(known)
+    if rest:  # the learner's own options, e.g. --batch-size 32, after the preset's
+        preset = PRESETS.get(values.get("preset"), {}).get("learner_args", "")
+        given = values.get("learner_args", preset)
+        values["learner_args"] = f"{given} {shlex.join(rest)}"
+    return build_config(AblationConfig, values, PRESETS)
+
+
+if __name__ == "__main__":
+    main(parse_args())

@@ -1,0 +1,295 @@
+"""The report of ``ablation_noise.py``: Fig. 8, Table II, Fig. 9 and the findings.
+
+Reads only what each run folder holds (``config.json``, ``fixation_error.csv``,
+``evaluation/errors_{train,test}.csv``), so it does not matter where a run ran.
+Statistics follow SIII-D: mean, median and std of the final e_p (eq. 11) over the
+evaluation episodes of each policy, then averaged over the seeds ("averaged over three
+policies"); the spread of the per-seed means is reported beside them.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from fixrl.training.evaluation import (
+    error_cdf,
+    exponential_smoothing,
+    fixation_stats,
+    steps_to_reach,
+)
+
+SETS, STATS = ("train", "test"), ("mean", "median", "std")
+LABELS = {"noisy": "r_w", "filtered": "r_wf", "supervised": "r_s"}  # Table II columns
+PAPER_TABLE_II = {  # px, 200 x 200 frame; mean, median, std of e_p
+    "train": {"noisy": (14.11, 8.57, 14.66), "filtered": (4.95, 4.35, 5.31),
+              "supervised": (4.80, 4.28, 3.02)},
+    "test": {"noisy": (17.10, 11.20, 17.77), "filtered": (5.92, 4.85, 6.63),
+             "supervised": (6.81, 5.39, 8.42)},
+}
+PAPER_BUDGET = {"total_steps": 150_000, "eval_episodes": 2000, "seeds": 3}
+NOISY_OVER_FILTERED, FILTERED_VS_SUPERVISED, TEST_VS_TRAIN = 1.5, 0.25, 0.30
+MAX_PLOT_POINTS = 2000
+
+
+def finished(run_dir: Path) -> bool:
+    ev = run_dir / "evaluation"
+    return all((ev / f).exists() for f in ("errors_train.csv", "errors_test.csv")) and (
+        run_dir / "fixation_error.csv").exists()
+
+
+def load_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+    """e_p per training step; a step logged twice (killed, resumed) keeps its last."""
+    data = np.loadtxt(run_dir / "fixation_error.csv", delimiter=",", skiprows=1,
+                      ndmin=2)
+    steps, first = np.unique(data[::-1, 0], return_index=True)
+    return steps.astype(int), data[::-1, 1][first]
+
+
+def load_errors(run_dir: Path, object_set: str) -> np.ndarray:
+    return np.loadtxt(run_dir / "evaluation" / f"errors_{object_set}.csv", skiprows=1,
+                      ndmin=1)
+
+
+def table_ii(runs: dict[str, list[Path]]) -> dict:
+    """{set: {case: mean/median/std averaged over seeds, mean_sd, seeds, episodes}}."""
+    table = {}
+    for object_set in SETS:
+        table[object_set] = {}
+        for case, dirs in runs.items():
+            rows = [fixation_stats(load_errors(d, object_set)) for d in dirs]
+            entry = {s: float(np.mean([r[s] for r in rows])) for s in STATS}
+            entry["mean_sd"] = float(np.std([r["mean"] for r in rows]))
+            entry["seeds"], entry["episodes"] = len(rows), int(rows[0]["n"])
+            table[object_set][case] = entry
+    return table
+
+
+def learning_curves(runs: dict[str, list[Path]], alpha: float) -> dict:
+    """Per case: steps, smoothed e_p per seed (seeds, T) on the common steps."""
+    curves = {}
+    for case, dirs in runs.items():
+        loaded = [load_curve(d) for d in dirs]
+        n = min(len(s) for s, _ in loaded)
+        raw = np.stack([e[:n] for _, e in loaded])
+        smooth = np.stack([exponential_smoothing(r, alpha) for r in raw])
+        curves[case] = {"steps": loaded[0][0][:n], "raw": raw, "smooth": smooth}
+    return curves
+
+
+def plot_fig8(curves: dict, reach_px: float, oracle: dict | None, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for case, c in curves.items():
+        every = max(1, len(c["steps"]) // MAX_PLOT_POINTS)
+        x, s = c["steps"][::every], c["smooth"][:, ::every]
+        line, = ax.plot(x, s.mean(0), label=f"{case} (seeds: {len(s)})")
+        ax.fill_between(x, s.min(0), s.max(0), color=line.get_color(), alpha=0.2)
+    ax.axhline(reach_px, color="gray", ls=":", lw=1, label=f"{reach_px:g} px")
+    if oracle:
+        floor = np.mean([oracle[s]["mean_px"] for s in SETS])
+        ax.axhline(floor, color="k", ls="--", lw=1, label="IK oracle floor")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("e_p (px), smoothed")
+    ax.set_title("Fig. 8: fixation error over training (mean, min-max over seeds)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    for ax, object_set in zip(axes, SETS, strict=True):
+        for case, dirs in runs.items():
+            pooled = np.concatenate([load_errors(d, object_set) for d in dirs])
+            x, pct = error_cdf(pooled)
+            ax.step(np.r_[0.0, x], np.r_[0.0, pct], where="post", label=case)
+        ax.set_title(f"{object_set} set")
+        ax.set_xlabel("e_p (px)")
+        ax.set_xlim(left=0)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("P(e_p^D < e_p) (%)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Fig. 9: CDF of the final fixation error (episodes pooled over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _ratios(table: dict, pairs: dict) -> dict[str, float]:
+    """label -> mean e_p of one (set, case) over another's, where both exist."""
+    return {label: table[sa][ca]["mean"] / table[sb][cb]["mean"]
+            for label, ((sa, ca), (sb, cb)) in pairs.items()
+            if ca in table[sa] and cb in table[sb]}
+
+
+def findings(table: dict) -> list[dict]:
+    """The issue's checks on Table II's means; ``passed`` None: a case is missing."""
+    paper = {s: {c: {"mean": v[0]} for c, v in cases.items()}
+             for s, cases in PAPER_TABLE_II.items()}
+    specs = [
+        (f"noisy mean e_p >= {NOISY_OVER_FILTERED}x filtered, both sets",
+         {f"{s}: noisy/filtered": ((s, "noisy"), (s, "filtered")) for s in SETS},
+         lambda r: r >= NOISY_OVER_FILTERED),
+        (f"filtered within {FILTERED_VS_SUPERVISED:.0%} of supervised, both sets",
+         {f"{s}: filtered/supervised": ((s, "filtered"), (s, "supervised"))
+          for s in SETS},
+         lambda r: abs(r - 1) <= FILTERED_VS_SUPERVISED),
+        (f"test set within {TEST_VS_TRAIN:.0%} of the training set, every case",
+         {f"{c}: test/train": (("test", c), ("train", c)) for c in table["test"]},
+         lambda r: abs(r - 1) <= TEST_VS_TRAIN),
+    ]
+    out = []
+    for name, pairs, ok in specs:
+        ours = _ratios(table, pairs)
+        complete = bool(pairs) and len(ours) == len(pairs)
+        out.append({"check": name, "ratios": ours,
+                    "paper_ratios": _ratios(paper, pairs),
+                    "passed": all(map(ok, ours.values())) if complete else None})
+    return out
+
+
+def budget(runs: dict[str, list[Path]]) -> dict:
+    """Steps, evaluation episodes and seeds the runs used, against the paper's."""
+    configs = [json.loads((d / "config.json").read_text())
+               for dirs in runs.values() for d in dirs]
+    used = {"total_steps": sorted({c["total_steps"] for c in configs}),
+            "eval_episodes": sorted({c["eval_episodes"] for c in configs}),
+            "seeds": min(len(d) for d in runs.values())}
+    reduced = (min(used["total_steps"]) < PAPER_BUDGET["total_steps"]
+               or min(used["eval_episodes"]) < PAPER_BUDGET["eval_episodes"]
+               or used["seeds"] < PAPER_BUDGET["seeds"])
+    return {**used, "paper": PAPER_BUDGET, "reduced": reduced}
+
+
+def _label(case: str) -> str:
+    return f"{case} ({LABELS[case]})" if case in LABELS else case
+
+
+def write_table(table: dict, out: Path) -> str:
+    """Table II as CSV (one row per set and case), JSON and markdown; returns the md."""
+    with open(out / "table_ii.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["set", "case", *STATS, "mean_sd_over_seeds", "seeds",
+                         "episodes", *(f"paper_{s}" for s in STATS)])
+        for object_set, cases in table.items():
+            for case, e in cases.items():
+                paper = PAPER_TABLE_II[object_set].get(case, ("",) * 3)
+                writer.writerow([object_set, case, *(f"{e[s]:.3f}" for s in STATS),
+                                 f"{e['mean_sd']:.3f}", e["seeds"], e["episodes"],
+                                 *paper])
+    (out / "table_ii.json").write_text(json.dumps(table, indent=2) + "\n")
+    cols = [(s, c) for s in SETS for c in table[s]]
+    header = " | ".join(f"{s} {_label(c)}" for s, c in cols)
+    lines = [f"| statistic (px) | {header} |", "|---|" + "---|" * len(cols)]
+    for stat in STATS:
+        cells = []
+        for s, c in cols:
+            cell = f"{table[s][c][stat]:.2f}"
+            if stat == "mean" and table[s][c]["seeds"] > 1:
+                cell += f" ± {table[s][c]['mean_sd']:.2f}"
+            paper = PAPER_TABLE_II[s].get(c)
+            cells.append(cell + (f" [{paper[STATS.index(stat)]:.2f}]" if paper else ""))
+        lines.append(f"| {stat}(e_p) | " + " | ".join(cells) + " |")
+    lines.append("| seeds × episodes | " + " | ".join(
+        f"{table[s][c]['seeds']} × {table[s][c]['episodes']}" for s, c in cols) + " |")
+    markdown = "\n".join(lines) + "\n"
+    (out / "table_ii.md").write_text(markdown)
+    return markdown
+
+
+def _verdict(passed: bool | None) -> str:
+    return {True: "PASS", False: "FAIL", None: "n/a (a case is missing)"}[passed]
+
+
+def _markdown(table_md: str, speed: dict, oracle: dict | None, checks: list[dict],
+              used: dict, included: dict, missing: list[str], reach_px: float) -> str:
+    lines = ["# Reward-noise ablation (SIII-C, SIII-D: Fig. 8, Table II, Fig. 9)", ""]
+    steps, episodes = used["total_steps"], used["eval_episodes"]
+    lines.append(f"Budget: {', '.join(map(str, steps))} training steps per run, "
+                 f"{', '.join(map(str, episodes))} evaluation episodes per object set, "
+                 f"{used['seeds']} seed(s) per case (the paper: 150000, 2000, 3).")
+    if used["reduced"]:
+        lines.append("**Reduced budget**: these numbers are not the paper's protocol; "
+                     "compare trends, not values.")
+    lines += ["", "## Table II", "",
+              "Ours, averaged over seeds (± std of the per-seed means), [the paper's].",
+              "", table_md, "## Findings", ""]
+    for c in checks:
+        ours = ", ".join(f"{k} = {v:.2f}" for k, v in c["ratios"].items()) or "-"
+        ref = ", ".join(f"{k} = {v:.2f}" for k, v in c["paper_ratios"].items())
+        lines.append(f"- **{_verdict(c['passed'])}**: {c['check']}: {ours}"
+                     + (f" (the paper: {ref})" if ref else ""))
+    lines += ["", "## Fig. 8: learning curves", "",
+              "![Fig. 8](fig8_learning_curves.png)", "",
+              f"| case | steps to e_p <= {reach_px:g} px (mean curve) | per seed |",
+              "|---|---|---|"]
+    for case, s in speed.items():
+        per_seed = ", ".join("never" if v is None else str(v) for v in s["per_seed"])
+        mean = "never" if s["mean_curve"] is None else s["mean_curve"]
+        lines.append(f"| {case} | {mean} | {per_seed} |")
+    lines += ["", "## Fig. 9: CDF of the final error", "",
+              "![Fig. 9](fig9_cdf.png)", ""]
+    if oracle:
+        lines += ["## Geometric oracle floor", "",
+                  "e_p at the exact inverse-kinematics fixation "
+                  "(`fixrl.envs.oracle.oracle_floor`):", ""]
+        lines += [f"- {s} set: mean {o['mean_px']:.2e} px, max {o['max_px']:.2e} px "
+                  f"over {o['n']} placements" for s, o in oracle.items()]
+        lines.append("")
+    lines += ["## Runs", ""]
+    lines += [f"- {case}: {', '.join(d.name for d in dirs)}"
+              for case, dirs in included.items()]
+    if missing:
+        lines.append(f"- not finished (left out): {', '.join(missing)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report_dir: Path, runs: dict[str, list[Path]], *,
+                 smoothing: float = 0.01, reach_px: float = 10.0,
+                 oracle_placements: int = 2000) -> dict:
+    """Aggregate the finished runs of each case into ``report_dir``; the summary."""
+    report_dir.mkdir(parents=True, exist_ok=True)
+    included = {c: [d for d in dirs if finished(d)] for c, dirs in runs.items()}
+    missing = [d.name for dirs in runs.values() for d in dirs if not finished(d)]
+    included = {c: dirs for c, dirs in included.items() if dirs}
+    if not included:
+        (report_dir / "report.md").write_text(
+            f"# Reward-noise ablation\n\nNo finished run yet: {', '.join(missing)}\n")
+        return {"table": {}, "findings": [], "missing": missing}
+    table = table_ii(included)
+    table_md = write_table(table, report_dir)
+    curves = learning_curves(included, smoothing)
+    speed = {case: {"mean_curve": steps_to_reach(c["steps"], c["raw"].mean(0), reach_px,
+                                                 smoothing),
+                    "per_seed": [steps_to_reach(c["steps"], r, reach_px, smoothing)
+                                 for r in c["raw"]]}
+             for case, c in curves.items()}
+    oracle = None
+    if oracle_placements:
+        from fixrl.envs.oracle import oracle_floor
+        oracle = {s: oracle_floor(s, oracle_placements, seed=0) for s in SETS}
+    plot_fig8(curves, reach_px, oracle, report_dir / "fig8_learning_curves.png")
+    plot_fig9(included, report_dir / "fig9_cdf.png")
+    checks, used = findings(table), budget(included)
+    summary = {"table": table, "steps_to_reach": speed, "reach_px": reach_px,
+               "oracle_floor": oracle, "findings": checks, "budget": used,
+               "runs": {c: [d.name for d in dirs] for c, dirs in included.items()},
+               "missing": missing}
+    (report_dir / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (report_dir / "report.md").write_text(
+        _markdown(table_md, speed, oracle, checks, used, included, missing, reach_px))
+    return summary

@@ -1,0 +1,157 @@
+"""recipes/ablation_noise.py: a tiny sweep, its report, rerun = no-op, the same on Ray."""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+
+import ablation_noise  # noqa: E402
+import ddpg_filtered  # noqa: E402
+from ddpg_parts import Agent, build_env, gp_filter  # noqa: E402
+
+from fixrl.transforms.reward_median import RewardMedianFilter  # noqa: E402
+
+CASES = ("noisy", "filtered")
+REPORT_FILES = ("report.md", "report.json", "table_ii.csv", "table_ii.md",
+                "table_ii.json", "fig8_learning_curves.png", "fig9_cdf.png")
+
+
+def tiny(sweep: Path, **overrides) -> ablation_noise.AblationConfig:
+    return ablation_noise.build_config(
+        ablation_noise.AblationConfig,
+        {"preset": "tiny", "sweep_dir": str(sweep), "cases": CASES, **overrides},
+        ablation_noise.PRESETS)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    path = tmp_path_factory.mktemp("fixrl_cache")
+    mp.setenv("FIXRL_CACHE", str(path))  # the runs (subprocesses) inherit it
+    yield path
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def sweep(cache, tmp_path_factory):
+    root = tmp_path_factory.mktemp("ablation") / "local"
+    return root, ablation_noise.main(tiny(root))
+
+
+def _mtimes(root: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in root.rglob("*")
+            if p.is_file() and "report" not in p.parts}
+
+
+def _table_rows(report: Path) -> list[dict]:
+    with open(report / "table_ii.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_tiny_sweep_writes_the_report(sweep):
+    """2 cases x 1 seed: report.md, Table II rows (set x case) and columns, figures."""
+    root, summary = sweep
+    assert sorted(summary["launched"]) == sorted(f"{c}_s0" for c in CASES)
+    assert summary["failed"] == [] and summary["missing"] == []
+    report = root / "report"
+    for name in REPORT_FILES:
+        assert (report / name).stat().st_size > 0, name
+    rows = _table_rows(report)
+    assert [(r["set"], r["case"]) for r in rows] == [
+        (s, c) for s in ("train", "test") for c in CASES]
+    assert {"mean", "median", "std", "mean_sd_over_seeds", "seeds", "episodes",
+            "paper_mean"} <= set(rows[0])
+    assert all(float(r["mean"]) > 0 and r["seeds"] == "1" for r in rows)
+    assert rows[0]["paper_mean"] == "14.11"  # the paper's r_w, training set
+    text = (report / "report.md").read_text()
+    assert "Reduced budget" in text and "## Findings" in text and "14.11" in text
+    checks = {c["check"]: c["passed"] for c in summary["findings"]}
+    assert len(checks) == 3 and list(checks.values())[1] is None  # no supervised case
+    assert set(summary["steps_to_reach"]) == set(CASES)
+    assert summary["oracle_floor"]["test"]["mean_px"] < 1e-6
+
+
+def test_rerun_launches_nothing(sweep):
+    """The same command again skips both finished runs and touches no run file."""
+    root, _ = sweep
+    before = _mtimes(root)
+    again = ablation_noise.main(tiny(root))
+    assert again["launched"] == [] and sorted(again["skipped"]) == sorted(
+        f"{c}_s0" for c in CASES)
+    assert _mtimes(root) == before
+
+
+def test_other_options_in_the_same_folder_are_refused(sweep):
+    """A finished run with other training options is not silently reused."""
+    root, _ = sweep
+    with pytest.raises(ValueError, match="total_steps: 175 -> 210"):
+        ablation_noise.main(tiny(root, total_steps=210))
+
+
+def test_ray_sweep_gives_the_same_report_structure(sweep, tmp_path):
+    """The tiny sweep as Ray tasks on a local instance: same report structure."""
+    ray = pytest.importorskip("ray")
+    local_root, local = sweep
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ablation_noise.main(tiny(tmp_path / "ray", ray_address="auto"))
+    finally:
+        ray.shutdown()
+    assert sorted(remote["launched"]) == sorted(local["launched"])
+    assert remote.keys() == local.keys()
+    assert remote["table"].keys() == local["table"].keys()
+    ours, theirs = (_table_rows(r / "report") for r in (tmp_path / "ray", local_root))
+    assert [(r["set"], r["case"]) for r in ours] == [(r["set"], r["case"]) for r in theirs]
+    for name in REPORT_FILES:
+        assert (tmp_path / "ray" / "report" / name).stat().st_size > 0, name
+
+
+def test_run_action_new_resume_done(tmp_path):
+    """A run folder is 'new' (stale logs removed), 'resume' with a checkpoint, 'done'."""
+    argv = ablation_noise.learner_argv(tiny(tmp_path), "filtered", 0, tmp_path)
+    cfg = json.loads(json.dumps(ddpg_filtered.parse_args(argv).__dict__))
+    assert ablation_noise.run_action(tmp_path, cfg) == "new"
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    (tmp_path / "fixation_error.csv").write_text("step,fixation_error_px\n1,3.0\n")
+    assert ablation_noise.run_action(tmp_path, cfg) == "new"
+    assert not (tmp_path / "fixation_error.csv").exists()
+    (tmp_path / "checkpoint").mkdir()
+    (tmp_path / "checkpoint" / "manifest.json").write_text("{}")
+    assert ablation_noise.run_action(tmp_path, cfg) == "resume"
+    (tmp_path / "evaluation").mkdir()
+    for name in ("table.json", "errors_train.csv", "errors_test.csv"):
+        (tmp_path / "evaluation" / name).write_text("")
+    assert ablation_noise.run_action(tmp_path, cfg) == "done"
+    assert ablation_noise.run_action(tmp_path, {**cfg, "eval_episodes": 9}) == "resume"
+
+
+def test_cli_passes_unknown_options_to_the_learner_and_checks_cases():
+    """Unknown options join the preset's learner_args; a bad case names the choices."""
+    cfg = ablation_noise.parse_args(["--preset", "tiny", "--batch-size", "8"])
+    assert cfg.learner_args == "--video-episodes 0 --wandb false --batch-size 8"
+    assert ablation_noise.learner_argv(cfg, "huber", 1, Path("x"))[-2:] == [
+        "--critic-loss", "smooth_l1"]
+    with pytest.raises(ValueError, match="median_reward"):
+        ablation_noise.main(ablation_noise.parse_args(["--cases", "magic"]))
+
+
+def test_extra_cases_wire_the_learner(sweep):
+    """trimmed, robust_gp, huber and median_reward set the filter, loss and reward."""
+    def learner(case):
+        argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
+        return ddpg_filtered.parse_args(argv)
+
+    env = build_env(learner("trimmed"), object_set="train", seed=0, training=True)
+    assert gp_filter(env).trim_iterations == 2
+    env = build_env(learner("robust_gp"), object_set="train", seed=0, training=True)
+    assert gp_filter(env).likelihood == "student_t"
+    env = build_env(learner("median_reward"), object_set="train", seed=0, training=True)
+    assert [t.window for t in env.transform if isinstance(t, RewardMedianFilter)] == [3]
+    assert not gp_filter(env).enabled  # the noisy reward underneath
+    assert env.rollout(3)["next", "reward"].shape == (3, 1)
+    agent = Agent(learner("huber"), env)
+    assert agent.loss.loss_function == "smooth_l1"
