@@ -45,12 +45,19 @@ def autoencoders():
 def torchrl_pipeline(steps: int, warmup: int) -> float:
     """Iterations/s of ddpg_filtered's own loop (collector, buffer, DDPGLoss)."""
     run = Path(tempfile.mkdtemp(prefix="bench_train_"))
-    cfg = ddpg_filtered.Config(total_steps=warmup + steps, learning_starts=16,
-                               checkpoint_every=35 * 10 ** 7, wandb=False,
-                               progress=False, run_dir=str(run), log_every=10 ** 9,
-                               n_gp=max(100, warmup // 2))
-    env = ddpg_parts.build_env(cfg, object_set="train", seed=0, training=True,
-                               autoencoders=autoencoders())
+    cfg = ddpg_filtered.Config(
+        total_steps=warmup + steps,
+        learning_starts=16,
+        checkpoint_every=35 * 10**7,
+        wandb=False,
+        progress=False,
+        run_dir=str(run),
+        log_every=10**9,
+        n_gp=max(100, warmup // 2),
+    )
+    env = ddpg_parts.build_env(
+        cfg, object_set="train", seed=0, training=True, autoencoders=autoencoders()
+    )
     agent = ddpg_parts.Agent(cfg, env)
     logs = ddpg_parts.Logs(cfg, run)
     marks = {}
@@ -73,7 +80,7 @@ def torchrl_pipeline(steps: int, warmup: int) -> float:
 
 
 def bare_loop(steps: int, warmup: int, batch: int = 16, gamma: float = 0.9) -> float:
-    """The same work without TorchRL: simulator calls, tensors, a hand-written update."""
+    """The same work without TorchRL: simulator calls, tensors, a plain update."""
     sim = StereoHeadSim("train")
     rng = np.random.default_rng(0)
     aes = autoencoders()
@@ -100,14 +107,14 @@ def bare_loop(steps: int, warmup: int, batch: int = 16, gamma: float = 0.9) -> f
             start = time.perf_counter()
         actor.eval()
         with torch.no_grad():
-            a = actor(obs_l[t:t + 1], obs_r[t:t + 1], joints[t:t + 1])[0]
+            a = actor(obs_l[t : t + 1], obs_r[t : t + 1], joints[t : t + 1])[0]
         a = (a + 0.02 * torch.randn(3)).clamp(-0.1, 0.1)
         sim.apply_action(a.double().numpy())
         observe(t + 1)
         with torch.no_grad():
             reward = 0.0
             for ae, img in zip(aes, (obs_l, obs_r), strict=True):
-                err = (img[t + 1] - ae(img[t + 1:t + 2])[0]).abs()[0]
+                err = (img[t + 1] - ae(img[t + 1 : t + 2])[0]).abs()[0]
                 reward += fixation_reward(kde_detect(err) * 4, centre, 141.42)
         acts[t], rews[t] = a, reward
         if t + 1 < batch:
@@ -146,10 +153,16 @@ def main() -> None:
     for _ in range(args.repeats):
         ours.append(torchrl_pipeline(args.steps, args.warmup))
         bare.append(bare_loop(args.steps, args.warmup))
-    out = {"torchrl_iter_per_s": float(np.median(ours)), "bare_iter_per_s": float(np.median(bare)),
-           "ratio": float(np.median(ours) / np.median(bare)), "runs_torchrl": ours,
-           "runs_bare": bare, "steps": args.steps, "threads": args.threads,
-           "minutes_for_150k": 150_000 / float(np.median(ours)) / 60}
+    out = {
+        "torchrl_iter_per_s": float(np.median(ours)),
+        "bare_iter_per_s": float(np.median(bare)),
+        "ratio": float(np.median(ours) / np.median(bare)),
+        "runs_torchrl": ours,
+        "runs_bare": bare,
+        "steps": args.steps,
+        "threads": args.threads,
+        "minutes_for_150k": 150_000 / float(np.median(ours)) / 60,
+    }
     print(json.dumps(out))
 
 

@@ -109,6 +109,8 @@ def main() -> None:
     p.add_argument("--n-gp", type=int, default=1000)
     p.add_argument("--threshold-px", type=float, default=10.0)
     p.add_argument("--trim", type=int, default=0, help="trim_iterations (0 = paper)")
+    p.add_argument("--likelihood", default="gaussian", choices=("gaussian", "student_t"),
+                   help="GP likelihood (gaussian = paper; student_t = robust fit)")
     p.add_argument("--per-camera", action="store_true",
                    help="beyond the paper: f of each camera's own joints (pan, tilt)")
     p.add_argument("--out", default="runs/filter_report")
@@ -126,7 +128,7 @@ def main() -> None:
         sys.exit(f"the stream has {len(td)} transitions, need more than n_gp={a.n_gp}: "
                  "record more episodes (--episodes)")
     filt = GPOutlierFilter(n_gp=a.n_gp, threshold_px=a.threshold_px,
-                           trim_iterations=a.trim)
+                           trim_iterations=a.trim, likelihood=a.likelihood)
     change = DetectionChange(camera_joints=CAMERA_JOINTS if a.per_camera else None)
     filt(change(td))
     post = slice(a.n_gp, None)

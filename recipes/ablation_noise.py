@@ -2,7 +2,7 @@
 
     python recipes/ablation_noise.py                     # 3 cases x 3 seeds, the paper
     python recipes/ablation_noise.py --preset quick      # reduced budget (stated)
-    python recipes/ablation_noise.py --cases filtered trimmed robust_gp huber
+    python recipes/ablation_noise.py --cases filtered paper_filter trimmed huber
     python recipes/ablation_noise.py --workers 2         # two local runs at a time
     python recipes/ablation_noise.py --ray-address auto  # Ray tasks on a cluster
     python recipes/ablation_noise.py --report-only       # aggregate what is there
@@ -42,8 +42,10 @@ CASES = {
     "noisy": ("--reward", "noisy"),
     "filtered": ("--reward", "filtered"),
     "supervised": ("--reward", "supervised"),
-    "trimmed": ("--reward", "filtered", "--filter-trim", "2"),
-    "robust_gp": ("--reward", "filtered", "--gp-likelihood", "student_t"),
+    # the literal rule of Algorithm 1: one Gaussian GP on the whole ||Delta q||
+    "paper_filter": ("--reward", "filtered", "--filter-per-camera", "false",
+                     "--gp-likelihood", "gaussian"),
+    "trimmed": ("--reward", "filtered", "--gp-likelihood", "gaussian", "--filter-trim", "2"),
     "huber": ("--reward", "filtered", "--critic-loss", "smooth_l1"),
     "median_reward": ("--reward", "noisy", "--reward-median-window", "3"),
 }
@@ -59,9 +61,11 @@ class AblationConfig:
 
     cases: tuple[str, ...] = ("noisy", "filtered", "supervised")
     """Reward cases: the paper's noisy (r_w), filtered (r_wf), supervised (r_s); beyond
-    it: trimmed (GP refit after dropping flagged rows, twice), robust_gp (Student-t GP
-    fit), huber (filtered + smooth-L1 critic loss), median_reward (noisy + a median of
-    each camera's reward over the last 3 steps, after [11])."""
+    it: paper_filter (Algorithm 1's literal rule: one Gaussian GP on ||Delta q||; the
+    default filtered case uses per-camera inputs and a Student-t fit), trimmed
+    (per-camera Gaussian GP refit after dropping flagged rows, twice), huber (filtered +
+    smooth-L1 critic loss), median_reward (noisy + a median of each camera's reward
+    over the last 3 steps, after [11])."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""
     sweep_dir: str = "runs/ablation_noise"
@@ -147,10 +151,13 @@ def run_action(run_dir: Path, expected: dict) -> str:
         return "done"
     if (run_dir / "checkpoint" / "manifest.json").exists():
         return "resume"  # also re-evaluates a finished run whose evaluation changed
-    # killed before its first checkpoint: start again without the appended logs
+    return "new"
+
+
+def clear_partial(run_dir: Path) -> None:
+    """A run killed before its first checkpoint restarts: drop its appended logs."""
     (run_dir / "fixation_error.csv").unlink(missing_ok=True)
     shutil.rmtree(run_dir / "metrics", ignore_errors=True)
-    return "new"
 
 
 def plan(cfg: AblationConfig) -> list[Run]:
@@ -175,6 +182,8 @@ def launch(cfg: AblationConfig, runs: list[Run]) -> list[dict]:
         if run.action == "done":
             continue
         run.run_dir.mkdir(parents=True, exist_ok=True)
+        if run.action == "new":
+            clear_partial(run.run_dir)
         resume = ("--resume", "true") if run.action == "resume" else ()
         jobs.append(Job(name=run.run_dir.name, cwd=str(Path.cwd()), env=env,
                         command=(sys.executable, str(LEARNER), *run.argv, *resume),

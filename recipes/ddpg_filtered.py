@@ -74,6 +74,10 @@ class Config:
     """N_gp: transitions seen before the GP filter is fitted (Algorithm 1, line 16)."""
     filter_threshold_px: float = 10.0
     """th: removal threshold on |Delta Det - f(||Delta q||)| in 200x200 pixels."""
+    filter_per_camera: bool = True
+    """Regress each camera's Delta Det on the norm of *its own* joints' step (pan, tilt)
+    instead of the whole ||Delta q||: the other camera's pan does not move it (beyond
+    the paper; docs/filter.md). False: the paper's literal input."""
     vergence_penalty: bool = True
     """Add the vergence penalty term (SIII-C, first trick)."""
     image_size: int = 200
@@ -112,8 +116,9 @@ class Config:
     """Stop right after the checkpoint at this step, as if killed (tests resume; 0: off)."""
     filter_trim: int = 0
     """Beyond the paper: GP filter fit -> drop flagged -> refit, this many times (0: off)."""
-    gp_likelihood: str = "gaussian"
-    """Beyond the paper: GP fit likelihood, 'gaussian' (the paper) or 'student_t'."""
+    gp_likelihood: str = "student_t"
+    """GP fit likelihood: 'student_t' (robust to the impulses in the N_gp training
+    transitions; beyond the paper, see docs/filter.md) or 'gaussian' (the paper)."""
     critic_loss: str = "l2"
     """Critic loss of DDPGLoss: 'l2' (the paper), 'l1' or 'smooth_l1' (Huber)."""
     reward_median_window: int = 0
@@ -134,11 +139,7 @@ def fingerprint(cfg: Config) -> str:
     """Hash of the options that must not change across a resume."""
     volatile = {"resume", "eval_only", "checkpoint", "progress", "device", "threads",
                 "eval_episodes", "video_episodes", "wandb", "stop_after"}
-    # options added after the first runs hash only when set, so older checkpoints resume
-    late = {"filter_trim": 0, "gp_likelihood": "gaussian", "critic_loss": "l2",
-            "reward_median_window": 0}
-    stable = {k: v for k, v in dataclasses.asdict(cfg).items()
-              if k not in volatile and late.get(k, object()) != v}
+    stable = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in volatile}
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -35,7 +35,7 @@ from fixrl.training.video import record_episodes
 from fixrl.transforms import (
     AnomalyDetection, DownsampleGray, FixationReward, VergencePenalty,
 )
-from fixrl.transforms.detection_change import DetectionChange
+from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter
 from fixrl.transforms.reward_median import RewardMedianFilter
 
@@ -67,7 +67,8 @@ def build_env(cfg, *, object_set: str, seed: int, training: bool,
         if cfg.vergence_penalty:
             transforms.append(VergencePenalty())
         if weak:
-            transforms += [DetectionChange(),
+            per_camera = CAMERA_JOINTS if cfg.filter_per_camera else None
+            transforms += [DetectionChange(camera_joints=per_camera),
                            GPOutlierFilter(n_gp=cfg.n_gp, threshold_px=cfg.filter_threshold_px,
                                            enabled=cfg.reward == "filtered",
                                            trim_iterations=cfg.filter_trim,

@@ -1,4 +1,4 @@
-"""recipes/ablation_noise.py: a tiny sweep, its report, rerun = no-op, the same on Ray."""
+"""recipes/ablation_noise.py: a tiny sweep, its report, a no-op rerun, on Ray."""
 
 import csv
 import json
@@ -6,6 +6,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from fixrl.transforms.detection_change import DetectionChange
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
 
@@ -43,8 +45,9 @@ def sweep(cache, tmp_path_factory):
 
 
 def _mtimes(root: Path) -> dict:
-    return {p: p.stat().st_mtime_ns for p in root.rglob("*")
-            if p.is_file() and "report" not in p.parts}
+    """Modification times of every file in the run folders <case>_s<seed>."""
+    return {p: p.stat().st_mtime_ns for run in root.glob("*_s[0-9]*")
+            for p in run.rglob("*") if p.is_file()}
 
 
 def _table_rows(report: Path) -> list[dict]:
@@ -79,6 +82,7 @@ def test_rerun_launches_nothing(sweep):
     """The same command again skips both finished runs and touches no run file."""
     root, _ = sweep
     before = _mtimes(root)
+    assert len(before) > 2 * len(CASES)
     again = ablation_noise.main(tiny(root))
     assert again["launched"] == [] and sorted(again["skipped"]) == sorted(
         f"{c}_s0" for c in CASES)
@@ -105,19 +109,21 @@ def test_ray_sweep_gives_the_same_report_structure(sweep, tmp_path):
     assert remote.keys() == local.keys()
     assert remote["table"].keys() == local["table"].keys()
     ours, theirs = (_table_rows(r / "report") for r in (tmp_path / "ray", local_root))
-    assert [(r["set"], r["case"]) for r in ours] == [(r["set"], r["case"]) for r in theirs]
+    assert [(r["set"], r["case"]) for r in ours] == [
+        (r["set"], r["case"]) for r in theirs]
     for name in REPORT_FILES:
         assert (tmp_path / "ray" / "report" / name).stat().st_size > 0, name
 
 
 def test_run_action_new_resume_done(tmp_path):
-    """A run folder is 'new' (stale logs removed), 'resume' with a checkpoint, 'done'."""
+    """A run folder is 'new' (no checkpoint), 'resume' (checkpoint) or 'done'."""
     argv = ablation_noise.learner_argv(tiny(tmp_path), "filtered", 0, tmp_path)
     cfg = json.loads(json.dumps(ddpg_filtered.parse_args(argv).__dict__))
     assert ablation_noise.run_action(tmp_path, cfg) == "new"
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     (tmp_path / "fixation_error.csv").write_text("step,fixation_error_px\n1,3.0\n")
     assert ablation_noise.run_action(tmp_path, cfg) == "new"
+    ablation_noise.clear_partial(tmp_path)  # what a launch does first
     assert not (tmp_path / "fixation_error.csv").exists()
     (tmp_path / "checkpoint").mkdir()
     (tmp_path / "checkpoint" / "manifest.json").write_text("{}")
@@ -140,18 +146,23 @@ def test_cli_passes_unknown_options_to_the_learner_and_checks_cases():
 
 
 def test_extra_cases_wire_the_learner(sweep):
-    """trimmed, robust_gp, huber and median_reward set the filter, loss and reward."""
+    """paper_filter, trimmed, huber, median_reward set the filter, loss and reward."""
     def learner(case):
         argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
         return ddpg_filtered.parse_args(argv)
 
-    env = build_env(learner("trimmed"), object_set="train", seed=0, training=True)
-    assert gp_filter(env).trim_iterations == 2
-    env = build_env(learner("robust_gp"), object_set="train", seed=0, training=True)
-    assert gp_filter(env).likelihood == "student_t"
-    env = build_env(learner("median_reward"), object_set="train", seed=0, training=True)
+    envs = {case: build_env(learner(case), object_set="train", seed=0, training=True)
+            for case in ("filtered", "paper_filter", "trimmed", "median_reward")}
+    assert gp_filter(envs["trimmed"]).trim_iterations == 2
+    assert gp_filter(envs["trimmed"]).likelihood == "gaussian"
+    assert gp_filter(envs["filtered"]).likelihood == "student_t"
+    assert gp_filter(envs["paper_filter"]).likelihood == "gaussian"
+    steps = [t for t in envs["paper_filter"].transform if isinstance(t, DetectionChange)]
+    assert steps[0].camera_joints is None  # one ||Delta q|| for both cameras
+    env = envs["median_reward"]
     assert [t.window for t in env.transform if isinstance(t, RewardMedianFilter)] == [3]
     assert not gp_filter(env).enabled  # the noisy reward underneath
     assert env.rollout(3)["next", "reward"].shape == (3, 1)
-    agent = Agent(learner("huber"), env)
-    assert agent.loss.loss_function == "smooth_l1"
+    assert Agent(learner("huber"), env).loss.loss_function == "smooth_l1"
+    for env in envs.values():
+        env.close()

@@ -1,4 +1,4 @@
-"""Tests of the learner's pieces: inverting gradients, target update, evaluation stats."""
+"""Tests of the learner's pieces: inverting gradients, target update, eval stats."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,10 @@ from torchrl.objectives import DDPGLoss
 
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
 from fixrl.training.evaluation import error_cdf, fixation_stats, steps_to_reach
-from fixrl.training.inverting_gradients import InvertingGradients, inverting_gradient_scale
+from fixrl.training.inverting_gradients import (
+    InvertingGradients,
+    inverting_gradient_scale,
+)
 from fixrl.training.target_update import HardUpdateEvery
 
 LOW, HIGH = -0.1, 0.1
@@ -25,7 +28,7 @@ def _inverted(action: float, loss_grad: float) -> float:
 @pytest.mark.parametrize("action", [-0.08, -0.02, 0.0, 0.05, 0.09])
 @pytest.mark.parametrize("loss_grad", [-1.5, 0.7])
 def test_inverting_gradients_inside_bounds(action, loss_grad):
-    """Inside the bounds the gradient is scaled by the distance to the bound it heads to."""
+    """Inside the bounds the gradient scales with the distance to the bound ahead."""
     dq_dp = -loss_grad  # the critic's gradient; the loss is -Q
     width = HIGH - LOW
     scale = (HIGH - action) / width if dq_dp > 0 else (action - LOW) / width
@@ -47,14 +50,17 @@ def test_inverting_gradient_forward_is_identity():
     """The layer does not change actions in the forward pass."""
     a = torch.randn(5, 3)
     assert torch.equal(InvertingGradients(LOW, HIGH)(a), a)
-    assert torch.equal(inverting_gradient_scale(a, torch.zeros_like(a), LOW, HIGH),
-                       torch.zeros_like(a))
+    assert torch.equal(
+        inverting_gradient_scale(a, torch.zeros_like(a), LOW, HIGH), torch.zeros_like(a)
+    )
 
 
 def _loss(update_every: int):
     keys_in = ["gray_left", "gray_right", "joints"]
     net = NetConfig(image_size=16, channels=(4, 4), hidden=16)
-    actor = TensorDictModule(FixationActor(0.1, net), in_keys=keys_in, out_keys=["action"])
+    actor = TensorDictModule(
+        FixationActor(0.1, net), in_keys=keys_in, out_keys=["action"]
+    )
     critic = ValueOperator(FixationCritic(0.1, net), in_keys=[*keys_in, "action"])
     loss = DDPGLoss(actor, critic, delay_actor=False, delay_value=True)
     return loss, HardUpdateEvery(loss, every=update_every)
@@ -68,7 +74,8 @@ def test_loss_has_a_target_for_q_only():
     q = loss.value_network_params.flatten_keys()
     assert set(target_q.keys()) == set(q.keys())
     assert all(not v.requires_grad for v in target_q.values())
-    assert all(t.data_ptr() != s.data_ptr() for t, s in zip(target_q.values(), q.values()))
+    pairs = zip(target_q.values(), q.values(), strict=True)
+    assert all(t.data_ptr() != s.data_ptr() for t, s in pairs)
 
 
 def test_hard_update_copies_every_k_steps_with_batchnorm_buffers():
@@ -77,9 +84,11 @@ def test_hard_update_copies_every_k_steps_with_batchnorm_buffers():
     src = loss.value_network_params.flatten_keys()
     tgt = loss.target_value_network_params.flatten_keys()
     mean_key = next(k for k in src.keys() if k.endswith("running_mean"))
-    weight_key = next(k for k in src.keys() if k.endswith("weight") and src[k].requires_grad)
+    weight_key = next(
+        k for k in src.keys() if k.endswith("weight") and src[k].requires_grad
+    )
     copied = []
-    for step in range(1, 10):
+    for _ in range(1, 10):
         with torch.no_grad():
             src[weight_key].add_(1.0)
             src[mean_key].add_(1.0)

@@ -1,4 +1,4 @@
-"""End-to-end tests of recipes/ddpg_filtered.py on tiny instances (real env, real AE)."""
+"""End-to-end tests of recipes/ddpg_filtered.py on tiny instances (real env and AE)."""
 
 import json
 import math
@@ -15,8 +15,10 @@ from ddpg_parts import buffer_size  # noqa: E402
 
 def tiny(run_dir: Path, **overrides) -> ddpg_filtered.Config:
     return ddpg_filtered.build_config(
-        ddpg_filtered.Config, {"preset": "tiny", "run_dir": str(run_dir), "progress": False,
-                               **overrides}, ddpg_filtered.PRESETS)
+        ddpg_filtered.Config,
+        {"preset": "tiny", "run_dir": str(run_dir), "progress": False, **overrides},
+        ddpg_filtered.PRESETS,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +46,7 @@ def _rows(run: Path) -> int:
 
 
 def test_tiny_run_writes_logs_checkpoint_and_table(full_run):
-    """A tiny filtered run leaves CSV, offline wandb, a checkpoint and a finite table."""
+    """A tiny filtered run leaves CSV, offline wandb, a checkpoint, a finite table."""
     run, table = full_run
     assert (run / "config.json").is_file()
     assert _rows(run) == 350
@@ -53,14 +55,16 @@ def test_tiny_run_writes_logs_checkpoint_and_table(full_run):
     assert _manifest(run)["step"] == 350
     stats = json.loads((run / "evaluation" / "table.json").read_text())
     assert set(stats) == {"train", "test"}
-    assert all(math.isfinite(stats[s][k]) for s in stats for k in ("mean", "median", "std"))
+    assert all(
+        math.isfinite(stats[s][k]) for s in stats for k in ("mean", "median", "std")
+    )
     assert table == stats
     assert (run / "evaluation" / "cdf.png").stat().st_size > 0
     assert (run / "evaluation" / "evaluation.gif").stat().st_size > 0
 
 
 def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
-    """Stopped half-way then resumed: same final step and buffer size as uninterrupted."""
+    """Stopped half-way then resumed: same final step and buffer as uninterrupted."""
     run, _ = full_run
     other = tmp_path / "interrupted"
     assert ddpg_filtered.main(tiny(other, stop_after=175)) == {}
@@ -68,7 +72,9 @@ def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
     ddpg_filtered.main(tiny(other, resume=True))
     assert _manifest(other)["step"] == _manifest(run)["step"] == 350
     assert _rows(other) == _rows(run)
-    sizes = [json.loads((r / "evaluation" / "table.json").read_text()) for r in (run, other)]
+    sizes = [
+        json.loads((r / "evaluation" / "table.json").read_text()) for r in (run, other)
+    ]
     assert sizes[0].keys() == sizes[1].keys()
     assert buffer_size(other / "checkpoint") == buffer_size(run / "checkpoint")
 
@@ -81,7 +87,7 @@ def test_resume_with_other_options_fails_clearly(full_run):
 
 
 def test_bad_options_fail_clearly(tmp_path):
-    """Invalid reward case and misaligned checkpoint period name the value and the fix."""
+    """A bad reward case or checkpoint period names the value and the fix."""
     with pytest.raises(ValueError, match="reward must be"):
         ddpg_filtered.main(tiny(tmp_path, reward="magic"))
     with pytest.raises(ValueError, match="multiple of"):

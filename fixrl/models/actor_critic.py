@@ -1,4 +1,4 @@
-"""Policy pi(I_left, I_right, q) -> Delta q and critic Q(I_left, I_right, q, a) (Fig. 3).
+"""Policy pi(I_l, I_r, q) -> Delta q and critic Q(I_l, I_r, q, a) (Fig. 3).
 
 Fig. 3 of the paper is not reproduced in its text; this design follows its caption
 and SIII-B: a convolutional trunk with batch normalization over the two camera
@@ -40,8 +40,11 @@ class ConvTrunk(nn.Module):
         layers, c_in = [], cfg.in_channels
         for i, c_out in enumerate(cfg.channels):
             kernel = 5 if i == 0 else 3
-            layers += [nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2),
-                       nn.BatchNorm2d(c_out), nn.ReLU()]
+            layers += [
+                nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2),
+                nn.BatchNorm2d(c_out),
+                nn.ReLU(),
+            ]
             c_in = c_out
         self.net = nn.Sequential(*layers, nn.Flatten())
         with torch.no_grad():
@@ -52,8 +55,6 @@ class ConvTrunk(nn.Module):
         x = torch.cat([left, right], dim=-3)
         batch = x.shape[:-3]
         return self.net(x.reshape(-1, *x.shape[-3:])).reshape(*batch, -1)
-
-
 
 
 class FixationActor(nn.Module):
@@ -70,8 +71,10 @@ class FixationActor(nn.Module):
         self.trunk = ConvTrunk(cfg)
         self.head = nn.Sequential(
             nn.Linear(self.trunk.out_features + n_joints, cfg.hidden),
-            nn.BatchNorm1d(cfg.hidden), nn.ReLU(),
-            nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
+            nn.BatchNorm1d(cfg.hidden),
+            nn.ReLU(),
+            nn.Linear(cfg.hidden, cfg.hidden),
+            nn.ReLU(),
             nn.Linear(cfg.hidden, n_joints),
         )
         # start near "do nothing": small last layer
@@ -97,8 +100,10 @@ class FixationCritic(nn.Module):
         self.trunk = ConvTrunk(cfg)
         self.head = nn.Sequential(
             nn.Linear(self.trunk.out_features + 2 * n_joints, cfg.hidden),
-            nn.BatchNorm1d(cfg.hidden), nn.ReLU(),
-            nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
+            nn.BatchNorm1d(cfg.hidden),
+            nn.ReLU(),
+            nn.Linear(cfg.hidden, cfg.hidden),
+            nn.ReLU(),
             nn.Linear(cfg.hidden, 1),
         )
 
@@ -106,6 +111,12 @@ class FixationCritic(nn.Module):
         batch = joints.shape[:-1]
         features = self.trunk(left, right).reshape(-1, self.trunk.out_features)
         # actions are rescaled to [-1, 1] so that they weigh like the other inputs
-        h = torch.cat([features, joints.reshape(-1, joints.shape[-1]),
-                       action.reshape(-1, action.shape[-1]) / self.bound], dim=-1)
+        h = torch.cat(
+            [
+                features,
+                joints.reshape(-1, joints.shape[-1]),
+                action.reshape(-1, action.shape[-1]) / self.bound,
+            ],
+            dim=-1,
+        )
         return self.head(h).reshape(*batch, 1)

@@ -32,7 +32,7 @@ class PretrainConfig:
     """The per-camera (pan, tilt) grid and image sizes of the databases."""
     model: AutoencoderConfig = field(default_factory=AutoencoderConfig)
     """Autoencoder sizes (``image_size`` is forced to ``grid.gray_size``)."""
-    epochs: int = 25
+    epochs: int = 40
     """Passes over the training split."""
     batch_size: int = 32
     """Images per Adam step."""

@@ -23,8 +23,11 @@ class CheckpointError(RuntimeError):
 
 
 def rng_state() -> dict:
-    return {"python": random.getstate(), "numpy": np.random.get_state(),
-            "torch": torch.get_rng_state()}
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
 
 
 def set_rng_state(state: dict) -> None:
@@ -33,8 +36,9 @@ def set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
 
 
-def save_checkpoint(path: Path, state: dict, buffer, fingerprint: str, step: int,
-                    **info) -> None:
+def save_checkpoint(
+    path: Path, state: dict, buffer, fingerprint: str, step: int, **info
+) -> None:
     """Write ``path`` atomically: a crash mid-write leaves the previous checkpoint."""
     path = Path(path)
     tmp, old = path.with_name(path.name + ".tmp"), path.with_name(path.name + ".old")
@@ -57,8 +61,10 @@ def read_manifest(path: Path, fingerprint: str | None = None) -> dict:
     if not (path / MANIFEST).is_file():
         old = path.with_name(path.name + ".old")
         hint = f" (an older one is at {old})" if (old / MANIFEST).is_file() else ""
-        raise CheckpointError(f"no complete checkpoint at {path}: {MANIFEST} missing{hint}; "
-                              "start a fresh run without --resume")
+        raise CheckpointError(
+            f"no complete checkpoint at {path}: {MANIFEST} missing{hint}; "
+            "start a fresh run without --resume"
+        )
     try:
         manifest = json.loads((path / MANIFEST).read_text())
     except json.JSONDecodeError as err:
@@ -66,8 +72,10 @@ def read_manifest(path: Path, fingerprint: str | None = None) -> dict:
     if fingerprint is not None and manifest.get("fingerprint") != fingerprint:
         raise CheckpointError(
             f"checkpoint {path} was written by a run with another configuration "
-            f"(fingerprint {manifest.get('fingerprint')} != {fingerprint}); resume with the "
-            "same options, or start a new run folder")
+            f"(fingerprint {manifest.get('fingerprint')} != {fingerprint}); "
+            "resume with the "
+            "same options, or start a new run folder"
+        )
     return manifest
 
 
@@ -78,7 +86,9 @@ def load_checkpoint(path: Path, buffer, fingerprint: str | None = None) -> dict:
     try:
         state = torch.load(path / "state.pt", weights_only=False)
     except Exception as err:  # torch raises several types for a damaged file
-        raise CheckpointError(f"corrupt checkpoint {path / 'state.pt'}: {err}") from None
+        raise CheckpointError(
+            f"corrupt checkpoint {path / 'state.pt'}: {err}"
+        ) from None
     if buffer is not None:
         buffer.loads(path / "buffer")
     return state

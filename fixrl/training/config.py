@@ -23,8 +23,12 @@ def field_docs(cls: type) -> dict[str, str]:
     body = tree.body[0].body
     docs = {}
     for node, nxt in zip(body, body[1:], strict=False):
-        if (isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
-                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
             docs[node.target.id] = " ".join(nxt.value.value.split())
     return docs
 
@@ -52,8 +56,11 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     for field in dataclasses.fields(cls):
         tp = _base_type(hints[field.name])
         flag = "--" + field.name.replace("_", "-")
-        kwargs: dict = {"dest": field.name, "default": argparse.SUPPRESS,
-                        "help": f"{docs.get(field.name, '')} (default: {field.default!r})"}
+        kwargs: dict = {
+            "dest": field.name,
+            "default": argparse.SUPPRESS,
+            "help": f"{docs.get(field.name, '')} (default: {field.default!r})",
+        }
         if typing.get_origin(tp) is tuple:
             kwargs.update(nargs="+", type=_base_type(typing.get_args(tp)[0]))
         elif tp is bool:
@@ -69,12 +76,17 @@ def build_config(cls: type, overrides: dict, presets: dict[str, dict] | None = N
     preset = overrides.pop("preset", None)
     if preset is not None:
         if not presets or preset not in presets:
-            raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(presets or {})}")
+            raise ValueError(
+                f"unknown preset {preset!r}; choose one of {sorted(presets or {})}"
+            )
         values.update(presets[preset])
     values.update(overrides)
     hints = typing.get_type_hints(cls)
     for name, value in values.items():
-        if isinstance(value, list) and typing.get_origin(_base_type(hints[name])) is tuple:
+        if (
+            isinstance(value, list)
+            and typing.get_origin(_base_type(hints[name])) is tuple
+        ):
             values[name] = tuple(value)
     return cls(**values)
 

@@ -1,4 +1,4 @@
-"""Evaluation of a fixation policy: Algorithm 2, Table II statistics and Fig. 9's CDF."""
+"""Evaluation of a policy: Algorithm 2, Table II statistics and the CDF of Fig. 9."""
 
 from __future__ import annotations
 
@@ -16,10 +16,16 @@ from fixrl import keys
 
 
 @torch.no_grad()
-def run_test_episodes(env: EnvBase, policy: TensorDictModuleBase, n_episodes: int,
-                      max_steps: int, *, desc: str = "eval", progress: bool = True,
-                      ) -> np.ndarray:
-    """Algorithm 2: ``n_episodes`` episodes of ``max_steps`` = N_eps deterministic steps,
+def run_test_episodes(
+    env: EnvBase,
+    policy: TensorDictModuleBase,
+    n_episodes: int,
+    max_steps: int,
+    *,
+    desc: str = "eval",
+    progress: bool = True,
+) -> np.ndarray:
+    """Algorithm 2: ``n_episodes`` episodes of ``max_steps`` = N_eps greedy steps,
     each from s_0 with a new random object; returns e_p(t_eps) (eq. 11) per episode."""
     errors = np.empty(n_episodes)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -34,8 +40,12 @@ def fixation_stats(errors: Sequence[float]) -> dict[str, float]:
     e = np.asarray(errors, dtype=float)
     if e.size == 0:
         raise ValueError("fixation_stats needs at least one fixation error")
-    return {"mean": float(e.mean()), "median": float(np.median(e)), "std": float(e.std()),
-            "n": int(e.size)}
+    return {
+        "mean": float(e.mean()),
+        "median": float(np.median(e)),
+        "std": float(e.std()),
+        "n": int(e.size),
+    }
 
 
 def error_cdf(errors: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
@@ -44,8 +54,9 @@ def error_cdf(errors: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     return e, 100.0 * np.arange(1, e.size + 1) / e.size
 
 
-def steps_to_reach(steps: np.ndarray, errors: np.ndarray, threshold: float,
-                   alpha: float = 0.01) -> int | None:
+def steps_to_reach(
+    steps: np.ndarray, errors: np.ndarray, threshold: float, alpha: float = 0.01
+) -> int | None:
     """First step at which the exponentially smoothed e_p curve is <= threshold."""
     smooth = exponential_smoothing(errors, alpha)
     below = np.nonzero(smooth <= threshold)[0]
@@ -62,23 +73,36 @@ def exponential_smoothing(values: np.ndarray, alpha: float = 0.01) -> np.ndarray
     return out
 
 
-def write_eval_report(out_dir: Path, results: dict[str, np.ndarray], label: str) -> dict:
-    """Save per-episode errors (CSV), the Table II row (JSON + markdown), the CDF (PNG)."""
+def write_eval_report(
+    out_dir: Path, results: dict[str, np.ndarray], label: str
+) -> dict:
+    """Save per-episode errors (CSV), the Table II row (JSON, markdown), CDF (PNG)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
     table = {name: fixation_stats(err) for name, err in results.items()}
     for name, err in results.items():
-        np.savetxt(out_dir / f"errors_{name}.csv", err, header="fixation_error_px", comments="")
+        np.savetxt(
+            out_dir / f"errors_{name}.csv", err, header="fixation_error_px", comments=""
+        )
     (out_dir / "table.json").write_text(json.dumps(table, indent=2) + "\n")
-    lines = [f"| statistic (px) | {' | '.join(f'{n} set' for n in table)} |",
-             "|---|" + "---|" * len(table)]
+    lines = [
+        f"| statistic (px) | {' | '.join(f'{n} set' for n in table)} |",
+        "|---|" + "---|" * len(table),
+    ]
     for stat in ("mean", "median", "std"):
-        lines.append(f"| {stat}(e_p) | " + " | ".join(f"{table[n][stat]:.2f}" for n in table) + " |")
+        lines.append(
+            f"| {stat}(e_p) | "
+            + " | ".join(f"{table[n][stat]:.2f}" for n in table)
+            + " |"
+        )
     lines.append("| episodes | " + " | ".join(str(table[n]["n"]) for n in table) + " |")
-    (out_dir / "table.md").write_text(f"Table II row ({label})\n\n" + "\n".join(lines) + "\n")
+    (out_dir / "table.md").write_text(
+        f"Table II row ({label})\n\n" + "\n".join(lines) + "\n"
+    )
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for name, err in results.items():
         x, pct = error_cdf(err)

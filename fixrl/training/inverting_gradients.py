@@ -48,7 +48,9 @@ class InvertingGradients(nn.Module):
     def __init__(self, low: float, high: float):
         super().__init__()
         if not high > low:
-            raise ValueError(f"InvertingGradients needs high > low, got [{low}, {high}]")
+            raise ValueError(
+                f"InvertingGradients needs high > low, got [{low}, {high}]"
+            )
         self.low, self.high = float(low), float(high)
 
     def forward(self, action: torch.Tensor) -> torch.Tensor:

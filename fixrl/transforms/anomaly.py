@@ -10,7 +10,13 @@ the image brightness) matters: bright floor and table areas would outweigh dark
 objects. Positions are in pixels of the gray map with h = 1 map pixel (the paper's
 unit variance; 4 px of the 200 x 200 frame). Eq. 5 prints the unsquared norm
 exp(-0.5 ||D||); ``squared_norm=False`` reproduces that literal reading (a Laplace-like
-kernel), the default ``True`` is the Gaussian the text names. See docs/reward.md.
+kernel), the default ``True`` is the Gaussian the text names.
+
+Beyond eq. 6 (a parameter; ``refine_steps=0`` is the paper's bare argmax): the
+transform refines P_k by a few mean-shift steps over the same weighted points, a
+sub-pixel position instead of the argmax cell's centre. Both cameras' autoencoders
+run in one batched call (``StackedAutoencoders``) when they share a config. See
+docs/reward.md.
 """
 
 from __future__ import annotations
