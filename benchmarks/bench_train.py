@@ -53,7 +53,7 @@ def torchrl_pipeline(steps: int, warmup: int) -> float:
         progress=False,
         run_dir=str(run),
         log_every=10**9,
-        n_gp=max(100, warmup // 2),
+        n_gp=max(20, warmup // 2),
     )
     env = ddpg_parts.build_env(
         cfg, object_set="train", seed=0, training=True, autoencoders=autoencoders()
@@ -146,7 +146,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     ours, bare = [], []

@@ -203,6 +203,16 @@ class Logs:
         if self._ep_file.tell() == 0:
             self._ep_csv.writerow(["step", "fixation_error_px"])
 
+    def truncate(self, step: int) -> None:
+        """Forget the e_p rows after ``step``: a killed run re-does them on resume."""
+        self._ep_file.close()
+        path = Path(self._ep_file.name)
+        rows = path.read_text().splitlines()
+        kept = [rows[0]] + [r for r in rows[1:] if int(r.split(",")[0]) <= step]
+        path.write_text("\n".join(kept) + "\n")
+        self._ep_file = open(path, "a", newline="")
+        self._ep_csv = csv.writer(self._ep_file)
+
     def fixation_errors(self, first_step: int, errors: np.ndarray) -> None:
         self._ep_csv.writerows((first_step + i, f"{e:.3f}") for i, e in enumerate(errors))
         self._ep_file.flush()
@@ -238,6 +248,7 @@ def collect_and_learn(cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_di
         # the collector's first reset replays the episode that followed the checkpoint
         env.base_env.set_generator_state(state["env_rng"])
         step = state["step"]
+        logs.truncate(step)
         print(f"resumed {run_dir} at step {step} (buffer {len(buffer)})")
     if step >= cfg.total_steps:
         return True

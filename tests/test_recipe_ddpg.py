@@ -69,9 +69,13 @@ def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
     other = tmp_path / "interrupted"
     assert ddpg_filtered.main(tiny(other, stop_after=175)) == {}
     assert _manifest(other)["step"] == 175
+    with open(other / "fixation_error.csv", "a") as f:  # steps a kill would lose
+        f.writelines(f"{t},1.0\n" for t in range(176, 191))
     ddpg_filtered.main(tiny(other, resume=True))
     assert _manifest(other)["step"] == _manifest(run)["step"] == 350
     assert _rows(other) == _rows(run)
+    steps = [r.split(",")[0] for r in (other / "fixation_error.csv").read_text().split()]
+    assert len(set(steps[1:])) == 350  # no step logged twice
     sizes = [
         json.loads((r / "evaluation" / "table.json").read_text()) for r in (run, other)
     ]
