@@ -28,11 +28,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 
 import ddpg_filtered  # noqa: E402
+import ddpg_loop  # noqa: E402
 import ddpg_parts  # noqa: E402
 
 from fixrl.envs.simulator import StereoHeadSim  # noqa: E402
 from fixrl.models.actor_critic import FixationActor, FixationCritic  # noqa: E402
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder  # noqa: E402
+from fixrl.training.logs import Logs  # noqa: E402
 from fixrl.transforms.anomaly import kde_detect  # noqa: E402
 from fixrl.transforms.grayscale import to_gray  # noqa: E402
 from fixrl.transforms.reward import fixation_reward  # noqa: E402
@@ -59,7 +61,7 @@ def torchrl_pipeline(steps: int, warmup: int) -> float:
         cfg, object_set="train", seed=0, training=True, autoencoders=autoencoders()
     )
     agent = ddpg_parts.Agent(cfg, env)
-    logs = ddpg_parts.Logs(cfg, run)
+    logs = Logs(run, wandb=False)
     marks = {}
     original = agent.update
 
@@ -71,7 +73,7 @@ def torchrl_pipeline(steps: int, warmup: int) -> float:
         return out
 
     agent.update = timed_update
-    ddpg_parts.collect_and_learn(cfg, env, agent, logs, run, "bench")
+    ddpg_loop.collect_and_learn(cfg, env, agent, logs, run, "bench")
     elapsed = marks["end"] - marks["start"]
     logs.close()
     env.close()

@@ -109,7 +109,8 @@ def main() -> None:
     p.add_argument("--n-gp", type=int, default=1000)
     p.add_argument("--threshold-px", type=float, default=10.0)
     p.add_argument("--trim", type=int, default=0, help="trim_iterations (0 = paper)")
-    p.add_argument("--likelihood", default="gaussian", choices=("gaussian", "student_t"),
+    p.add_argument("--likelihood", default="gaussian",
+                   choices=("gaussian", "student_t"),
                    help="GP likelihood (gaussian = paper; student_t = robust fit)")
     p.add_argument("--per-camera", action="store_true",
                    help="beyond the paper: f of each camera's own joints (pan, tilt)")

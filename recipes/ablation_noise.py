@@ -45,7 +45,8 @@ CASES = {
     # the literal rule of Algorithm 1: one Gaussian GP on the whole ||Delta q||
     "paper_filter": ("--reward", "filtered", "--filter-per-camera", "false",
                      "--gp-likelihood", "gaussian"),
-    "trimmed": ("--reward", "filtered", "--gp-likelihood", "gaussian", "--filter-trim", "2"),
+    "trimmed": ("--reward", "filtered", "--gp-likelihood", "gaussian",
+                "--filter-trim", "2"),
     "huber": ("--reward", "filtered", "--critic-loss", "smooth_l1"),
     "median_reward": ("--reward", "noisy", "--reward-median-window", "3"),
 }

@@ -1,6 +1,6 @@
 """Algorithm 1 (training) + Algorithm 2 (test): DDPG learns binocular fixations.
 
-    python recipes/ddpg_filtered.py                      # the paper's run, filtered reward
+    python recipes/ddpg_filtered.py                      # the paper's run (filtered)
     python recipes/ddpg_filtered.py --preset quick       # ~10 min demo on 2 CPU cores
     python recipes/ddpg_filtered.py --reward supervised  # eqs. 9-10 instead
     python recipes/ddpg_filtered.py --run-dir runs/x --resume
@@ -29,16 +29,21 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ddpg_parts import (  # noqa: E402  (this recipe's pieces, recipes/ddpg_parts.py)
-    Agent, Logs, build_env, collect_and_learn, evaluate_and_report,
-)
+# this recipe's pieces: recipes/ddpg_parts.py (env, agent), recipes/ddpg_loop.py
+from ddpg_loop import collect_and_learn, evaluate_and_report  # noqa: E402
+from ddpg_parts import Agent, build_env  # noqa: E402
 
-from fixrl.training.config import add_dataclass_arguments, build_config, save_config  # noqa: E402
+from fixrl.training.config import (  # noqa: E402
+    add_dataclass_arguments,
+    build_config,
+    save_config,
+)
+from fixrl.training.logs import Logs  # noqa: E402
 
 
 @dataclass
 class Config:
-    """Options of the fixation learner; defaults are the paper's (Table I) or documented."""
+    """Options of the fixation learner; defaults: the paper's (Table I) or noted."""
 
     reward: str = "filtered"
     """Reward case: 'filtered' (weak reward + GP filter), 'noisy' (weak, unfiltered) or
@@ -111,11 +116,11 @@ class Config:
     ae_grid: int = 100
     """Pretraining grid side per camera when autoencoders must be trained first."""
     ae_epochs: int = 0
-    """Autoencoder epochs when they must be trained first (0: the pretraining default)."""
+    """Autoencoder epochs when they must be trained first (0: pretraining default)."""
     stop_after: int = 0
-    """Stop right after the checkpoint at this step, as if killed (tests resume; 0: off)."""
+    """Stop after the checkpoint at this step, as if killed (tests resume; 0: off)."""
     filter_trim: int = 0
-    """Beyond the paper: GP filter fit -> drop flagged -> refit, this many times (0: off)."""
+    """Beyond the paper: GP fit -> drop flagged -> refit, this many times (0: off)."""
     gp_likelihood: str = "student_t"
     """GP fit likelihood: 'student_t' (robust to the impulses in the N_gp training
     transitions; beyond the paper, see docs/filter.md) or 'gaussian' (the paper)."""
@@ -127,43 +132,82 @@ class Config:
 
 
 PRESETS = {
-    "quick": {"total_steps": 12_250, "eval_episodes": 100, "checkpoint_every": 3500,
-              "video_episodes": 2},
-    "tiny": {"total_steps": 350, "eval_episodes": 4, "checkpoint_every": 175,
-             "image_size": 48, "learning_starts": 32, "n_gp": 100, "video_episodes": 1,
-             "log_every": 35, "buffer_size": 2000, "ae_grid": 8, "ae_epochs": 2},
+    "quick": {
+        "total_steps": 12_250,
+        "eval_episodes": 100,
+        "checkpoint_every": 3500,
+        "video_episodes": 2,
+    },
+    "tiny": {
+        "total_steps": 350,
+        "eval_episodes": 4,
+        "checkpoint_every": 175,
+        "image_size": 48,
+        "learning_starts": 32,
+        "n_gp": 100,
+        "video_episodes": 1,
+        "log_every": 35,
+        "buffer_size": 2000,
+        "ae_grid": 8,
+        "ae_epochs": 2,
+    },
 }
 
 
 def fingerprint(cfg: Config) -> str:
     """Hash of the options that must not change across a resume."""
-    volatile = {"resume", "eval_only", "checkpoint", "progress", "device", "threads",
-                "eval_episodes", "video_episodes", "wandb", "stop_after"}
+    volatile = {
+        "resume",
+        "eval_only",
+        "checkpoint",
+        "progress",
+        "device",
+        "threads",
+        "eval_episodes",
+        "video_episodes",
+        "wandb",
+        "stop_after",
+    }
     stable = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in volatile}
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def validate(cfg: Config) -> None:
     if cfg.reward not in ("filtered", "noisy", "supervised"):
-        raise ValueError(f"reward must be 'filtered', 'noisy' or 'supervised', got {cfg.reward!r}")
+        raise ValueError(
+            f"reward must be 'filtered', 'noisy' or 'supervised', got {cfg.reward!r}"
+        )
     period = np.lcm(cfg.episode_steps, cfg.frames_per_batch)
     if cfg.checkpoint_every % period:
-        raise ValueError(f"checkpoint_every={cfg.checkpoint_every} must be a multiple of "
-                         f"{period} (episode_steps and frames_per_batch) so that checkpoints "
-                         "fall on episode boundaries")
+        raise ValueError(
+            f"checkpoint_every={cfg.checkpoint_every} must be a multiple of "
+            f"{period} (episode_steps and frames_per_batch) so that checkpoints "
+            "fall on episode boundaries"
+        )
     if cfg.batch_size < 2:
         raise ValueError(f"batch_size must be >= 2 (batch norm), got {cfg.batch_size}")
     if cfg.gp_likelihood not in ("gaussian", "student_t"):
-        raise ValueError(f"gp_likelihood must be 'gaussian' or 'student_t', got "
-                         f"{cfg.gp_likelihood!r}")
+        raise ValueError(
+            f"gp_likelihood must be 'gaussian' or 'student_t', got "
+            f"{cfg.gp_likelihood!r}"
+        )
     if cfg.critic_loss not in ("l2", "l1", "smooth_l1"):
-        raise ValueError(f"critic_loss must be 'l2', 'l1' or 'smooth_l1', got "
-                         f"{cfg.critic_loss!r}")
-    if cfg.reward_median_window == 1 or cfg.reward_median_window < 0 or cfg.filter_trim < 0:
-        raise ValueError(f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
-                         f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}")
+        raise ValueError(
+            f"critic_loss must be 'l2', 'l1' or 'smooth_l1', got {cfg.critic_loss!r}"
+        )
+    if (
+        cfg.reward_median_window == 1
+        or cfg.reward_median_window < 0
+        or cfg.filter_trim < 0
+    ):
+        raise ValueError(
+            f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
+            f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}"
+        )
     if cfg.eval_only and not cfg.checkpoint:
-        raise ValueError("--eval-only needs --checkpoint PATH (a run's checkpoint folder)")
+        raise ValueError(
+            "--eval-only needs --checkpoint PATH (a run's checkpoint folder)"
+        )
 
 
 def seed_everything(seed: int) -> None:
@@ -196,23 +240,30 @@ def main(cfg: Config) -> dict:
         return evaluate_and_report(cfg, agent, run_dir)
 
     # logs, buffer, resume, then Algorithm 1's loop through a TorchRL collector
-    logs = Logs(cfg, run_dir)
+    logs = Logs(run_dir, wandb=cfg.wandb)
     start = time.time()
     finished = collect_and_learn(cfg, env, agent, logs, run_dir, fingerprint(cfg))
     env.close()
     logs.close()
     if not finished:
-        print(f"stopped at step {cfg.stop_after} (--stop-after); continue with --resume")
+        print(
+            f"stopped at step {cfg.stop_after} (--stop-after); continue with --resume"
+        )
         return {}
     print(f"training done in {time.time() - start:.0f} s")
     return evaluate_and_report(cfg, agent, run_dir)
 
 
 def parse_args(argv: list[str] | None = None) -> Config:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", choices=sorted(PRESETS), default=argparse.SUPPRESS,
-                        help="a set of defaults: 'quick' (~10 min demo), 'tiny' (tests)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=argparse.SUPPRESS,
+        help="a set of defaults: 'quick' (~10 min demo), 'tiny' (tests)",
+    )
     add_dataclass_arguments(parser, Config)
     return build_config(Config, vars(parser.parse_args(argv)), PRESETS)
 

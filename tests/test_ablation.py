@@ -157,7 +157,8 @@ def test_extra_cases_wire_the_learner(sweep):
     assert gp_filter(envs["trimmed"]).likelihood == "gaussian"
     assert gp_filter(envs["filtered"]).likelihood == "student_t"
     assert gp_filter(envs["paper_filter"]).likelihood == "gaussian"
-    steps = [t for t in envs["paper_filter"].transform if isinstance(t, DetectionChange)]
+    paper = envs["paper_filter"].transform
+    steps = [t for t in paper if isinstance(t, DetectionChange)]
     assert steps[0].camera_joints is None  # one ||Delta q|| for both cameras
     env = envs["median_reward"]
     assert [t.window for t in env.transform if isinstance(t, RewardMedianFilter)] == [3]

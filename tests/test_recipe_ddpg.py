@@ -10,7 +10,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
 
 import ddpg_filtered  # noqa: E402
-from ddpg_parts import buffer_size  # noqa: E402
+from ddpg_loop import buffer_size  # noqa: E402
 
 
 def tiny(run_dir: Path, **overrides) -> ddpg_filtered.Config:
@@ -74,7 +74,8 @@ def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
     ddpg_filtered.main(tiny(other, resume=True))
     assert _manifest(other)["step"] == _manifest(run)["step"] == 350
     assert _rows(other) == _rows(run)
-    steps = [r.split(",")[0] for r in (other / "fixation_error.csv").read_text().split()]
+    rows = (other / "fixation_error.csv").read_text().split()
+    steps = [r.split(",")[0] for r in rows]
     assert len(set(steps[1:])) == 350  # no step logged twice
     sizes = [
         json.loads((r / "evaluation" / "table.json").read_text()) for r in (run, other)

@@ -46,7 +46,8 @@ class DropOutliers(Transform):
             raise KeyError(
                 f"no {self.inlier_key!r} in the transitions given to the filtered "
                 "buffer: put DetectionChange + GPOutlierFilter in the env's transforms "
-                "(GPOutlierFilter(enabled=False) to keep everything)")
+                "(GPOutlierFilter(enabled=False) to keep everything)"
+            )
         # (*batch, 1) -> (*batch): one decision per transition
         keep = inlier.reshape(tensordict.shape).bool()
         n = keep.numel()
@@ -74,8 +75,10 @@ class FilteredReplayBuffer(TensorDictReplayBuffer):
 
     def __init__(self, *, inlier_key: NestedKey = ("next", keys.INLIER), **kwargs):
         if "transform" in kwargs:
-            raise ValueError("FilteredReplayBuffer installs its own transform; add "
-                             "more with buffer.append_transform(...)")
+            raise ValueError(
+                "FilteredReplayBuffer installs its own transform; add "
+                "more with buffer.append_transform(...)"
+            )
         super().__init__(transform=DropOutliers(inlier_key=inlier_key), **kwargs)
 
     @property
@@ -119,5 +122,28 @@ def make_filtered_buffer(
         store = LazyMemmapStorage(capacity, scratch_dir=scratch_dir)
     else:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
-    return FilteredReplayBuffer(storage=store, batch_size=batch_size,
-                                inlier_key=inlier_key)
+    return FilteredReplayBuffer(
+        storage=store, batch_size=batch_size, inlier_key=inlier_key
+    )
+
+
+class QuantizeGray(Transform):
+    """Replay-buffer transform: gray images stored as uint8, sampled as float.
+
+    A float32 50x50 stereo pair is 20 kB; as uint8 it is 5 kB, which lets the
+    paper-size buffer (and its checkpoints) fit in memory and on disk.
+    """
+
+    def __init__(self):
+        gray = [keys.GRAY_LEFT, keys.GRAY_RIGHT]
+        gray += [("next", k) for k in gray]
+        super().__init__(in_keys=gray, out_keys=gray)
+
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.float().div_(255.0) if obs.dtype == torch.uint8 else obs
+
+    def _inv_apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs * 255.0).round_().to(torch.uint8)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict)

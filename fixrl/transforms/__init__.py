@@ -1,7 +1,18 @@
-"""Transforms: image preprocessing, anomaly detection and the reward terms (SII-C)."""
+"""Transforms: preprocessing, anomaly detection, reward terms, GP filter (SII-C)."""
 
 from fixrl.transforms.anomaly import AnomalyDetection
+from fixrl.transforms.detection_change import DetectionChange
+from fixrl.transforms.gp_filter import GPOutlierFilter
 from fixrl.transforms.grayscale import DownsampleGray
 from fixrl.transforms.reward import FixationReward, VergencePenalty
+from fixrl.transforms.reward_median import RewardMedianFilter
 
-__all__ = ["AnomalyDetection", "DownsampleGray", "FixationReward", "VergencePenalty"]
+__all__ = [
+    "AnomalyDetection",
+    "DetectionChange",
+    "DownsampleGray",
+    "FixationReward",
+    "GPOutlierFilter",
+    "RewardMedianFilter",
+    "VergencePenalty",
+]

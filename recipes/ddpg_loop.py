@@ -1,0 +1,201 @@
+"""Algorithm 1's loop and Algorithm 2's report for ``ddpg_filtered.py``.
+
+Kept beside the recipe: the collector, the filtered buffer, checkpoints and the
+evaluation are the recipe's choice of TorchRL components.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from ddpg_parts import OBS_KEYS, Agent, build_env, gp_filter
+from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+
+from fixrl import keys
+from fixrl.training.checkpoint import (
+    load_checkpoint,
+    read_manifest,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from fixrl.training.evaluation import run_test_episodes, write_eval_report
+from fixrl.training.logs import Logs
+from fixrl.training.replay import QuantizeGray, make_filtered_buffer
+from fixrl.training.video import record_episodes
+
+# what a transition keeps in the buffer (the pixels and the truth stay out)
+STORED_KEYS = (
+    *OBS_KEYS,
+    keys.ACTION,
+    ("next", keys.GRAY_LEFT),
+    ("next", keys.GRAY_RIGHT),
+    ("next", keys.JOINTS),
+    ("next", keys.REWARD),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+    ("next", keys.INLIER),
+)
+
+
+def collect_and_learn(
+    cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_dir: Path, fingerprint: str
+) -> bool:
+    """Algorithm 1: collect with pi + noise, store inliers, one update per env step.
+
+    Returns False when stopped early by ``cfg.stop_after`` (as if killed)."""
+    from tqdm import tqdm
+
+    buffer = make_filtered_buffer(cfg.buffer_size, cfg.batch_size)
+    buffer.append_transform(QuantizeGray())
+    filt, ckpt = gp_filter(env), run_dir / "checkpoint"
+    step = 0
+    if cfg.resume and (ckpt / "manifest.json").exists():
+        state = load_checkpoint(ckpt, buffer, fingerprint)
+        agent.load_state_dict(state["agent"])
+        if filt is not None:
+            filt.load_state_dict(state["filter"])
+        # the collector's first reset replays the episode that followed the checkpoint
+        env.base_env.set_generator_state(state["env_rng"])
+        step = state["step"]
+        logs.truncate(step)
+        print(f"resumed {run_dir} at step {step} (buffer {len(buffer)})")
+    if step >= cfg.total_steps:
+        return True
+    collector = Collector(
+        env,
+        agent.explore,
+        frames_per_batch=cfg.frames_per_batch,
+        total_frames=cfg.total_steps - step,
+        device=cfg.device,
+    )
+    if step:
+        # after the collector's construction, which runs the policy once (noise draws)
+        set_rng_state(state["rng"])
+    bar = tqdm(
+        total=cfg.total_steps,
+        initial=step,
+        disable=not cfg.progress,
+        desc=cfg.reward,
+        dynamic_ncols=True,
+    )
+    t0, window, smoothed = time.time(), [], None
+    for batch in collector:
+        errors = batch.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1).numpy()
+        logs.fixation_errors(step + 1, errors)
+        if filt is None:  # supervised reward: no detection, every transition is kept
+            batch.set(
+                ("next", keys.INLIER), torch.ones(*batch.shape, 1, dtype=torch.bool)
+            )
+        buffer.extend(batch.select(*STORED_KEYS, strict=False).reshape(-1))
+        n = batch.numel()
+        if len(buffer) >= cfg.learning_starts:
+            agent.train_mode()
+            for _ in range(n):
+                window.append(agent.update(buffer.sample()))
+            agent.eval_mode()
+        collector.update_policy_weights_()
+        step += n
+        for e in errors:
+            smoothed = e if smoothed is None else 0.99 * smoothed + 0.01 * e
+        bar.update(n)
+        bar.set_postfix(e_p=f"{smoothed:.1f}px", dropped=buffer.n_dropped)
+        if step % cfg.log_every < n:
+            metrics = _batch_metrics(batch, window, buffer, filt)
+            metrics["steps_per_s"] = step / max(time.time() - t0, 1e-9)
+            logs.scalars(metrics, step)
+            window = []
+        if step % cfg.checkpoint_every == 0 or step >= cfg.total_steps:
+            state = {
+                "agent": agent.state_dict(),
+                "rng": rng_state(),
+                "step": step,
+                "env_rng": env.base_env.episode_rng_state,
+                "filter": filt.state_dict() if filt is not None else None,
+            }
+            save_checkpoint(
+                ckpt,
+                state,
+                buffer,
+                fingerprint,
+                step,
+                buffer_size=len(buffer),
+                dropped=int(buffer.n_dropped),
+            )
+            if cfg.stop_after and step >= cfg.stop_after:
+                break
+    bar.close()
+    collector.shutdown()
+    return step >= cfg.total_steps
+
+
+def buffer_size(checkpoint: Path) -> int:
+    """Transitions stored in a checkpoint's replay buffer (from its manifest)."""
+    return int(read_manifest(checkpoint)["buffer_size"])
+
+
+def _batch_metrics(batch, updates, buffer, filt) -> dict[str, float]:
+    nxt = batch.get("next")
+    metrics = {
+        "fixation_error_px": nxt.get(keys.FIXATION_ERROR_PX).mean().item(),
+        "reward": nxt.get(keys.REWARD).mean().item(),
+        "transitions_filtered_out": float(buffer.n_dropped),
+        "buffer_size": float(len(buffer)),
+    }
+    for term in (keys.REWARD_LEFT, keys.REWARD_RIGHT, keys.REWARD_VERGENCE):
+        if term in nxt.keys():
+            metrics[term] = nxt.get(term).mean().item()
+    done = nxt.get("done").reshape(-1)
+    if done.any() and "episode_reward" in nxt.keys():
+        metrics["episode_reward"] = (
+            nxt.get("episode_reward").reshape(-1)[done].mean().item()
+        )
+    for name in ("loss_value", "loss_actor", "q_value"):
+        if updates:
+            metrics[name] = float(np.mean([u[name] for u in updates]))
+    if filt is not None:
+        metrics["gp_fitted"] = float(bool(filt.fitted))
+    return metrics
+
+
+def evaluate_and_report(cfg, agent: Agent, run_dir: Path) -> dict:
+    """Algorithm 2 on the training and the test objects; Table II row, Fig. 9, GIF."""
+    agent.eval_mode()
+    results = {}
+    for i, object_set in enumerate(("train", "test")):
+        env = build_env(
+            cfg, object_set=object_set, seed=cfg.seed + 10_000 + i, training=False
+        )
+        results[object_set] = run_test_episodes(
+            env,
+            agent.actor,
+            cfg.eval_episodes,
+            cfg.episode_steps,
+            desc=f"eval {object_set}",
+            progress=cfg.progress,
+        )
+        env.close()
+    table = write_eval_report(run_dir / "evaluation", results, label=cfg.reward)
+    print((run_dir / "evaluation" / "table.md").read_text())
+    if cfg.video_episodes:
+        env = build_env(
+            cfg,
+            object_set="test",
+            seed=cfg.seed + 20_000,
+            training=False,
+            detect=cfg.reward != "supervised",
+        )
+        record_episodes(
+            env,
+            agent.actor,
+            cfg.video_episodes,
+            cfg.episode_steps,
+            run_dir / "evaluation" / "evaluation.gif",
+        )
+        env.close()
+    return table
