@@ -57,6 +57,18 @@ class ConvTrunk(nn.Module):
         return self.net(x.reshape(-1, *x.shape[-3:])).reshape(*batch, -1)
 
 
+def mlp_head(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
+    """Linear + BatchNorm + ReLU, Linear + ReLU, Linear: the layers after the trunk."""
+    return nn.Sequential(
+        nn.Linear(in_features, hidden),
+        nn.BatchNorm1d(hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, out_features),
+    )
+
+
 class FixationActor(nn.Module):
     """Deterministic policy: Delta q = bound * W h(I_left, I_right, q).
 
@@ -69,14 +81,7 @@ class FixationActor(nn.Module):
         cfg = cfg or NetConfig()
         self.bound = bound
         self.trunk = ConvTrunk(cfg)
-        self.head = nn.Sequential(
-            nn.Linear(self.trunk.out_features + n_joints, cfg.hidden),
-            nn.BatchNorm1d(cfg.hidden),
-            nn.ReLU(),
-            nn.Linear(cfg.hidden, cfg.hidden),
-            nn.ReLU(),
-            nn.Linear(cfg.hidden, n_joints),
-        )
+        self.head = mlp_head(self.trunk.out_features + n_joints, cfg.hidden, n_joints)
         # start near "do nothing": small last layer
         nn.init.uniform_(self.head[-1].weight, -3e-3, 3e-3)
         nn.init.zeros_(self.head[-1].bias)
@@ -98,14 +103,7 @@ class FixationCritic(nn.Module):
         cfg = cfg or NetConfig()
         self.bound = bound
         self.trunk = ConvTrunk(cfg)
-        self.head = nn.Sequential(
-            nn.Linear(self.trunk.out_features + 2 * n_joints, cfg.hidden),
-            nn.BatchNorm1d(cfg.hidden),
-            nn.ReLU(),
-            nn.Linear(cfg.hidden, cfg.hidden),
-            nn.ReLU(),
-            nn.Linear(cfg.hidden, 1),
-        )
+        self.head = mlp_head(self.trunk.out_features + 2 * n_joints, cfg.hidden, 1)
 
     def forward(self, left, right, joints, action):
         batch = joints.shape[:-1]

@@ -28,11 +28,11 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import Transform
 
 from fixrl import keys
 from fixrl.envs.simulator import FULL_IMAGE_SIZE
 from fixrl.models.stacked import StackedAutoencoders
+from fixrl.transforms._observation import ObservationTransform
 
 N_TOP = 150  # N of eq. 6
 REFINE_STEPS = 3  # mean-shift steps after the argmax (0: eq. 6 literally)
@@ -87,7 +87,7 @@ def kde_detect(
     return (chosen + 0.5).reshape(*lead, 2)
 
 
-class AnomalyDetection(Transform):
+class AnomalyDetection(ObservationTransform):
     """Writes each camera's detected object position P_O^c in the full-frame pixels.
 
     Args:
@@ -222,17 +222,6 @@ class AnomalyDetection(Transform):
             if self.error_map_keys:
                 next_tensordict.set(self.error_map_keys[c], error)
         return next_tensordict
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        self._call(tensordict)
-        if "next" in tensordict.keys():
-            self._call(tensordict.get("next"))
-        return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for c, (in_key, out_key) in enumerate(

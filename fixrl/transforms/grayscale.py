@@ -12,11 +12,10 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 import torch
-from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
-from torchrl.envs import Transform
 
 from fixrl import keys
+from fixrl.transforms._observation import ObservationTransform
 
 GRAY_SIZE = 50  # the paper's 50 x 50 grayscale images (SII-C1a)
 
@@ -40,7 +39,7 @@ def to_gray_batch(images: np.ndarray, size: int = GRAY_SIZE) -> np.ndarray:
     return out.reshape(*images.shape[:-3], size, size)
 
 
-class DownsampleGray(Transform):
+class DownsampleGray(ObservationTransform):
     """Per camera, uint8 (..., H, W, 3) pixels -> float32 (..., 1, size, size), [0, 1].
 
     Keyword Args:
@@ -77,17 +76,6 @@ class DownsampleGray(Transform):
         gray = to_gray_batch(pixels.detach().cpu().numpy(), self.size)
         out = torch.from_numpy(gray).to(pixels.device, torch.float32).div_(255.0)
         return out.unsqueeze(-3)
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        self._call(tensordict)
-        if "next" in tensordict.keys():
-            self._call(tensordict.get("next"))
-        return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
