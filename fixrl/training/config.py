@@ -64,7 +64,7 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         if typing.get_origin(tp) is tuple:
             kwargs.update(nargs="+", type=_base_type(typing.get_args(tp)[0]))
         elif tp is bool:
-            kwargs.update(type=_parse_bool, metavar="BOOL")
+            kwargs.update(type=_parse_bool, metavar="BOOL", nargs="?", const=True)
         else:
             kwargs.update(type=tp)
         parser.add_argument(flag, **kwargs)
