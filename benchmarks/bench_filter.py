@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDict
 
 from fixrl import keys
-from fixrl.transforms.detection_change import DetectionChange
+from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter
 
 PX_PER_RAD = 190.0  # about the focal length of the 200 x 200 cameras
@@ -60,10 +60,14 @@ def main() -> None:
     p.add_argument("--n-gp", type=int, default=1000)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--likelihood", default="gaussian", choices=("gaussian", "student_t"))
+    p.add_argument("--per-camera", action="store_true",
+                   help="each camera's own joints' step (the learner's default)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     gen = torch.Generator().manual_seed(a.seed)
-    change, filt = DetectionChange(), GPOutlierFilter(n_gp=a.n_gp)
+    change = DetectionChange(camera_joints=CAMERA_JOINTS if a.per_camera else None)
+    filt = GPOutlierFilter(n_gp=a.n_gp, likelihood=a.likelihood)
     filt(change(transitions(a.n_gp, gen)))  # fills the window and fits once
     fit_s = median_s(filt.fit, a.repeats)
 
