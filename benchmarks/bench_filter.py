@@ -60,7 +60,8 @@ def main() -> None:
     p.add_argument("--n-gp", type=int, default=1000)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--likelihood", default="gaussian", choices=("gaussian", "student_t"))
+    p.add_argument("--likelihood", default="gaussian",
+                   choices=("gaussian", "student_t"))
     p.add_argument("--per-camera", action="store_true",
                    help="each camera's own joints' step (the learner's default)")
     a = p.parse_args()

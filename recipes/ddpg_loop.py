@@ -6,6 +6,7 @@ evaluation are the recipe's choice of TorchRL components.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -23,7 +24,11 @@ from fixrl.training.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from fixrl.training.evaluation import run_test_episodes, write_eval_report
+from fixrl.training.evaluation import (
+    per_object_stats,
+    run_test_episodes,
+    write_eval_report,
+)
 from fixrl.training.logs import Logs
 from fixrl.training.replay import QuantizeGray, make_filtered_buffer
 from fixrl.training.video import record_episodes
@@ -166,11 +171,12 @@ def _batch_metrics(batch, updates, buffer, filt) -> dict[str, float]:
 def evaluate_and_report(cfg, agent: Agent, run_dir: Path) -> dict:
     """Algorithm 2 on the training and the test objects; Table II row, Fig. 9, GIF."""
     agent.eval_mode()
-    results = {}
+    results, per_object = {}, {}
     for i, object_set in enumerate(("train", "test")):
         env = build_env(
             cfg, object_set=object_set, seed=cfg.seed + 10_000 + i, training=False
         )
+        names: list[str] = []
         results[object_set] = run_test_episodes(
             env,
             agent.actor,
@@ -178,9 +184,14 @@ def evaluate_and_report(cfg, agent: Agent, run_dir: Path) -> dict:
             cfg.episode_steps,
             desc=f"eval {object_set}",
             progress=cfg.progress,
+            objects=names,
         )
+        per_object[object_set] = per_object_stats(results[object_set], names)
         env.close()
     table = write_eval_report(run_dir / "evaluation", results, label=cfg.reward)
+    (run_dir / "evaluation" / "per_object.json").write_text(
+        json.dumps(per_object, indent=2) + "\n"
+    )
     print((run_dir / "evaluation" / "table.md").read_text())
     if cfg.video_episodes:
         env = build_env(

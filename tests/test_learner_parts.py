@@ -8,7 +8,12 @@ from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss
 
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
-from fixrl.training.evaluation import error_cdf, fixation_stats, steps_to_reach
+from fixrl.training.evaluation import (
+    error_cdf,
+    fixation_stats,
+    per_object_stats,
+    steps_to_reach,
+)
 from fixrl.training.inverting_gradients import (
     InvertingGradients,
     inverting_gradient_scale,
@@ -125,3 +130,11 @@ def test_steps_to_reach_threshold():
     reached = steps_to_reach(steps, errors, 10.0, alpha=0.05)
     assert 500 < reached < 600
     assert steps_to_reach(steps, np.full(1000, 50.0), 10.0) is None
+
+
+def test_per_object_statistics_split_by_name():
+    """Per-object Table II rows group the episodes by their object's name."""
+    stats = per_object_stats([1.0, 3.0, 10.0, 30.0], ["a", "a", "b", "b"])
+    assert stats["a"]["mean"] == pytest.approx(2.0)
+    assert stats["b"]["median"] == pytest.approx(20.0)
+    assert stats["a"]["n"] == stats["b"]["n"] == 2

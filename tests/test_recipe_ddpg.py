@@ -102,10 +102,23 @@ def test_bad_options_fail_clearly(tmp_path):
 def test_eval_only_on_a_checkpoint(full_run, tmp_path):
     """--eval-only --checkpoint evaluates a saved policy alone (Algorithm 2)."""
     run, _ = full_run
-    argv = ["--preset", "tiny", "--eval-only", "--checkpoint", str(run / "checkpoint"),
-            "--run-dir", str(tmp_path / "eval"), "--progress", "false"]
+    argv = [
+        "--preset",
+        "tiny",
+        "--eval-only",
+        "--checkpoint",
+        str(run / "checkpoint"),
+        "--run-dir",
+        str(tmp_path / "eval"),
+        "--progress",
+        "false",
+    ]
     cfg = ddpg_filtered.parse_args(argv)
     assert cfg.eval_only is True and cfg.progress is False
     table = ddpg_filtered.main(cfg)
     assert table["test"]["n"] == cfg.eval_episodes
     assert (tmp_path / "eval" / "evaluation" / "table.md").is_file()
+    per_object = json.loads(
+        (tmp_path / "eval" / "evaluation" / "per_object.json").read_text()
+    )
+    assert sum(s["n"] for s in per_object["test"].values()) == cfg.eval_episodes

@@ -24,15 +24,27 @@ def run_test_episodes(
     *,
     desc: str = "eval",
     progress: bool = True,
+    objects: list[str] | None = None,
 ) -> np.ndarray:
     """Algorithm 2: ``n_episodes`` episodes of ``max_steps`` = N_eps greedy steps,
-    each from s_0 with a new random object; returns e_p(t_eps) (eq. 11) per episode."""
+    each from s_0 with a new random object; returns e_p(t_eps) (eq. 11) per episode.
+
+    If ``objects`` is a list, the name of each episode's object is appended to it."""
     errors = np.empty(n_episodes)
+    sim = getattr(getattr(env, "base_env", env), "sim", None)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for i in tqdm(range(n_episodes), desc=desc, disable=not progress, leave=False):
             rollout = env.rollout(max_steps, policy, break_when_any_done=True)
             errors[i] = float(rollout[-1].get(("next", *keys.FIXATION_ERROR_PX)))
+            if objects is not None and sim is not None:
+                objects.append(sim.objects[sim.object_index].name)
     return errors
+
+
+def per_object_stats(errors: Sequence[float], objects: Sequence[str]) -> dict:
+    """Table II statistics of e_p per object (which objects the policy misses)."""
+    e, names = np.asarray(errors, dtype=float), np.asarray(objects)
+    return {name: fixation_stats(e[names == name]) for name in sorted(set(objects))}
 
 
 def fixation_stats(errors: Sequence[float]) -> dict[str, float]:
