@@ -15,12 +15,27 @@ copies in place, updates the stack too). If a member's parameters are replaced (
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
 
 from fixrl.models.autoencoder import TiedAutoencoder
+
+ONEDNN_MIN_BATCH = 16  # below: PyTorch's native conv (see StackedAutoencoders)
+
+
+@contextlib.contextmanager
+def _onednn(enabled: bool):
+    """Switch oneDNN convolutions on or off for a block (``mkldnn.flags`` would also
+    reset the fp32-precision setting and warn about TF32 on every call)."""
+    previous = torch.backends.mkldnn.enabled
+    torch.backends.mkldnn.enabled = enabled
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.enabled = previous
 
 
 class StackedAutoencoders:
@@ -77,14 +92,17 @@ class StackedAutoencoders:
         flat = x.reshape(n_cam, -1, s, s)  # (C, B, S, S)
         batch = flat.shape[1]
         ch = self.config.conv_channels
-        h = F.conv2d(
-            flat.transpose(0, 1),  # (B, C, S, S): camera c is conv group c
-            w["conv.weight"].reshape(n_cam * ch, 1, 5, 5),
-            w["conv.bias"].reshape(n_cam * ch),
-            stride=2,
-            padding=2,
-            groups=n_cam,
-        )
+        # oneDNN's setup costs more than this tiny conv at env batch sizes (measured
+        # 130 -> ~60 us); the learner's batch-16 convs keep oneDNN (40 % faster there)
+        with _onednn(batch >= ONEDNN_MIN_BATCH):
+            h = F.conv2d(
+                flat.transpose(0, 1),  # (B, C, S, S): camera c is conv group c
+                w["conv.weight"].reshape(n_cam * ch, 1, 5, 5),
+                w["conv.bias"].reshape(n_cam * ch),
+                stride=2,
+                padding=2,
+                groups=n_cam,
+            )
         h = F.relu(h).reshape(batch, n_cam, -1).transpose(0, 1)  # (C, B, F)
         h = F.relu(_linear(h, w["fc_in.weight"], w["fc_in.bias"]))
         z = _linear(h, w["tied_weight"], w["code_bias"])
