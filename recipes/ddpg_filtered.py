@@ -220,6 +220,11 @@ def main(cfg: Config) -> dict:
     validate(cfg)
     torch.set_num_threads(cfg.threads)
     run_dir = Path(cfg.run_dir or f"runs/ddpg_{cfg.reward}_s{cfg.seed}")
+    if not (cfg.resume or cfg.eval_only) and (run_dir / "checkpoint").exists():
+        raise FileExistsError(
+            f"{run_dir} already holds a run with a checkpoint: pass --resume to "
+            "continue it, or choose another --run-dir"
+        )
     run_dir.mkdir(parents=True, exist_ok=True)
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
     if not cfg.eval_only:

@@ -84,6 +84,13 @@ def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
     assert buffer_size(other / "checkpoint") == buffer_size(run / "checkpoint")
 
 
+def test_fresh_run_refuses_an_existing_run_folder(full_run):
+    """A run folder with a checkpoint is not overwritten without --resume."""
+    run, _ = full_run
+    with pytest.raises(FileExistsError, match="--resume"):
+        ddpg_filtered.main(tiny(run))
+
+
 def test_resume_with_other_options_fails_clearly(full_run):
     """A checkpoint from another configuration is refused with an explicit message."""
     run, _ = full_run
