@@ -89,7 +89,7 @@ def collect_and_learn(
         desc=cfg.reward,
         dynamic_ncols=True,
     )
-    t0, window, smoothed = time.time(), [], None
+    t0, first_step, window, smoothed = time.time(), step, [], None
     for batch in collector:
         errors = batch.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1).numpy()
         logs.fixation_errors(step + 1, errors)
@@ -112,7 +112,8 @@ def collect_and_learn(
         bar.set_postfix(e_p=f"{smoothed:.1f}px", dropped=buffer.n_dropped)
         if step % cfg.log_every < n:
             metrics = _batch_metrics(batch, window, buffer, filt)
-            metrics["steps_per_s"] = step / max(time.time() - t0, 1e-9)
+            # this process's rate: a resumed run's earlier steps took other time
+            metrics["steps_per_s"] = (step - first_step) / max(time.time() - t0, 1e-9)
             logs.scalars(metrics, step)
             window = []
         if step % cfg.checkpoint_every == 0 or step >= cfg.total_steps:
