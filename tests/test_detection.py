@@ -46,6 +46,34 @@ def test_unsquared_norm_also_finds_blob_and_batches():
     assert pos[0].tolist() == [[30.5, 12.5], [10.5, 40.5]]
 
 
+def _brute_force_detection(error: np.ndarray, n_top=150, h=1.0) -> list[float]:
+    """Eqs. 5-6 written out with NumPy: the N x N pairwise Gaussian kernel."""
+    flat = error.ravel()
+    index = np.argsort(-flat, kind="stable")[:n_top]
+    points = np.stack([index % error.shape[1], index // error.shape[1]], 1).astype(float)
+    d2 = ((points[:, None] - points[None]) ** 2).sum(-1) / h**2
+    density = (np.exp(-0.5 * d2) * flat[index][None]).sum(1) / (2 * np.pi * n_top)
+    return (points[density.argmax()] + 0.5).tolist()
+
+
+@pytest.mark.parametrize("bandwidth", [1.0, 2.5])
+def test_separable_density_matches_the_pairwise_kernel(bandwidth):
+    """The separable G S G evaluation of eq. 5 picks the same P_k as the N x N kernel,
+    on 60 maps with a blob, impulses and noise at random places."""
+    rng = np.random.default_rng(3)
+    maps = []
+    for _ in range(60):
+        error = rng.random((50, 50)) ** 6
+        col, row = rng.integers(5, 45, size=2)
+        error[row - 3 : row + 3, col - 3 : col + 3] += rng.random()
+        error[rng.integers(0, 50, 5), rng.integers(0, 50, 5)] = 1.0
+        maps.append(error)
+    got = kde_detect(torch.tensor(np.stack(maps), dtype=torch.float32), bandwidth=bandwidth)
+    for error, pos in zip(maps, got.tolist(), strict=True):
+        expected = _brute_force_detection(error.astype(np.float32), h=bandwidth)
+        assert pos == expected
+
+
 def test_n_top_out_of_range_is_refused():
     """n_top beyond the map size raises an error naming the bound."""
     with pytest.raises(ValueError, match=r"n_top must be in \[1, 2500\]"):
