@@ -167,7 +167,6 @@ def main() -> None:
         "--refine-bandwidth", type=float, default=REFINE_BANDWIDTH, help="map px"
     )
     a = p.parse_args()
-    torch.manual_seed(a.seed)  # rand_step samples the action spec with torch
     torch.set_num_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -181,6 +180,9 @@ def main() -> None:
         refine_bandwidth=a.refine_bandwidth,
     )
     env = TransformedEnv(base, Compose(DownsampleGray(), detect))
+    # rand_step samples the action spec with torch; seeded after the autoencoders are
+    # built (their init draws from torch), so every autoencoder sees the same states
+    torch.manual_seed(a.seed)
     stream = explore(env, a.episodes, a.steps)
     names = [o.name for o in base.sim.objects]
     np.savez_compressed(out / "stream.npz", object_names=np.array(names), **stream)

@@ -22,7 +22,7 @@ class AutoencoderConfig:
 
     image_size: int = 50
     """Side of the square gray input images (50 in the paper)."""
-    conv_channels: int = 4
+    conv_channels: int = 2
     """Channels of the convolutional layer (5 x 5 kernel, stride 2)."""
     hidden: int = 256
     """Width of the first FC layer of the encoder and of the decoder's hidden layer."""
