@@ -2,10 +2,17 @@
 
 One iteration = one env step at 200 x 200 (two renders) + the reward stack (gray,
 autoencoder, detection, eqs. 7-8, vergence, Delta Det, GP filter in the TorchRL
-pipeline) + one DDPG update at N_b = 16. The bare loop calls the simulator, the same
-gray/detection/reward functions and the same networks directly, with a tensor ring
-buffer and a hand-written DDPG update; the ratio measures TorchRL's assembly cost.
-Both run side by side, alternating, and medians are reported.
+pipeline) + one DDPG update at N_b = 16. Three loops run side by side, alternating:
+
+- ``torchrl_async``: ddpg_filtered's own loop with its default ``AsyncCollector``
+  (env + reward transforms in a worker process, updates here): the recipe's speed;
+- ``torchrl_sync``: the same loop with the single-process ``Collector``;
+- ``bare``: one process calling the simulator, the same gray/detection/reward
+  functions and the same networks directly, with a tensor ring buffer and a
+  hand-written DDPG update (same fused Adam).
+
+``ratio`` = torchrl_sync / bare, both serial: TorchRL's assembly cost.
+Medians over ``--repeats``.
 
     python benchmarks/bench_train.py [--steps 1500] [--repeats 3]
 """
@@ -32,7 +39,11 @@ import ddpg_loop  # noqa: E402
 import ddpg_parts  # noqa: E402
 
 from fixrl.envs.simulator import StereoHeadSim  # noqa: E402
-from fixrl.models.actor_critic import FixationActor, FixationCritic  # noqa: E402
+from fixrl.models.actor_critic import (  # noqa: E402
+    FixationActor,
+    FixationCritic,
+    NetConfig,
+)
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder  # noqa: E402
 from fixrl.training.logs import Logs  # noqa: E402
 from fixrl.transforms.anomaly import kde_detect  # noqa: E402
@@ -44,7 +55,7 @@ def autoencoders():
     return [TiedAutoencoder(AutoencoderConfig()).eval() for _ in range(2)]
 
 
-def torchrl_pipeline(steps: int, warmup: int) -> float:
+def torchrl_pipeline(steps: int, warmup: int, collector: str) -> float:
     """Iterations/s of ddpg_filtered's own loop (collector, buffer, DDPGLoss)."""
     run = Path(tempfile.mkdtemp(prefix="bench_train_"))
     cfg = ddpg_filtered.Config(
@@ -56,11 +67,12 @@ def torchrl_pipeline(steps: int, warmup: int) -> float:
         run_dir=str(run),
         log_every=10**9,
         n_gp=max(20, warmup // 2),
+        collector=collector,
     )
-    env = ddpg_parts.build_env(
-        cfg, object_set="train", seed=0, training=True, autoencoders=autoencoders()
-    )
+    make_env = ddpg_parts.TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders())
+    env = make_env()
     agent = ddpg_parts.Agent(cfg, env)
+    env.close()
     logs = Logs(run, wandb=False)
     marks = {}
     original = agent.update
@@ -73,10 +85,9 @@ def torchrl_pipeline(steps: int, warmup: int) -> float:
         return out
 
     agent.update = timed_update
-    ddpg_loop.collect_and_learn(cfg, env, agent, logs, run, "bench")
+    ddpg_loop.collect_and_learn(cfg, make_env, agent, logs, run, "bench")
     elapsed = marks["end"] - marks["start"]
     logs.close()
-    env.close()
     shutil.rmtree(run, ignore_errors=True)
     return (agent.n_updates - warmup) / elapsed
 
@@ -86,10 +97,11 @@ def bare_loop(steps: int, warmup: int, batch: int = 16, gamma: float = 0.9) -> f
     sim = StereoHeadSim("train")
     rng = np.random.default_rng(0)
     aes = autoencoders()
-    actor, critic = FixationActor(0.1), FixationCritic(0.1)
+    net = NetConfig(conv_batch_norm=ddpg_filtered.Config().conv_batch_norm)
+    actor, critic = FixationActor(0.1, net), FixationCritic(0.1, net)
     target = copy.deepcopy(critic)
-    opt_q = torch.optim.Adam(critic.parameters(), 1e-3)
-    opt_pi = torch.optim.Adam(actor.parameters(), 1e-4)
+    opt_q = torch.optim.Adam(critic.parameters(), 1e-3, fused=True)
+    opt_pi = torch.optim.Adam(actor.parameters(), 1e-4, fused=True)
     n = warmup + steps
     obs_l, obs_r = torch.zeros(n + 1, 1, 50, 50), torch.zeros(n + 1, 1, 50, 50)
     joints, acts, rews = torch.zeros(n + 1, 3), torch.zeros(n, 3), torch.zeros(n, 1)
@@ -151,19 +163,22 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    ours, bare = [], []
+    runs = {"torchrl_async": [], "torchrl_sync": [], "bare": []}
     for _ in range(args.repeats):
-        ours.append(torchrl_pipeline(args.steps, args.warmup))
-        bare.append(bare_loop(args.steps, args.warmup))
+        runs["torchrl_async"].append(torchrl_pipeline(args.steps, args.warmup, "async"))
+        runs["torchrl_sync"].append(torchrl_pipeline(args.steps, args.warmup, "sync"))
+        runs["bare"].append(bare_loop(args.steps, args.warmup))
+    med = {k: float(np.median(v)) for k, v in runs.items()}
     out = {
-        "torchrl_iter_per_s": float(np.median(ours)),
-        "bare_iter_per_s": float(np.median(bare)),
-        "ratio": float(np.median(ours) / np.median(bare)),
-        "runs_torchrl": ours,
-        "runs_bare": bare,
+        "torchrl_async_iter_per_s": med["torchrl_async"],
+        "torchrl_sync_iter_per_s": med["torchrl_sync"],
+        "bare_iter_per_s": med["bare"],
+        "ratio": med["torchrl_sync"] / med["bare"],
+        "async_speedup": med["torchrl_async"] / med["torchrl_sync"],
+        "runs": runs,
         "steps": args.steps,
         "threads": args.threads,
-        "minutes_for_150k": 150_000 / float(np.median(ours)) / 60,
+        "minutes_for_150k": 150_000 / med["torchrl_async"] / 60,
     }
     print(json.dumps(out))
 

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 # this recipe's pieces: recipes/ddpg_parts.py (env, agent), recipes/ddpg_loop.py
 from ddpg_loop import collect_and_learn, evaluate_and_report  # noqa: E402
-from ddpg_parts import Agent, build_env  # noqa: E402
+from ddpg_parts import Agent, TrainEnvMaker, autoencoders_of, build_env  # noqa: E402
 
 from fixrl.training.config import (  # noqa: E402
     add_dataclass_arguments,
@@ -101,6 +101,13 @@ class Config:
     """Torch device of the learner ('cpu' or 'cuda')."""
     threads: int = 1
     """torch intra-op threads (1: two threads collapse when the other core is busy)."""
+    conv_batch_norm: bool = True
+    """BatchNorm after each convolution of the actor's and critic's trunks (the
+    heads' first layer always has one); False: 15 % cheaper updates."""
+    collector: str = "async"
+    """'async': TorchRL's AsyncCollector steps the env and its reward transforms in a
+    worker process while this one learns (on 2 cores the env's cost hides behind the
+    updates); 'sync': one process, env step then updates, bitwise reproducible."""
     run_dir: str = ""
     """Run folder; default runs/ddpg_<reward>_s<seed>."""
     resume: bool = False
@@ -150,6 +157,7 @@ PRESETS = {
         "buffer_size": 2000,
         "ae_grid": 8,
         "ae_epochs": 2,
+        "collector": "sync",  # bitwise reproducible, also across a resume
     },
 }
 
@@ -167,6 +175,7 @@ def fingerprint(cfg: Config) -> str:
         "video_episodes",
         "wandb",
         "stop_after",
+        "collector",
     }
     stable = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in volatile}
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
@@ -204,6 +213,8 @@ def validate(cfg: Config) -> None:
             f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
             f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}"
         )
+    if cfg.collector not in ("async", "sync"):
+        raise ValueError(f"collector must be 'async' or 'sync', got {cfg.collector!r}")
     if cfg.eval_only and not cfg.checkpoint:
         raise ValueError(
             "--eval-only needs --checkpoint PATH (a run's checkpoint folder)"
@@ -241,14 +252,18 @@ def main(cfg: Config) -> dict:
     seed_everything(cfg.seed)
     agent = Agent(cfg, env)
     if cfg.eval_only:
+        env.close()
         agent.load_policy(Path(cfg.checkpoint))
         return evaluate_and_report(cfg, agent, run_dir)
 
     # logs, buffer, resume, then Algorithm 1's loop through a TorchRL collector
     logs = Logs(run_dir, wandb=cfg.wandb)
     start = time.time()
-    finished = collect_and_learn(cfg, env, agent, logs, run_dir, fingerprint(cfg))
-    env.close()
+    make_env = TrainEnvMaker(cfg, seed=cfg.seed, autoencoders=autoencoders_of(env))
+    env.close()  # the collector builds its own (here or in its worker process)
+    finished = collect_and_learn(
+        cfg, make_env, agent, logs, run_dir, fingerprint(cfg)
+    )
     logs.close()
     if not finished:
         print(

@@ -6,15 +6,15 @@ evaluation are the recipe's choice of TorchRL components.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from ddpg_parts import OBS_KEYS, Agent, build_env, gp_filter
-from torchrl.collectors import Collector
-from torchrl.envs import TransformedEnv
+from ddpg_parts import OBS_KEYS, Agent, TrainEnvMaker, build_env, make_gp_filter
+from torchrl.collectors import AsyncCollector, Collector
 
 from fixrl import keys
 from fixrl.training.checkpoint import (
@@ -49,36 +49,34 @@ STORED_KEYS = (
 
 
 def collect_and_learn(
-    cfg, env: TransformedEnv, agent: Agent, logs: Logs, run_dir: Path, fingerprint: str
+    cfg, make_env: TrainEnvMaker, agent: Agent, logs: Logs, run_dir: Path,
+    fingerprint: str,
 ) -> bool:
     """Algorithm 1: collect with pi + noise, store inliers, one update per env step.
+
+    ``cfg.collector``: 'async' renders and runs the reward transforms in a worker
+    process (TorchRL's ``AsyncCollector``) while this process learns; 'sync' does
+    both here, one after the other (bitwise reproducible, also across a resume).
+    The GP filter runs here on every collected batch, before the buffer.
 
     Returns False when stopped early by ``cfg.stop_after`` (as if killed)."""
     from tqdm import tqdm
 
     buffer = make_filtered_buffer(cfg.buffer_size, cfg.batch_size)
     buffer.append_transform(QuantizeGray())
-    filt, ckpt = gp_filter(env), run_dir / "checkpoint"
-    step = 0
+    filt, ckpt = make_gp_filter(cfg), run_dir / "checkpoint"
+    step, state = 0, None
     if cfg.resume and (ckpt / "manifest.json").exists():
         state = load_checkpoint(ckpt, buffer, fingerprint)
         agent.load_state_dict(state["agent"])
         if filt is not None:
             filt.load_state_dict(state["filter"])
-        # the collector's first reset replays the episode that followed the checkpoint
-        env.base_env.set_generator_state(state["env_rng"])
         step = state["step"]
         logs.truncate(step)
         print(f"resumed {run_dir} at step {step} (buffer {len(buffer)})")
     if step >= cfg.total_steps:
         return True
-    collector = Collector(
-        env,
-        agent.explore,
-        frames_per_batch=cfg.frames_per_batch,
-        total_frames=cfg.total_steps - step,
-        device=cfg.device,
-    )
+    collector, env = _collector(cfg, make_env, agent, step, state)
     if step:
         # after the collector's construction, which runs the policy once (noise draws)
         set_rng_state(state["rng"])
@@ -86,7 +84,7 @@ def collect_and_learn(
         total=cfg.total_steps,
         initial=step,
         disable=not cfg.progress,
-        desc=cfg.reward,
+        desc=f"{cfg.reward} ({cfg.collector})",
         dynamic_ncols=True,
     )
     t0, first_step, window, smoothed = time.time(), step, [], None
@@ -97,12 +95,16 @@ def collect_and_learn(
             batch.set(
                 ("next", keys.INLIER), torch.ones(*batch.shape, 1, dtype=torch.bool)
             )
+        else:  # Algorithm 1, line 3 (and the GP fit of line 16 when it is due)
+            filt(batch)
         buffer.extend(batch.select(*STORED_KEYS, strict=False).reshape(-1))
         n = batch.numel()
         if len(buffer) >= cfg.learning_starts:
+            # one draw of n x N_b transitions split into n batches: uniform with
+            # replacement, so the same distribution as n draws, at one draw's cost
             agent.train_mode()
-            for _ in range(n):
-                window.append(agent.update(buffer.sample()))
+            for sample in buffer.sample(n * cfg.batch_size).split(cfg.batch_size):
+                window.append(agent.update(sample))
             agent.eval_mode()
         collector.update_policy_weights_()
         step += n
@@ -121,7 +123,9 @@ def collect_and_learn(
                 "agent": agent.state_dict(),
                 "rng": rng_state(),
                 "step": step,
-                "env_rng": env.base_env.episode_rng_state,
+                # the episode generator of a synchronous run's env (async: in the
+                # worker; a resume reseeds it from the step instead)
+                "env_rng": env.base_env.episode_rng_state if env is not None else None,
                 "filter": filt.state_dict() if filt is not None else None,
             }
             save_checkpoint(
@@ -137,7 +141,34 @@ def collect_and_learn(
                 break
     bar.close()
     collector.shutdown()
+    if env is not None:
+        env.close()
     return step >= cfg.total_steps
+
+
+def _collector(cfg, make_env: TrainEnvMaker, agent: Agent, step: int, state):
+    """The TorchRL collector of ``cfg.collector`` (and the env when it is local)."""
+    frames = dict(
+        frames_per_batch=cfg.frames_per_batch, total_frames=cfg.total_steps - step
+    )
+    if cfg.collector == "sync":
+        if state is not None:  # replay the episodes that followed the checkpoint
+            make_env = dataclasses.replace(make_env, generator_state=state["env_rng"])
+        env = make_env()
+        return Collector(env, agent.explore, device=cfg.device, **frames), env
+    # async: the worker builds its own env and exploration noise; both are seeded
+    # from the step (the worker's generators are not checkpointed: a resumed run
+    # draws a fresh stream, and batches race the weight updates, so async runs are
+    # not bitwise reproducible)
+    collector = AsyncCollector(
+        dataclasses.replace(make_env, render_threads=1),
+        agent.explore,
+        num_threads=cfg.threads,
+        device="cpu" if cfg.device == "cpu" else None,
+        **frames,
+    )
+    collector.set_seed(cfg.seed + step)
+    return collector, None
 
 
 def buffer_size(checkpoint: Path) -> int:

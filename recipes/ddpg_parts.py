@@ -6,12 +6,21 @@ choice of TorchRL components. ``ddpg_filtered.py`` holds the config and ``main``
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.envs import Compose, InitTracker, RewardSum, Transform, TransformedEnv
+from torchrl.envs import (
+    Compose,
+    ExcludeTransform,
+    InitTracker,
+    RewardSum,
+    Transform,
+    TransformedEnv,
+)
 from torchrl.modules import AdditiveGaussianModule, ValueOperator
 from torchrl.objectives import DDPGLoss
 
@@ -47,9 +56,13 @@ def build_env(
 ) -> TransformedEnv:
     """The env and the transforms of the reward case, in one ``Compose``.
 
-    filtered: gray -> detection -> eqs. 7-8 -> vergence -> Delta Det -> GP filter;
-    noisy: the same with the filter as pass-through; supervised: eqs. 9-10 from the
-    true projection. Evaluation envs (``training=False``) need only the gray images.
+    filtered / noisy: gray -> detection -> eqs. 7-8 -> vergence -> Delta Det;
+    supervised: eqs. 9-10 from the true projection. The GP filter that reads Delta Det
+    (``make_gp_filter``) runs in the learner's process on the collected transitions,
+    so that an asynchronous collector can render in another process while the filter
+    state stays where it is checkpointed. Training envs drop the RGB pixels once the
+    gray images are made (nothing downstream reads them). Evaluation envs
+    (``training=False``) need only the gray images (and keep the pixels, for videos).
     """
     base = StereoFixationEnv(
         object_set,
@@ -70,18 +83,57 @@ def build_env(
             transforms.append(VergencePenalty())
         if weak:
             per_camera = CAMERA_JOINTS if cfg.filter_per_camera else None
-            transforms += [
-                DetectionChange(camera_joints=per_camera),
-                GPOutlierFilter(
-                    n_gp=cfg.n_gp,
-                    threshold_px=cfg.filter_threshold_px,
-                    enabled=cfg.reward == "filtered",
-                    trim_iterations=cfg.filter_trim,
-                    likelihood=cfg.gp_likelihood,
-                ),
-            ]
-        transforms.append(RewardSum())
+            transforms.append(DetectionChange(camera_joints=per_camera))
+        transforms += [
+            RewardSum(),
+            ExcludeTransform(keys.PIXELS_LEFT, keys.PIXELS_RIGHT),
+        ]
     return TransformedEnv(base, Compose(*transforms))
+
+
+def make_gp_filter(cfg) -> GPOutlierFilter | None:
+    """Algorithm 1's filter for the weak reward cases (a pass-through for 'noisy',
+    which still fits the GP and counts what it would drop); None for 'supervised'."""
+    if cfg.reward not in ("filtered", "noisy"):
+        return None
+    return GPOutlierFilter(
+        n_gp=cfg.n_gp,
+        threshold_px=cfg.filter_threshold_px,
+        enabled=cfg.reward == "filtered",
+        trim_iterations=cfg.filter_trim,
+        likelihood=cfg.gp_likelihood,
+    )
+
+
+@dataclass
+class TrainEnvMaker:
+    """Picklable ``build_env`` for a training env: what an asynchronous collector
+    calls in its worker process. ``generator_state`` (the env's episode generator,
+    from a checkpoint) makes a resumed synchronous run replay the same episodes."""
+
+    cfg: object
+    seed: int
+    autoencoders: object = None
+    generator_state: object = None
+    render_threads: int | None = None
+    """Mesa llvmpipe rasterizer threads (``LP_NUM_THREADS``) of the process that
+    calls this; set before its first GL context. 1 in an async worker: a second
+    render thread steals the learner's core (async training 56 -> 60 it/s here),
+    although alone two threads render faster."""
+
+    def __call__(self) -> TransformedEnv:
+        if self.render_threads is not None:
+            os.environ["LP_NUM_THREADS"] = str(self.render_threads)
+        env = build_env(
+            self.cfg,
+            object_set="train",
+            seed=self.seed,
+            training=True,
+            autoencoders=self.autoencoders,
+        )
+        if self.generator_state is not None:
+            env.base_env.set_generator_state(self.generator_state)
+        return env
 
 
 def _autoencoders(cfg, base: StereoFixationEnv):
@@ -97,9 +149,10 @@ def _autoencoders(cfg, base: StereoFixationEnv):
     return load_autoencoders(scene)
 
 
-def gp_filter(env: TransformedEnv) -> GPOutlierFilter | None:
-    found = [t for t in env.transform if isinstance(t, GPOutlierFilter)]
-    return found[0] if found else None
+def autoencoders_of(env: TransformedEnv):
+    """The autoencoders an env's ``AnomalyDetection`` uses (None without one)."""
+    found = [t for t in env.transform if isinstance(t, AnomalyDetection)]
+    return list(found[0].autoencoders) if found else None
 
 
 class Agent:
@@ -108,9 +161,11 @@ class Agent:
     def __init__(self, cfg, env: TransformedEnv):
         self.cfg = cfg
         device = torch.device(cfg.device)
-        net = NetConfig()
-        self.actor_net = FixationActor(cfg.max_step_rad, net).to(device)
-        self.critic_net = FixationCritic(cfg.max_step_rad, net).to(device)
+        net = NetConfig(conv_batch_norm=cfg.conv_batch_norm)
+        # channels-last conv weights: oneDNN's preferred layout (updates ~4 % faster)
+        layout = dict(memory_format=torch.channels_last)
+        self.actor_net = FixationActor(cfg.max_step_rad, net).to(device, **layout)
+        self.critic_net = FixationCritic(cfg.max_step_rad, net).to(device, **layout)
         self.actor = TensorDictModule(
             self.actor_net, in_keys=list(OBS_KEYS), out_keys=[keys.ACTION]
         )

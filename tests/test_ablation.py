@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
 
 import ablation_noise  # noqa: E402
 import ddpg_filtered  # noqa: E402
-from ddpg_parts import Agent, build_env, gp_filter  # noqa: E402
+from ddpg_parts import Agent, build_env, make_gp_filter  # noqa: E402
 
 from fixrl.transforms.reward_median import RewardMedianFilter  # noqa: E402
 
@@ -151,18 +151,21 @@ def test_extra_cases_wire_the_learner(sweep):
         argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
         return ddpg_filtered.parse_args(argv)
 
+    cases = ("filtered", "paper_filter", "trimmed", "median_reward")
     envs = {case: build_env(learner(case), object_set="train", seed=0, training=True)
-            for case in ("filtered", "paper_filter", "trimmed", "median_reward")}
-    assert gp_filter(envs["trimmed"]).trim_iterations == 2
-    assert gp_filter(envs["trimmed"]).likelihood == "gaussian"
-    assert gp_filter(envs["filtered"]).likelihood == "student_t"
-    assert gp_filter(envs["paper_filter"]).likelihood == "gaussian"
+            for case in cases}
+    filters = {case: make_gp_filter(learner(case)) for case in cases}
+    assert filters["trimmed"].trim_iterations == 2
+    assert filters["trimmed"].likelihood == "gaussian"
+    assert filters["filtered"].likelihood == "student_t"
+    assert filters["paper_filter"].likelihood == "gaussian"
+    assert make_gp_filter(learner("supervised")) is None
     paper = envs["paper_filter"].transform
     steps = [t for t in paper if isinstance(t, DetectionChange)]
     assert steps[0].camera_joints is None  # one ||Delta q|| for both cameras
     env = envs["median_reward"]
     assert [t.window for t in env.transform if isinstance(t, RewardMedianFilter)] == [3]
-    assert not gp_filter(env).enabled  # the noisy reward underneath
+    assert not filters["median_reward"].enabled  # the noisy reward underneath
     assert env.rollout(3)["next", "reward"].shape == (3, 1)
     assert Agent(learner("huber"), env).loss.loss_function == "smooth_l1"
     for env in envs.values():

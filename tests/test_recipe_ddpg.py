@@ -84,6 +84,22 @@ def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
     assert buffer_size(other / "checkpoint") == buffer_size(run / "checkpoint")
 
 
+def test_async_collector_learns_and_resumes(cache, tmp_path):
+    """The default collector (env in a worker process): a tiny run stopped half-way
+    resumes to the same final step, with every step logged once and a finite table.
+    (Its buffer size is not compared: async batches race the weight updates.)"""
+    run = tmp_path / "async"
+    opts = dict(collector="async", video_episodes=0, eval_episodes=2)
+    assert ddpg_filtered.main(tiny(run, stop_after=175, **opts)) == {}
+    assert _manifest(run)["step"] == 175
+    table = ddpg_filtered.main(tiny(run, resume=True, **opts))
+    assert _manifest(run)["step"] == 350
+    steps = [r.split(",")[0] for r in (run / "fixation_error.csv").read_text().split()]
+    assert len(steps[1:]) == len(set(steps[1:])) == 350
+    assert 0 < buffer_size(run / "checkpoint") <= 350
+    assert all(math.isfinite(table[s]["mean"]) for s in ("train", "test"))
+
+
 def test_fresh_run_refuses_an_existing_run_folder(full_run):
     """A run folder with a checkpoint is not overwritten without --resume."""
     run, _ = full_run

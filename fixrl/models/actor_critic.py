@@ -30,6 +30,10 @@ class NetConfig:
     """Output channels of the stride-2 convolutions of the trunk."""
     hidden: int = 128
     """Width of the fully connected layers after the trunk."""
+    first_kernel: int = 5
+    """Kernel side of the first convolution (the later ones are 3 x 3)."""
+    conv_batch_norm: bool = True
+    """BatchNorm after each convolution (the head's first layer always has one)."""
 
 
 class ConvTrunk(nn.Module):
@@ -39,12 +43,13 @@ class ConvTrunk(nn.Module):
         super().__init__()
         layers, c_in = [], cfg.in_channels
         for i, c_out in enumerate(cfg.channels):
-            kernel = 5 if i == 0 else 3
-            layers += [
-                nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2),
-                nn.BatchNorm2d(c_out),
-                nn.ReLU(),
-            ]
+            kernel = cfg.first_kernel if i == 0 else 3
+            layers.append(
+                nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2)
+            )
+            if cfg.conv_batch_norm:
+                layers.append(nn.BatchNorm2d(c_out))
+            layers.append(nn.ReLU())
             c_in = c_out
         self.net = nn.Sequential(*layers, nn.Flatten())
         with torch.no_grad():

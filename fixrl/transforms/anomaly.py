@@ -82,10 +82,16 @@ def kde_detect(
     density = density / n_top  # p(i), eq. 5
     best = density.argmax(dim=-1)  # k, eq. 6
     chosen = points.gather(1, best[:, None, None].expand(-1, 1, 2)).squeeze(1)
-    for _ in range(refine_steps):  # mean shift from P_k (not part of eq. 6)
-        d2 = (points - chosen.unsqueeze(1)).square().sum(-1) / refine_bandwidth**2
-        w = weights * torch.exp((-0.5 * d2).clamp_(min=-80.0))  # P_k itself: w > 0
-        chosen = (w.unsqueeze(-1) * points).sum(1) / w.sum(-1, keepdim=True)
+    if refine_steps:  # mean shift from P_k (not part of eq. 6)
+        # homogeneous points (x, y, 1): one bmm gives sum w x, sum w y and sum w
+        homogeneous = torch.cat([points, torch.ones_like(points[..., :1])], dim=-1)
+        scale = -0.5 / refine_bandwidth**2
+        for _ in range(refine_steps):
+            diff = points - chosen.unsqueeze(1)
+            # P_k itself has w > 0; far points are clamped off the denormals
+            w = torch.linalg.vecdot(diff, diff).mul_(scale).clamp_(min=-80.0).exp_()
+            sums = torch.bmm(w.mul_(weights).unsqueeze(1), homogeneous).squeeze(1)
+            chosen = sums[:, :2] / sums[:, 2:]
     return (chosen + 0.5).reshape(*lead, 2)
 
 
@@ -253,11 +259,11 @@ class AnomalyDetection(ObservationTransform):
             gray = torch.stack(grays)
             with torch.no_grad():
                 error = (gray - self._stacked(gray)).abs_().squeeze(-3)
-            errors = dict(zip(errors, error.unbind(0), strict=True))
         else:
-            errors = {c: self.error_map(g, c) for c, g in errors.items()}
+            error = torch.stack([self.error_map(g, c) for c, g in errors.items()])
         # one KDE call for all cameras (half the per-call overhead at batch 1)
-        positions = self.locate(torch.stack(list(errors.values()))).unbind(0)
+        positions = self.locate(error).unbind(0)
+        errors = dict(zip(errors, error.unbind(0), strict=True))
         for (c, error), position in zip(errors.items(), positions, strict=True):
             next_tensordict.set(self.out_keys[c], position)
             if self.error_map_keys:
