@@ -50,7 +50,8 @@ def _brute_force_detection(error: np.ndarray, n_top=150, h=1.0) -> list[float]:
     """Eqs. 5-6 written out with NumPy: the N x N pairwise Gaussian kernel."""
     flat = error.ravel()
     index = np.argsort(-flat, kind="stable")[:n_top]
-    points = np.stack([index % error.shape[1], index // error.shape[1]], 1).astype(float)
+    cols = error.shape[1]
+    points = np.stack([index % cols, index // cols], 1).astype(float)
     d2 = ((points[:, None] - points[None]) ** 2).sum(-1) / h**2
     density = (np.exp(-0.5 * d2) * flat[index][None]).sum(1) / (2 * np.pi * n_top)
     return (points[density.argmax()] + 0.5).tolist()
@@ -68,7 +69,8 @@ def test_separable_density_matches_the_pairwise_kernel(bandwidth):
         error[row - 3 : row + 3, col - 3 : col + 3] += rng.random()
         error[rng.integers(0, 50, 5), rng.integers(0, 50, 5)] = 1.0
         maps.append(error)
-    got = kde_detect(torch.tensor(np.stack(maps), dtype=torch.float32), bandwidth=bandwidth)
+    stacked = torch.tensor(np.stack(maps), dtype=torch.float32)
+    got = kde_detect(stacked, bandwidth=bandwidth)
     for error, pos in zip(maps, got.tolist(), strict=True):
         expected = _brute_force_detection(error.astype(np.float32), h=bandwidth)
         assert pos == expected

@@ -102,7 +102,8 @@ def _gaussian_matrix(n: int, bandwidth: float, dtype, device) -> torch.Tensor:
     matrix = _GAUSSIAN_MATRICES.get(key)
     if matrix is None:
         grid = torch.arange(n, dtype=torch.float64)
-        matrix = torch.exp(-0.5 * (grid[:, None] - grid[None, :]).square() / bandwidth**2)
+        d2 = (grid[:, None] - grid[None, :]).square() / bandwidth**2
+        matrix = torch.exp(-0.5 * d2)
         matrix[matrix < 1e-12] = 0.0
         matrix = matrix.to(dtype=dtype, device=device)
         _GAUSSIAN_MATRICES[key] = matrix
@@ -129,7 +130,9 @@ def _separable_density(
     """
     sparse = torch.zeros_like(flat).scatter_(1, index, weights).view(-1, h, w)
     g_rows = _gaussian_matrix(h, bandwidth, flat.dtype, flat.device)
-    g_cols = g_rows if h == w else _gaussian_matrix(w, bandwidth, flat.dtype, flat.device)
+    g_cols = (
+        g_rows if h == w else _gaussian_matrix(w, bandwidth, flat.dtype, flat.device)
+    )
     smoothed = torch.matmul(torch.matmul(g_rows, sparse), g_cols)
     return smoothed.view(-1, h * w).gather(1, index) / (2 * math.pi)
 
