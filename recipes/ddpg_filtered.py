@@ -59,8 +59,9 @@ class Config:
     step; the paper's epsilon = 0.02 has no unit (see docs/learner.md)."""
     max_step_rad: float = 0.1
     """Bound of each action component |Delta J_i| (rad)."""
-    gamma: float = 0.9
-    """Discount factor (not given in the paper)."""
+    gamma: float = 0.5
+    """Discount factor (not given in the paper; 0.5 learnt faster than 0.9 in the
+    quick supervised comparison of docs/learner.md)."""
     target_update_every: int = 100
     """K: the target Q_T copies Q_phi every K updates (not given in the paper)."""
     critic_lr: float = 1e-3
@@ -261,9 +262,7 @@ def main(cfg: Config) -> dict:
     start = time.time()
     make_env = TrainEnvMaker(cfg, seed=cfg.seed, autoencoders=autoencoders_of(env))
     env.close()  # the collector builds its own (here or in its worker process)
-    finished = collect_and_learn(
-        cfg, make_env, agent, logs, run_dir, fingerprint(cfg)
-    )
+    finished = collect_and_learn(cfg, make_env, agent, logs, run_dir, fingerprint(cfg))
     logs.close()
     if not finished:
         print(

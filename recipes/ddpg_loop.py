@@ -49,7 +49,11 @@ STORED_KEYS = (
 
 
 def collect_and_learn(
-    cfg, make_env: TrainEnvMaker, agent: Agent, logs: Logs, run_dir: Path,
+    cfg,
+    make_env: TrainEnvMaker,
+    agent: Agent,
+    logs: Logs,
+    run_dir: Path,
     fingerprint: str,
 ) -> bool:
     """Algorithm 1: collect with pi + noise, store inliers, one update per env step.
@@ -62,7 +66,10 @@ def collect_and_learn(
     Returns False when stopped early by ``cfg.stop_after`` (as if killed)."""
     from tqdm import tqdm
 
-    buffer = make_filtered_buffer(cfg.buffer_size, cfg.batch_size)
+    # a round of updates draws frames_per_batch x N_b transitions at once (see below)
+    buffer = make_filtered_buffer(
+        cfg.buffer_size, cfg.frames_per_batch * cfg.batch_size
+    )
     buffer.append_transform(QuantizeGray())
     filt, ckpt = make_gp_filter(cfg), run_dir / "checkpoint"
     step, state = 0, None
@@ -103,7 +110,12 @@ def collect_and_learn(
             # one draw of n x N_b transitions split into n batches: uniform with
             # replacement, so the same distribution as n draws, at one draw's cost
             agent.train_mode()
-            for sample in buffer.sample(n * cfg.batch_size).split(cfg.batch_size):
+            draw = (
+                buffer.sample()
+                if n == cfg.frames_per_batch
+                else buffer.sample(n * cfg.batch_size)
+            )
+            for sample in draw.split(cfg.batch_size):
                 window.append(agent.update(sample))
             agent.eval_mode()
         collector.update_policy_weights_()
