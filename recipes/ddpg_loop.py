@@ -30,7 +30,11 @@ from fixrl.training.evaluation import (
     write_eval_report,
 )
 from fixrl.training.logs import Logs
-from fixrl.training.replay import QuantizeGray, make_filtered_buffer
+from fixrl.training.replay import (
+    QuantizeGray,
+    check_quantized_storage,
+    make_filtered_buffer,
+)
 from fixrl.training.video import record_episodes
 
 # what a transition keeps in the buffer (the pixels and the truth stay out)
@@ -75,6 +79,7 @@ def collect_and_learn(
     step, state = 0, None
     if cfg.resume and (ckpt / "manifest.json").exists():
         state = load_checkpoint(ckpt, buffer, fingerprint)
+        check_quantized_storage(buffer, ckpt)
         agent.load_state_dict(state["agent"])
         if filt is not None:
             filt.load_state_dict(state["filter"])

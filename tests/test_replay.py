@@ -64,3 +64,40 @@ def test_bad_storage_names_the_choices():
     """An unknown storage name lists the valid ones."""
     with pytest.raises(ValueError, match="lazy_tensor"):
         make_filtered_buffer(10, storage="disk")
+
+
+def test_gray_images_are_stored_as_uint8_and_sampled_as_float():
+    """QuantizeGray: the storage holds uint8 (a quarter of float32's bytes), samples
+    come back as float in [0, 1] within half a gray level of what was added."""
+    from fixrl.training.replay import QuantizeGray
+
+    rb = make_filtered_buffer(20, batch_size=8)
+    rb.append_transform(QuantizeGray())
+    gray = {k: torch.rand(6, 1, 50, 50) for k in (keys.GRAY_LEFT, keys.GRAY_RIGHT)}
+    nxt = TensorDict({**gray, keys.INLIER: torch.ones(6, 1, dtype=torch.bool)}, [6])
+    rb.extend(TensorDict({**gray, "next": nxt}, [6]))
+    storage = rb._storage._storage
+    for key in (keys.GRAY_LEFT, ("next", keys.GRAY_RIGHT)):
+        assert storage[key].dtype == torch.uint8
+    out = rb[:]
+    assert out[keys.GRAY_LEFT].dtype == torch.float32
+    assert (out[keys.GRAY_LEFT] - gray[keys.GRAY_LEFT]).abs().max() <= 0.5 / 255 + 1e-6
+
+
+def test_a_float_gray_checkpoint_buffer_is_refused_on_resume():
+    """A buffer holding float32 gray images (the old checkpoints) fails clearly."""
+    from fixrl.training.replay import QuantizeGray, check_quantized_storage
+
+    def filled(transform: bool):
+        rb = make_filtered_buffer(20, batch_size=4)
+        if transform:
+            rb.append_transform(QuantizeGray())
+        gray = {k: torch.rand(3, 1, 50, 50) for k in (keys.GRAY_LEFT, keys.GRAY_RIGHT)}
+        nxt = {**gray, keys.INLIER: torch.ones(3, 1, dtype=torch.bool)}
+        rb.extend(TensorDict({**gray, "next": TensorDict(nxt, [3])}, [3]))
+        return rb
+
+    check_quantized_storage(filled(True), "ckpt")
+    check_quantized_storage(make_filtered_buffer(5), "ckpt")  # empty: nothing to check
+    with pytest.raises(ValueError, match="fresh --run-dir"):
+        check_quantized_storage(filled(False), "ckpt")

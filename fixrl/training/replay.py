@@ -137,7 +137,11 @@ class QuantizeGray(Transform):
     def __init__(self):
         gray = [keys.GRAY_LEFT, keys.GRAY_RIGHT]
         gray += [("next", k) for k in gray]
-        super().__init__(in_keys=gray, out_keys=gray)
+        # the *_inv keys are what the buffer's extend (Transform.inv) converts: with
+        # in_keys alone the storage silently kept float32
+        super().__init__(
+            in_keys=gray, out_keys=gray, in_keys_inv=gray, out_keys_inv=gray
+        )
 
     def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
         return obs.float().div_(255.0) if obs.dtype == torch.uint8 else obs
@@ -147,3 +151,22 @@ class QuantizeGray(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict)
+
+
+def check_quantized_storage(buffer, path) -> None:
+    """Refuse a loaded buffer whose stored gray images are not uint8.
+
+    Checkpoints written before ``QuantizeGray`` converted on ``extend`` hold float32
+    images; new uint8 rows would be cast into that storage as 0-255 floats and sampled
+    unscaled. Raises ValueError naming the checkpoint and what to do.
+    """
+    storage = getattr(buffer.storage, "_storage", None)
+    if storage is None or keys.GRAY_LEFT not in storage.keys():
+        return  # an empty buffer: nothing stored yet
+    dtype = storage.get(keys.GRAY_LEFT).dtype
+    if dtype != torch.uint8:
+        raise ValueError(
+            f"the replay buffer of checkpoint {path} stores gray images as {dtype}, "
+            "not uint8 (written before QuantizeGray converted on extend): it cannot "
+            "be resumed; start the run again in a fresh --run-dir"
+        )
