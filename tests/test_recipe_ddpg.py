@@ -111,7 +111,7 @@ def test_resume_with_other_options_fails_clearly(full_run):
     """A checkpoint from another configuration is refused with an explicit message."""
     run, _ = full_run
     with pytest.raises(RuntimeError, match="another configuration"):
-        ddpg_filtered.main(tiny(run, resume=True, gamma=0.5))
+        ddpg_filtered.main(tiny(run, resume=True, gamma=0.7))
 
 
 def test_bad_options_fail_clearly(tmp_path):
