@@ -92,12 +92,14 @@ def torchrl_pipeline(steps: int, warmup: int, collector: str) -> float:
     return (agent.n_updates - warmup) / elapsed
 
 
-def bare_loop(steps: int, warmup: int, batch: int = 16, gamma: float = 0.9) -> float:
+def bare_loop(steps: int, warmup: int, batch: int = 16) -> float:
     """The same work without TorchRL: simulator calls, tensors, a plain update."""
     sim = StereoHeadSim("train")
     rng = np.random.default_rng(0)
     aes = autoencoders()
-    net = NetConfig(conv_batch_norm=ddpg_filtered.Config().conv_batch_norm)
+    defaults = ddpg_filtered.Config()
+    gamma = defaults.gamma
+    net = NetConfig(conv_batch_norm=defaults.conv_batch_norm)
     actor, critic = FixationActor(0.1, net), FixationCritic(0.1, net)
     target = copy.deepcopy(critic)
     opt_q = torch.optim.Adam(critic.parameters(), 1e-3, fused=True)

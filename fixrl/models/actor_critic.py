@@ -30,8 +30,6 @@ class NetConfig:
     """Output channels of the stride-2 convolutions of the trunk."""
     hidden: int = 128
     """Width of the fully connected layers after the trunk."""
-    first_kernel: int = 5
-    """Kernel side of the first convolution (the later ones are 3 x 3)."""
     conv_batch_norm: bool = True
     """BatchNorm after each convolution (the head's first layer always has one)."""
 
@@ -43,7 +41,7 @@ class ConvTrunk(nn.Module):
         super().__init__()
         layers, c_in = [], cfg.in_channels
         for i, c_out in enumerate(cfg.channels):
-            kernel = cfg.first_kernel if i == 0 else 3
+            kernel = 5 if i == 0 else 3
             layers.append(
                 nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2)
             )

@@ -89,8 +89,8 @@ def kde_detect(
         for _ in range(refine_steps):
             diff = points - chosen.unsqueeze(1)
             # P_k itself has w > 0; far points are clamped off the denormals
-            w = torch.linalg.vecdot(diff, diff).mul_(scale).clamp_(min=-80.0).exp_()
-            sums = torch.bmm(w.mul_(weights).unsqueeze(1), homogeneous).squeeze(1)
+            vote = torch.linalg.vecdot(diff, diff).mul_(scale).clamp_(min=-80.0).exp_()
+            sums = torch.bmm(vote.mul_(weights).unsqueeze(1), homogeneous).squeeze(1)
             chosen = sums[:, :2] / sums[:, 2:]
     return (chosen + 0.5).reshape(*lead, 2)
 
