@@ -99,11 +99,14 @@ def bare_loop(steps: int, warmup: int, batch: int = 16) -> float:
     aes = autoencoders()
     defaults = ddpg_filtered.Config()
     gamma = defaults.gamma
-    net = NetConfig(conv_batch_norm=defaults.conv_batch_norm)
-    actor, critic = FixationActor(0.1, net), FixationCritic(0.1, net)
+    net = NetConfig(batch_norm=defaults.batch_norm)
+    critic = FixationCritic(0.1, net)
+    actor = FixationActor(
+        0.1, net, trunk=critic.trunk if defaults.shared_trunk else None
+    )
     target = copy.deepcopy(critic)
     opt_q = torch.optim.Adam(critic.parameters(), 1e-3, fused=True)
-    opt_pi = torch.optim.Adam(actor.parameters(), 1e-4, fused=True)
+    opt_pi = torch.optim.Adam(actor.head.parameters(), 1e-4, fused=True)
     n = warmup + steps
     obs_l, obs_r = torch.zeros(n + 1, 1, 50, 50), torch.zeros(n + 1, 1, 50, 50)
     joints, acts, rews = torch.zeros(n + 1, 3), torch.zeros(n, 3), torch.zeros(n, 1)

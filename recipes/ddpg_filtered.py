@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ddpg_loop import collect_and_learn, evaluate_and_report  # noqa: E402
 from ddpg_parts import Agent, TrainEnvMaker, autoencoders_of, build_env  # noqa: E402
 
+from fixrl.models.actor_critic import BATCH_NORM_CHOICES  # noqa: E402
 from fixrl.training.config import (  # noqa: E402
     add_dataclass_arguments,
     build_config,
@@ -102,9 +103,15 @@ class Config:
     """Torch device of the learner ('cpu' or 'cuda')."""
     threads: int = 1
     """torch intra-op threads (1: two threads collapse when the other core is busy)."""
-    conv_batch_norm: bool = True
-    """BatchNorm after each convolution of the actor's and critic's trunks (the
-    heads' first layer always has one); False: 15 % cheaper updates."""
+    batch_norm: str = "none"
+    """BatchNorm (SIII-B) in the actor and critic: 'all' (after each convolution and
+    the heads' first layer: the paper's), 'head' (the heads' first layer only) or
+    'none' (default: at N_b = 16 its train/eval mismatch moved the greedy policy's
+    fixed point by ~8 px, docs/learner.md)."""
+    shared_trunk: bool = True
+    """Beyond the paper: pi reads Q's convolutional trunk (its features with the
+    gradient stopped) instead of training its own from dQ/da alone (docs/learner.md);
+    False: two trunks, as in Fig. 3."""
     collector: str = "async"
     """'async': TorchRL's AsyncCollector steps the env and its reward transforms in a
     worker process while this one learns (on 2 cores the env's cost hides behind the
@@ -213,6 +220,10 @@ def validate(cfg: Config) -> None:
         raise ValueError(
             f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
             f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}"
+        )
+    if cfg.batch_norm not in BATCH_NORM_CHOICES:
+        raise ValueError(
+            f"batch_norm must be one of {BATCH_NORM_CHOICES}, got {cfg.batch_norm!r}"
         )
     if cfg.collector not in ("async", "sync"):
         raise ValueError(f"collector must be 'async' or 'sync', got {cfg.collector!r}")

@@ -161,11 +161,15 @@ class Agent:
     def __init__(self, cfg, env: TransformedEnv):
         self.cfg = cfg
         device = torch.device(cfg.device)
-        net = NetConfig(conv_batch_norm=cfg.conv_batch_norm)
+        net = NetConfig(batch_norm=cfg.batch_norm)
         # channels-last conv weights: oneDNN's preferred layout (updates ~4 % faster)
         layout = dict(memory_format=torch.channels_last)
-        self.actor_net = FixationActor(cfg.max_step_rad, net).to(device, **layout)
         self.critic_net = FixationCritic(cfg.max_step_rad, net).to(device, **layout)
+        # shared trunk: pi reads Q's convolutional features, gradient stopped
+        trunk = self.critic_net.trunk if cfg.shared_trunk else None
+        self.actor_net = FixationActor(cfg.max_step_rad, net, trunk=trunk).to(
+            device, **layout
+        )
         self.actor = TensorDictModule(
             self.actor_net, in_keys=list(OBS_KEYS), out_keys=[keys.ACTION]
         )
@@ -199,7 +203,13 @@ class Agent:
             lr=cfg.critic_lr,
             fused=True,
         )
-        actor_params = list(self.loss.actor_network_params.values(True, True))
+        # a shared trunk is trained by Q's loss and stepped by Q's optimizer only
+        critic_ids = {id(p) for p in self.loss.value_network_params.values(True, True)}
+        actor_params = [
+            p
+            for p in self.loss.actor_network_params.values(True, True)
+            if id(p) not in critic_ids
+        ]
         opt = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD}.get(
             cfg.actor_optimizer
         )

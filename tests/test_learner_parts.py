@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss
@@ -138,3 +139,55 @@ def test_per_object_statistics_split_by_name():
     assert stats["a"]["mean"] == pytest.approx(2.0)
     assert stats["b"]["median"] == pytest.approx(20.0)
     assert stats["a"]["n"] == stats["b"]["n"] == 2
+
+
+def test_shared_trunk_gets_only_the_critic_gradient():
+    """With pi reading Q's trunk, the actor loss reaches pi's head and not the trunk;
+    the critic loss trains the trunk, which then moves the actor's features too."""
+    keys_in = ["gray_left", "gray_right", "joints"]
+    net = NetConfig(image_size=16, channels=(4, 4), hidden=16)
+    critic_net = FixationCritic(0.1, net)
+    actor_net = FixationActor(0.1, net, trunk=critic_net.trunk)
+    assert actor_net.trunk is critic_net.trunk
+    actor = TensorDictModule(actor_net, in_keys=keys_in, out_keys=["action"])
+    critic = ValueOperator(critic_net, in_keys=[*keys_in, "action"])
+    loss = DDPGLoss(actor, critic, delay_actor=False, delay_value=True)
+    g = torch.Generator().manual_seed(0)
+    td = TensorDict(
+        {
+            "gray_left": torch.rand(8, 1, 16, 16, generator=g),
+            "gray_right": torch.rand(8, 1, 16, 16, generator=g),
+            "joints": torch.rand(8, 3, generator=g),
+            "action": torch.rand(8, 3, generator=g) * 0.2 - 0.1,
+            ("next", "gray_left"): torch.rand(8, 1, 16, 16, generator=g),
+            ("next", "gray_right"): torch.rand(8, 1, 16, 16, generator=g),
+            ("next", "joints"): torch.rand(8, 3, generator=g),
+            ("next", "reward"): torch.rand(8, 1, generator=g),
+            ("next", "done"): torch.zeros(8, 1, dtype=torch.bool),
+            ("next", "terminated"): torch.zeros(8, 1, dtype=torch.bool),
+        },
+        batch_size=[8],
+    )
+    trunk = list(critic_net.trunk.parameters())
+    out = loss(td)
+    out["loss_actor"].backward(retain_graph=True)
+    assert all(p.grad is None or not p.grad.any() for p in trunk)
+    assert actor_net.head[0].weight.grad.abs().sum() > 0
+    out["loss_value"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in trunk)
+
+
+@pytest.mark.parametrize(
+    ("batch_norm", "n_2d", "n_1d"), [("all", 2, 1), ("head", 0, 1), ("none", 0, 0)]
+)
+def test_batch_norm_placement(batch_norm, n_2d, n_1d):
+    net = NetConfig(image_size=16, channels=(4, 4), hidden=16, batch_norm=batch_norm)
+    for model in (FixationActor(0.1, net), FixationCritic(0.1, net)):
+        kinds = [type(m) for m in model.modules()]
+        assert kinds.count(torch.nn.BatchNorm2d) == n_2d
+        assert kinds.count(torch.nn.BatchNorm1d) == n_1d
+
+
+def test_batch_norm_choice_is_checked():
+    with pytest.raises(ValueError, match="batch_norm must be one of"):
+        NetConfig(batch_norm="conv")

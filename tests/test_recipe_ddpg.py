@@ -145,3 +145,36 @@ def test_eval_only_on_a_checkpoint(full_run, tmp_path):
         (tmp_path / "eval" / "evaluation" / "per_object.json").read_text()
     )
     assert sum(s["n"] for s in per_object["test"].values()) == cfg.eval_episodes
+
+
+def test_shared_trunk_is_stepped_by_the_critic_optimizer_only(cache, tmp_path):
+    """pi's optimizer holds its head; the shared trunk belongs to Q's optimizer."""
+    from ddpg_parts import Agent, build_env
+
+    cfg = tiny(tmp_path)
+    assert cfg.shared_trunk and cfg.batch_norm == "none"
+    env = build_env(cfg, object_set="train", seed=0, training=False)
+    agent = Agent(cfg, env)
+    env.close()
+    assert agent.actor_net.trunk is agent.critic_net.trunk
+
+    def ids(opt):
+        return {id(p) for g in opt.param_groups for p in g["params"]}
+
+    trunk = {id(p) for p in agent.critic_net.trunk.parameters()}
+    head = {id(p) for p in agent.actor_net.head.parameters()}
+    assert ids(agent.actor_opt) == head
+    assert trunk <= ids(agent.critic_opt)
+
+
+def test_diagnose_policy_on_a_checkpoint(full_run, tmp_path):
+    """benchmarks/diagnose_policy.py reads a run's checkpoint and config, finite."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import diagnose_policy
+
+    run, _ = full_run
+    d = diagnose_policy.diagnose(run / "checkpoint", run / "config.json", 3, seed=1)
+    assert len(d["e_p"]) == 3 and len(d["dq_segment"]) == 3
+    assert all(len(v) == len(diagnose_policy.SEGMENT) for v in d["dq_segment"])
+    assert all(math.isfinite(x) for x in d["cos_grad_eval"] + d["e_p"])
+    assert "end states" in diagnose_policy.summary(d)

@@ -17,6 +17,8 @@ from torch import nn
 
 from fixrl.training.inverting_gradients import InvertingGradients
 
+BATCH_NORM_CHOICES = ("all", "head", "none")
+
 
 @dataclass(frozen=True)
 class NetConfig:
@@ -30,8 +32,16 @@ class NetConfig:
     """Output channels of the stride-2 convolutions of the trunk."""
     hidden: int = 128
     """Width of the fully connected layers after the trunk."""
-    conv_batch_norm: bool = True
-    """BatchNorm after each convolution (the head's first layer always has one)."""
+    batch_norm: str = "all"
+    """Where BatchNorm goes: 'all' (after each convolution and the heads' first
+    layer), 'head' (the heads' first layer only) or 'none'."""
+
+    def __post_init__(self):
+        if self.batch_norm not in BATCH_NORM_CHOICES:
+            raise ValueError(
+                f"batch_norm must be one of {BATCH_NORM_CHOICES}, got "
+                f"{self.batch_norm!r}"
+            )
 
 
 class ConvTrunk(nn.Module):
@@ -42,10 +52,8 @@ class ConvTrunk(nn.Module):
         layers, c_in = [], cfg.in_channels
         for i, c_out in enumerate(cfg.channels):
             kernel = 5 if i == 0 else 3
-            layers.append(
-                nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2)
-            )
-            if cfg.conv_batch_norm:
+            layers.append(nn.Conv2d(c_in, c_out, kernel, stride=2, padding=kernel // 2))
+            if cfg.batch_norm == "all":
                 layers.append(nn.BatchNorm2d(c_out))
             layers.append(nn.ReLU())
             c_in = c_out
@@ -60,11 +68,14 @@ class ConvTrunk(nn.Module):
         return self.net(x.reshape(-1, *x.shape[-3:])).reshape(*batch, -1)
 
 
-def mlp_head(in_features: int, hidden: int, out_features: int) -> nn.Sequential:
-    """Linear + BatchNorm + ReLU, Linear + ReLU, Linear: the layers after the trunk."""
+def mlp_head(
+    in_features: int, hidden: int, out_features: int, batch_norm: bool = True
+) -> nn.Sequential:
+    """Linear (+ BatchNorm) + ReLU, Linear + ReLU, Linear: the layers after the
+    trunk."""
     return nn.Sequential(
         nn.Linear(in_features, hidden),
-        nn.BatchNorm1d(hidden),
+        nn.BatchNorm1d(hidden) if batch_norm else nn.Identity(),
         nn.ReLU(),
         nn.Linear(hidden, hidden),
         nn.ReLU(),
@@ -79,12 +90,26 @@ class FixationActor(nn.Module):
     are kept within [-bound, bound] by the inverting-gradients layer of [16].
     """
 
-    def __init__(self, bound: float, cfg: NetConfig | None = None, n_joints: int = 3):
+    def __init__(
+        self,
+        bound: float,
+        cfg: NetConfig | None = None,
+        n_joints: int = 3,
+        *,
+        trunk: ConvTrunk | None = None,
+    ):
         super().__init__()
         cfg = cfg or NetConfig()
         self.bound = bound
-        self.trunk = ConvTrunk(cfg)
-        self.head = mlp_head(self.trunk.out_features + n_joints, cfg.hidden, n_joints)
+        # a given trunk (the critic's) is shared and read with its gradient stopped
+        self.shared_trunk = trunk is not None
+        self.trunk = trunk if trunk is not None else ConvTrunk(cfg)
+        self.head = mlp_head(
+            self.trunk.out_features + n_joints,
+            cfg.hidden,
+            n_joints,
+            cfg.batch_norm != "none",
+        )
         # start near "do nothing": small last layer
         nn.init.uniform_(self.head[-1].weight, -3e-3, 3e-3)
         nn.init.zeros_(self.head[-1].bias)
@@ -93,6 +118,8 @@ class FixationActor(nn.Module):
     def forward(self, left: torch.Tensor, right: torch.Tensor, joints: torch.Tensor):
         batch = joints.shape[:-1]
         features = self.trunk(left, right).reshape(-1, self.trunk.out_features)
+        if self.shared_trunk:
+            features = features.detach()
         h = torch.cat([features, joints.reshape(-1, joints.shape[-1])], dim=-1)
         action = self.bound * self.head(h)
         return self.invert(action).reshape(*batch, -1)
@@ -106,7 +133,12 @@ class FixationCritic(nn.Module):
         cfg = cfg or NetConfig()
         self.bound = bound
         self.trunk = ConvTrunk(cfg)
-        self.head = mlp_head(self.trunk.out_features + 2 * n_joints, cfg.hidden, 1)
+        self.head = mlp_head(
+            self.trunk.out_features + 2 * n_joints,
+            cfg.hidden,
+            1,
+            cfg.batch_norm != "none",
+        )
 
     def forward(self, left, right, joints, action):
         batch = joints.shape[:-1]

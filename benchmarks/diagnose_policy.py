@@ -1,0 +1,173 @@
+"""Why does a greedy policy stop short of the object? Diagnostics of its end states.
+
+    python benchmarks/diagnose_policy.py --checkpoint runs/x/checkpoint --episodes 16
+
+Runs greedy episodes of N_eps steps (Algorithm 2) and, at each episode's end state s,
+compares the policy's step pi(s) with the oracle's a* (the exact fixating joints minus
+q, clipped to the action bound):
+
+- ``stall_px``: how much e_p still changes over the last 10 steps (a still head);
+- ``dq_segment``: Q(s, pi(s) + t (a* - pi(s))) - Q(s, pi(s)) for t = 0.25, 0.5, 1, with
+  the critic in eval mode: positive values mean the critic prefers the fixating move
+  and the actor does not follow it; negative ones, that the critic itself is wrong;
+- ``cos_grad_eval`` / ``cos_grad_train``: cosine of dQ/da at pi(s) with a* - pi(s),
+  with running (eval) and batch (train) BatchNorm statistics;
+- ``bn_shift_rad``: |pi_train(s) - pi_eval(s)|, how far batch statistics move the
+  action.
+
+Prints a summary and writes ``diagnosis.json`` beside the checkpoint (or ``--out``).
+Used for docs/learner.md ("Why the greedy policy stalled").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from torchrl.envs import ExplorationType, set_exploration_type
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+from ddpg_filtered import Config  # noqa: E402
+from ddpg_parts import OBS_KEYS, Agent, build_env  # noqa: E402
+
+from fixrl import keys  # noqa: E402
+
+SEGMENT = (0.25, 0.5, 1.0)
+
+
+def load_config(path: Path) -> Config:
+    """A run's config.json; runs from before ``batch_norm``/``shared_trunk`` had
+    BatchNorm everywhere (or in the heads only) and two trunks."""
+    values = json.loads(path.read_text())
+    if "batch_norm" not in values:
+        values["batch_norm"] = "all" if values.pop("conv_batch_norm", True) else "head"
+    values.setdefault("shared_trunk", False)
+    known = Config.__dataclass_fields__
+    return Config(**{k: v for k, v in values.items() if k in known})
+
+
+def cosine(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return (x * y).sum(-1) / (x.norm(dim=-1) * y.norm(dim=-1)).clamp_min(1e-12)
+
+
+def end_states(agent: Agent, env, episodes: int):
+    """Greedy episodes; their end states, a*, final e_p and stall."""
+    states, stars, errors, stalls = [], [], [], []
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        for _ in range(episodes):
+            rollout = env.rollout(
+                agent.cfg.episode_steps, agent.actor, break_when_any_done=True
+            )
+            e_p = rollout.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1)
+            last = rollout[-1]["next"].select(*OBS_KEYS).clone()
+            q = last.get(keys.JOINTS).numpy()
+            bound = agent.cfg.max_step_rad
+            star = np.clip(env.base_env.oracle_joints() - q, -bound, bound)
+            states.append(last)
+            stars.append(torch.as_tensor(star, dtype=torch.float32))
+            errors.append(float(e_p[-1]))
+            stalls.append(float(e_p[-10:].max() - e_p[-10:].min()))
+    return torch.stack(states), torch.stack(stars), errors, stalls
+
+
+def critic_along(agent: Agent, states, actions) -> torch.Tensor:
+    td = states.clone()
+    td.set(keys.ACTION, actions)
+    return agent.critic(td).get("state_action_value").reshape(-1)
+
+
+def action_gradient(agent: Agent, states, actions) -> torch.Tensor:
+    td = states.clone()
+    a = actions.clone().requires_grad_(True)
+    td.set(keys.ACTION, a)
+    (grad,) = torch.autograd.grad(agent.critic(td).get("state_action_value").sum(), a)
+    return grad
+
+
+def diagnose(checkpoint: Path, config: Path, episodes: int, seed: int) -> dict:
+    cfg = load_config(config)
+    env = build_env(cfg, object_set="train", seed=seed, training=False)
+    agent = Agent(cfg, env)
+    agent.load_policy(checkpoint)
+    agent.eval_mode()
+    states, stars, errors, stalls = end_states(agent, env, episodes)
+    env.close()
+    with torch.no_grad():
+        pi = agent.actor(states.clone()).get(keys.ACTION)
+        q0 = critic_along(agent, states, pi)
+        segment = [
+            (critic_along(agent, states, pi + t * (stars - pi)) - q0).tolist()
+            for t in SEGMENT
+        ]
+        agent.train_mode()  # batch statistics of these end states
+        pi_train = agent.actor(states.clone()).get(keys.ACTION)
+    cos_train = cosine(action_gradient(agent, states, pi), stars - pi)
+    agent.eval_mode()
+    cos_eval = cosine(action_gradient(agent, states, pi), stars - pi)
+    return {
+        "checkpoint": str(checkpoint),
+        "batch_norm": cfg.batch_norm,
+        "shared_trunk": cfg.shared_trunk,
+        "e_p": errors,
+        "stall_px": stalls,
+        "segment_t": list(SEGMENT),
+        "dq_segment": [list(v) for v in zip(*segment, strict=True)],
+        "cos_grad_eval": cos_eval.tolist(),
+        "cos_grad_train": cos_train.tolist(),
+        "bn_shift_rad": (pi_train - pi).norm(dim=-1).tolist(),
+        "action_rad": pi.norm(dim=-1).tolist(),
+    }
+
+
+def summary(d: dict, near_px: float = 25.0) -> str:
+    e = np.asarray(d["e_p"])
+    near = e < near_px
+    dq_end = np.asarray(d["dq_segment"])[:, -1]
+    lines = [
+        f"{d['checkpoint']}: batch_norm={d['batch_norm']} "
+        f"shared_trunk={d['shared_trunk']}, {e.size} end states",
+        f"final e_p mean / median {e.mean():.2f} / {np.median(e):.2f} px; "
+        f"median stall over the last 10 steps {np.median(d['stall_px']):.2f} px",
+        f"Q rises from pi(s) to a* (the critic prefers a*) for "
+        f"{int((dq_end > 0)[near].sum())} of the {int(near.sum())} end states with "
+        f"e_p < {near_px:g} px",
+        f"dQ/da points away from a*: {int((np.asarray(d['cos_grad_eval']) < 0).sum())}"
+        f" (eval mode), {int((np.asarray(d['cos_grad_train']) < 0).sum())} (train mode)"
+        f" of {e.size}",
+        f"mean |pi_train - pi_eval| {np.mean(d['bn_shift_rad']):.4f} rad, mean |pi| "
+        f"{np.mean(d['action_rad']):.4f} rad",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, required=True)
+    parser.add_argument(
+        "--config", type=Path, help="the run's config.json (default: beside it)"
+    )
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    config = args.config or args.checkpoint.parent / "config.json"
+    if not config.exists():
+        raise FileNotFoundError(f"no {config}: pass the run's --config")
+    if args.episodes < 2:
+        raise ValueError(
+            f"--episodes must be >= 2 (batch statistics), got {args.episodes}"
+        )
+    d = diagnose(args.checkpoint, config, args.episodes, args.seed)
+    out = args.out or args.checkpoint.parent / "diagnosis.json"
+    out.write_text(json.dumps(d, indent=1) + "\n")
+    print(summary(d))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
