@@ -103,11 +103,13 @@ def diagnose(checkpoint: Path, config: Path, episodes: int, seed: int) -> dict:
             (critic_along(agent, states, pi + t * (stars - pi)) - q0).tolist()
             for t in SEGMENT
         ]
-        agent.train_mode()  # batch statistics of these end states
+    cos_eval = cosine(action_gradient(agent, states, pi), stars - pi)
+    # last: train-mode forwards update the BatchNorm running statistics
+    agent.train_mode()  # batch statistics of these end states
+    with torch.no_grad():
         pi_train = agent.actor(states.clone()).get(keys.ACTION)
     cos_train = cosine(action_gradient(agent, states, pi), stars - pi)
     agent.eval_mode()
-    cos_eval = cosine(action_gradient(agent, states, pi), stars - pi)
     return {
         "checkpoint": str(checkpoint),
         "batch_norm": cfg.batch_norm,

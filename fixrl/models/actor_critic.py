@@ -6,6 +6,11 @@ images, the camera coordinates q (and, for Q, the action a) joined after the tru
 then fully connected layers. The two 50 x 50 grayscale images are stacked as the two
 channels of one input, so that the first layer sees the stereo disparity directly.
 Sizes were chosen to keep a DDPG update at N_b = 16 well under 10 ms on 2 CPU cores.
+
+``NetConfig.batch_norm`` defaults to the paper's BatchNorm everywhere; the learner's
+recipe turns it off (``--batch-norm none``) and lets pi read Q's trunk
+(``FixationActor(trunk=critic.trunk)``): at N_b = 16 the train/eval mismatch of
+BatchNorm stalled the greedy policy short of the object (docs/learner.md).
 """
 
 from __future__ import annotations
