@@ -5,6 +5,12 @@ Reads only what each run folder holds (``config.json``, ``fixation_error.csv``,
 Statistics follow SIII-D: mean, median and std of the final e_p (eq. 11) over the
 evaluation episodes of each policy, then averaged over the seeds ("averaged over three
 policies"); the spread of the per-seed means is reported beside them.
+
+Each finding's ratio gets a 95 % percentile-bootstrap interval (beyond the paper): a
+replicate resamples the seeds of a case with replacement and, within each seed, its
+evaluation episodes with replacement, then takes the seed-averaged mean, so both the
+seed-to-seed and the episode-to-episode spread are in it. With one seed per case it
+holds the evaluation's spread only, and the report says so.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ PAPER_TABLE_II = {  # px, 200 x 200 frame; mean, median, std of e_p
 PAPER_BUDGET = {"total_steps": 150_000, "eval_episodes": 2000, "seeds": 3}
 NOISY_OVER_FILTERED, FILTERED_VS_SUPERVISED, TEST_VS_TRAIN = 1.5, 0.25, 0.30
 MAX_PLOT_POINTS = 2000
+BOOTSTRAP_REPLICATES, CI_LEVEL = 2000, 0.95
 
 
 def finished(run_dir: Path) -> bool:
@@ -66,6 +73,28 @@ def table_ii(runs: dict[str, list[Path]]) -> dict:
             entry["seeds"], entry["episodes"] = len(rows), int(rows[0]["n"])
             table[object_set][case] = entry
     return table
+
+
+def bootstrap_means(runs: dict[str, list[Path]],
+                    replicates: int = BOOTSTRAP_REPLICATES, seed: int = 0) -> dict:
+    """{set: {case: (replicates,) seed-averaged means}}: seeds, then episodes resampled.
+
+    Replicate r draws k seeds of the case with replacement and, for each draw, a
+    bootstrap mean of that seed's episodes; the replicate is their average. The seed
+    draw of a replicate is shared by the training and test sets of a case, so a
+    test/train ratio keeps each policy paired with itself.
+    """
+    rng = np.random.default_rng(seed)
+    out = {object_set: {} for object_set in SETS}
+    rows = np.arange(replicates)[:, None]
+    for case, dirs in runs.items():
+        pick = rng.integers(len(dirs), size=(replicates, len(dirs)))
+        for object_set in SETS:
+            per_seed = np.stack([
+                e[rng.integers(e.size, size=(replicates, e.size))].mean(1)
+                for e in (load_errors(d, object_set) for d in dirs)])  # (k, R)
+            out[object_set][case] = per_seed[pick, rows].mean(1)
+    return out
 
 
 def learning_curves(runs: dict[str, list[Path]], alpha: float) -> dict:
@@ -129,36 +158,68 @@ def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
     plt.close(fig)
 
 
-def _ratios(table: dict, pairs: dict) -> dict[str, float]:
-    """label -> mean e_p of one (set, case) over another's, where both exist."""
-    return {label: table[sa][ca]["mean"] / table[sb][cb]["mean"]
+def _ratios(table: dict, pairs: dict) -> dict:
+    """label -> mean e_p of one (set, case) over another's, where both exist.
+
+    Works on Table II (a float per entry) and on bootstrap replicates (an array).
+    """
+    return {label: _mean(table[sa][ca]) / _mean(table[sb][cb])
             for label, ((sa, ca), (sb, cb)) in pairs.items()
             if ca in table[sa] and cb in table[sb]}
 
 
-def findings(table: dict) -> list[dict]:
-    """The issue's checks on Table II's means; ``passed`` None: a case is missing."""
+def _mean(entry):
+    return entry["mean"] if isinstance(entry, dict) else entry
+
+
+def _ci_verdict(lo: float, hi: float, region: tuple[float, float]) -> str:
+    """Where the interval [lo, hi] lies against the pass region [a, b]."""
+    a, b = region
+    if a <= lo and hi <= b:
+        return "inside"
+    if hi < a or lo > b:
+        return "outside"
+    return "straddles"
+
+
+def findings(table: dict, boot: dict | None = None) -> list[dict]:
+    """The issue's checks on Table II's means; ``passed`` None: a case is missing.
+
+    Each check is a pass region of a ratio of means. With ``boot`` (from
+    :func:`bootstrap_means`), each ratio also gets its 95 % interval and where that
+    interval lies against the region (inside, outside, straddles).
+    """
     paper = {s: {c: {"mean": v[0]} for c, v in cases.items()}
              for s, cases in PAPER_TABLE_II.items()}
     specs = [
         (f"noisy mean e_p >= {NOISY_OVER_FILTERED}x filtered, both sets",
          {f"{s}: noisy/filtered": ((s, "noisy"), (s, "filtered")) for s in SETS},
-         lambda r: r >= NOISY_OVER_FILTERED),
+         (NOISY_OVER_FILTERED, np.inf)),
         (f"filtered within {FILTERED_VS_SUPERVISED:.0%} of supervised, both sets",
          {f"{s}: filtered/supervised": ((s, "filtered"), (s, "supervised"))
           for s in SETS},
-         lambda r: abs(r - 1) <= FILTERED_VS_SUPERVISED),
+         (1 - FILTERED_VS_SUPERVISED, 1 + FILTERED_VS_SUPERVISED)),
         (f"test set within {TEST_VS_TRAIN:.0%} of the training set, every case",
          {f"{c}: test/train": (("test", c), ("train", c)) for c in table["test"]},
-         lambda r: abs(r - 1) <= TEST_VS_TRAIN),
+         (1 - TEST_VS_TRAIN, 1 + TEST_VS_TRAIN)),
     ]
+    tail = 100 * (1 - CI_LEVEL) / 2
     out = []
-    for name, pairs, ok in specs:
+    for name, pairs, (a, b) in specs:
         ours = _ratios(table, pairs)
         complete = bool(pairs) and len(ours) == len(pairs)
-        out.append({"check": name, "ratios": ours,
-                    "paper_ratios": _ratios(paper, pairs),
-                    "passed": all(map(ok, ours.values())) if complete else None})
+        check = {"check": name, "ratios": ours,
+                 "region": [a, b if np.isfinite(b) else None],
+                 "paper_ratios": _ratios(paper, pairs),
+                 "passed": (all(a <= r <= b for r in ours.values())
+                            if complete else None)}
+        if boot is not None:
+            ci = {k: [float(np.percentile(v, q)) for q in (tail, 100 - tail)]
+                  for k, v in _ratios(boot, pairs).items()}
+            check["ci"] = ci
+            check["ci_verdict"] = {k: _ci_verdict(lo, hi, (a, b))
+                                   for k, (lo, hi) in ci.items()}
+        out.append(check)
     return out
 
 
@@ -228,8 +289,18 @@ def _markdown(table_md: str, speed: dict, oracle: dict | None, checks: list[dict
     lines += ["", "## Table II", "",
               "Ours, averaged over seeds (± std of the per-seed means), [the paper's].",
               "", table_md, "## Findings", ""]
+    ci = checks and "ci" in checks[0]
+    if ci:
+        lines += [f"Brackets after a ratio: its {CI_LEVEL:.0%} bootstrap interval "
+                  "(seeds, then episodes within a seed, resampled), and where it lies "
+                  "against the target."
+                  + (" With one seed per case it holds the evaluation's spread only, "
+                     "not the training seeds'." if used["seeds"] < 2 else ""), ""]
     for c in checks:
-        ours = ", ".join(f"{k} = {v:.2f}" for k, v in c["ratios"].items()) or "-"
+        ours = ", ".join(
+            f"{k} = {v:.2f}" + (f" [{c['ci'][k][0]:.2f}, {c['ci'][k][1]:.2f}; "
+                                f"{c['ci_verdict'][k]}]" if ci else "")
+            for k, v in c["ratios"].items()) or "-"
         ref = ", ".join(f"{k} = {v:.2f}" for k, v in c["paper_ratios"].items())
         lines.append(f"- **{_verdict(c['passed'])}**: {c['check']}: {ours}"
                      + (f" (the paper: {ref})" if ref else ""))
@@ -260,8 +331,12 @@ def _markdown(table_md: str, speed: dict, oracle: dict | None, checks: list[dict
 
 def write_report(report_dir: Path, runs: dict[str, list[Path]], *,
                  smoothing: float = 0.01, reach_px: float = 10.0,
-                 oracle_placements: int = 2000) -> dict:
-    """Aggregate the finished runs of each case into ``report_dir``; the summary."""
+                 oracle_placements: int = 2000,
+                 bootstrap: int = BOOTSTRAP_REPLICATES) -> dict:
+    """Aggregate the finished runs of each case into ``report_dir``; the summary.
+
+    ``bootstrap``: replicates of each finding's interval (0: no intervals).
+    """
     report_dir.mkdir(parents=True, exist_ok=True)
     included = {c: [d for d in dirs if finished(d)] for c, dirs in runs.items()}
     missing = [d.name for dirs in runs.values() for d in dirs if not finished(d)]
@@ -284,7 +359,8 @@ def write_report(report_dir: Path, runs: dict[str, list[Path]], *,
         oracle = {s: oracle_floor(s, oracle_placements, seed=0) for s in SETS}
     plot_fig8(curves, reach_px, oracle, report_dir / "fig8_learning_curves.png")
     plot_fig9(included, report_dir / "fig9_cdf.png")
-    checks, used = findings(table), budget(included)
+    boot = bootstrap_means(included, bootstrap) if bootstrap else None
+    checks, used = findings(table, boot), budget(included)
     summary = {"table": table, "steps_to_reach": speed, "reach_px": reach_px,
                "oracle_floor": oracle, "findings": checks, "budget": used,
                "runs": {c: [d.name for d in dirs] for c, dirs in included.items()},

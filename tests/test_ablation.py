@@ -12,6 +12,7 @@ from fixrl.transforms.detection_change import DetectionChange
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
 
 import ablation_noise  # noqa: E402
+import ablation_report  # noqa: E402
 import ddpg_filtered  # noqa: E402
 from ddpg_parts import Agent, build_env, make_gp_filter  # noqa: E402
 
@@ -75,6 +76,11 @@ def test_tiny_sweep_writes_the_report(sweep):
     checks = {c["check"]: c["passed"] for c in summary["findings"]}
     assert len(checks) == 3 and list(checks.values())[1] is None  # no supervised case
     assert set(summary["steps_to_reach"]) == set(CASES)
+    noisy_check = summary["findings"][0]
+    assert set(noisy_check["ci"]) == set(noisy_check["ratios"])
+    for label, (lo, hi) in noisy_check["ci"].items():
+        assert lo <= noisy_check["ratios"][label] <= hi
+    assert "bootstrap interval" in text and "evaluation's spread only" in text
     assert summary["oracle_floor"]["test"]["mean_px"] < 1e-6
 
 
@@ -170,3 +176,42 @@ def test_extra_cases_wire_the_learner(sweep):
     assert Agent(learner("huber"), env).loss.loss_function == "smooth_l1"
     for env in envs.values():
         env.close()
+
+
+def _fake_runs(root: Path, errors: dict[str, list[list[float]]]) -> dict:
+    """Run folders with only evaluation/errors_{train,test}.csv, per case and seed."""
+    runs = {}
+    for case, seeds in errors.items():
+        runs[case] = []
+        for i, e in enumerate(seeds):
+            ev = root / f"{case}_s{i}" / "evaluation"
+            ev.mkdir(parents=True)
+            for object_set in ("train", "test"):
+                (ev / f"errors_{object_set}.csv").write_text(
+                    "fixation_error_px\n" + "\n".join(map(str, e)) + "\n")
+            runs[case].append(ev.parent)
+    return runs
+
+
+def test_bootstrap_intervals_bracket_the_ratios(tmp_path):
+    """Constant errors give a point interval; seeds that differ give a wide one."""
+    runs = _fake_runs(tmp_path, {
+        "noisy": [[2.0, 4.0, 6.0, 4.0]] * 2, "filtered": [[2.0, 2.0, 2.0]] * 2,
+        "supervised": [[2.0, 2.0], [20.0, 20.0]]})
+    checks = ablation_report.findings(ablation_report.table_ii(runs),
+                                      ablation_report.bootstrap_means(runs, 500))
+    noisy, filtered, generalisation = checks
+    lo, hi = noisy["ci"]["train: noisy/filtered"]
+    assert 1.0 <= lo < 2.0 < hi <= 3.0 and noisy["passed"]
+    # supervised seed means 2 and 20: the seed draw sets filtered/supervised
+    # to 1, 2/11 or 1/10; the point estimate 2/11 fails, the interval straddles
+    assert filtered["ci"]["test: filtered/supervised"] == pytest.approx([0.1, 1.0])
+    assert not filtered["passed"]
+    assert filtered["ci_verdict"]["test: filtered/supervised"] == "straddles"
+    # the seed draw is shared by train and test: each policy stays paired with itself
+    assert generalisation["ci"]["supervised: test/train"] == pytest.approx([1.0, 1.0])
+    assert generalisation["ci_verdict"]["supervised: test/train"] == "inside"
+    verdict = ablation_report._ci_verdict
+    assert verdict(1.6, 2.0, (1.5, float("inf"))) == "inside"
+    assert verdict(0.9, 1.6, (1.5, float("inf"))) == "straddles"
+    assert verdict(0.9, 1.2, (1.5, float("inf"))) == "outside"
