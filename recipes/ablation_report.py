@@ -158,6 +158,65 @@ def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
     plt.close(fig)
 
 
+def per_object_table(runs: dict[str, list[Path]]) -> dict:
+    """{set: {object: {case: mean e_p over its episodes, averaged over seeds}}}.
+
+    Read from each run's ``evaluation/per_object.json``; a run without it is left out.
+    """
+    table: dict = {s: {} for s in SETS}
+    for case, dirs in runs.items():
+        loaded = [json.loads(f.read_text()) for f in
+                  (d / "evaluation" / "per_object.json" for d in dirs) if f.exists()]
+        for object_set in SETS:
+            names = sorted({n for run in loaded for n in run.get(object_set, {})})
+            for name in names:
+                means = [run[object_set][name]["mean"] for run in loaded
+                         if name in run.get(object_set, {})]
+                table[object_set].setdefault(name, {})[case] = float(np.mean(means))
+    return table
+
+
+def plot_per_object(table: dict, cases: list[str], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    widths = [max(1, len(table[s])) for s in SETS]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True,
+                             gridspec_kw={"width_ratios": widths})
+    bar = 0.8 / max(1, len(cases))
+    for ax, object_set in zip(axes, SETS, strict=True):
+        names = list(table[object_set])
+        x = np.arange(len(names))
+        for i, case in enumerate(cases):
+            ax.bar(x + (i - (len(cases) - 1) / 2) * bar,
+                   [table[object_set][n].get(case, np.nan) for n in names], bar,
+                   label=case)
+        ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=7)
+        ax.set_title(f"{object_set} set")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("mean final e_p (px)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Final fixation error per object (averaged over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _per_object_markdown(table: dict, cases: list[str]) -> list[str]:
+    lines = ["## Per object", "",
+             "Mean final e_p (px) per object, averaged over seeds "
+             "(from each run's `evaluation/per_object.json`).", "",
+             "![per object](per_object.png)", "",
+             "| set | object | " + " | ".join(cases) + " |",
+             "|---|---|" + "---|" * len(cases)]
+    for object_set in SETS:
+        for name, by_case in table[object_set].items():
+            cells = [f"{by_case[c]:.2f}" if c in by_case else "-" for c in cases]
+            lines.append(f"| {object_set} | {name} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _ratios(table: dict, pairs: dict) -> dict:
     """label -> mean e_p of one (set, case) over another's, where both exist.
 
@@ -277,7 +336,8 @@ def _verdict(passed: bool | None) -> str:
 
 
 def _markdown(table_md: str, speed: dict, oracle: dict | None, checks: list[dict],
-              used: dict, included: dict, missing: list[str], reach_px: float) -> str:
+              used: dict, included: dict, missing: list[str], reach_px: float,
+              per_object: dict | None = None) -> str:
     lines = ["# Reward-noise ablation (SIII-C, SIII-D: Fig. 8, Table II, Fig. 9)", ""]
     steps, episodes = used["total_steps"], used["eval_episodes"]
     lines.append(f"Budget: {', '.join(map(str, steps))} training steps per run, "
@@ -314,6 +374,8 @@ def _markdown(table_md: str, speed: dict, oracle: dict | None, checks: list[dict
         lines.append(f"| {case} | {mean} | {per_seed} |")
     lines += ["", "## Fig. 9: CDF of the final error", "",
               "![Fig. 9](fig9_cdf.png)", ""]
+    if per_object:
+        lines += _per_object_markdown(per_object, list(included))
     if oracle:
         lines += ["## Geometric oracle floor", "",
                   "e_p at the exact inverse-kinematics fixation "
@@ -359,13 +421,20 @@ def write_report(report_dir: Path, runs: dict[str, list[Path]], *,
         oracle = {s: oracle_floor(s, oracle_placements, seed=0) for s in SETS}
     plot_fig8(curves, reach_px, oracle, report_dir / "fig8_learning_curves.png")
     plot_fig9(included, report_dir / "fig9_cdf.png")
+    per_object = per_object_table(included)
+    if not any(per_object.values()):
+        per_object = None
+    else:
+        plot_per_object(per_object, list(included), report_dir / "per_object.png")
     boot = bootstrap_means(included, bootstrap) if bootstrap else None
     checks, used = findings(table, boot), budget(included)
     summary = {"table": table, "steps_to_reach": speed, "reach_px": reach_px,
                "oracle_floor": oracle, "findings": checks, "budget": used,
+               "per_object": per_object,
                "runs": {c: [d.name for d in dirs] for c, dirs in included.items()},
                "missing": missing}
     (report_dir / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
     (report_dir / "report.md").write_text(
-        _markdown(table_md, speed, oracle, checks, used, included, missing, reach_px))
+        _markdown(table_md, speed, oracle, checks, used, included, missing, reach_px,
+                  per_object))
     return summary

@@ -20,7 +20,8 @@ from fixrl.transforms.reward_median import RewardMedianFilter  # noqa: E402
 
 CASES = ("noisy", "filtered")
 REPORT_FILES = ("report.md", "report.json", "table_ii.csv", "table_ii.md",
-                "table_ii.json", "fig8_learning_curves.png", "fig9_cdf.png")
+                "table_ii.json", "fig8_learning_curves.png", "fig9_cdf.png",
+                "per_object.png")
 
 
 def tiny(sweep: Path, **overrides) -> ablation_noise.AblationConfig:
@@ -81,6 +82,10 @@ def test_tiny_sweep_writes_the_report(sweep):
     for label, (lo, hi) in noisy_check["ci"].items():
         assert lo <= noisy_check["ratios"][label] <= hi
     assert "bootstrap interval" in text and "evaluation's spread only" in text
+    assert "## Per object" in text
+    per_object = summary["per_object"]
+    assert per_object["train"] and per_object["test"]
+    assert all(set(v) == set(CASES) for s in per_object.values() for v in s.values())
     assert summary["oracle_floor"]["test"]["mean_px"] < 1e-6
 
 
