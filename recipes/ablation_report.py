@@ -150,9 +150,18 @@ def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
         ax.set_xlabel("e_p (px)")
         ax.set_xlim(left=0)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("P(e_p^D < e_p) (%)")
+    _save_panels(fig, axes, "P(e_p^D < e_p) (%)",
+                 "Fig. 9: CDF of the final fixation error (episodes pooled over seeds)",
+                 path)
+
+
+def _save_panels(fig, axes, ylabel: str, title: str, path: Path) -> None:
+    """The train/test panel figures' common ending: labels, legend, title, save."""
+    import matplotlib.pyplot as plt
+
+    axes[0].set_ylabel(ylabel)
     axes[0].legend(fontsize=8)
-    fig.suptitle("Fig. 9: CDF of the final fixation error (episodes pooled over seeds)")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -195,12 +204,8 @@ def plot_per_object(table: dict, cases: list[str], path: Path) -> None:
         ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=7)
         ax.set_title(f"{object_set} set")
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylabel("mean final e_p (px)")
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Final fixation error per object (averaged over seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save_panels(fig, axes, "mean final e_p (px)",
+                 "Final fixation error per object (averaged over seeds)", path)
 
 
 def _per_object_markdown(table: dict, cases: list[str]) -> list[str]:
