@@ -356,11 +356,13 @@ def _markdown(table_md: str, speed: dict, oracle: dict | None, checks: list[dict
               "", table_md, "## Findings", ""]
     ci = checks and "ci" in checks[0]
     if ci:
+        single = [case for case, dirs in included.items() if len(dirs) < 2]
         lines += [f"Brackets after a ratio: its {CI_LEVEL:.0%} bootstrap interval "
                   "(seeds, then episodes within a seed, resampled), and where it lies "
                   "against the target."
-                  + (" With one seed per case it holds the evaluation's spread only, "
-                     "not the training seeds'." if used["seeds"] < 2 else ""), ""]
+                  + (f" For the cases with one seed ({', '.join(single)}) it holds the "
+                     "evaluation's spread only, not the training seeds'."
+                     if single else ""), ""]
     for c in checks:
         ours = ", ".join(
             f"{k} = {v:.2f}" + (f" [{c['ci'][k][0]:.2f}, {c['ci'][k][1]:.2f}; "
