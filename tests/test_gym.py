@@ -1,4 +1,4 @@
-"""The gymnasium adapter: env checker, registration, seeding, truncation, info."""
+"""The gymnasium adapters: env checker, registration, seeding, truncation, info."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from fixrl.envs import GYM_ID, GymStereoFixationEnv
+from fixrl.gym_task import StereoFixationTask
 
 SIZE = 32
 
@@ -24,20 +25,36 @@ def test_check_env():
     assert frame.shape == (SIZE, 2 * SIZE, 3) and frame.dtype == np.uint8
 
 
+@pytest.mark.filterwarnings("ignore:.*alternative render modes")
+def test_check_env_bare_world():
+    """The reward-free ``GymStereoFixationEnv`` passes the env checker too."""
+    env = GymStereoFixationEnv("all", image_size=SIZE, render_mode="rgb_array")
+    check_env(env, skip_render_check=False)
+    env.close()
+    assert env.render().shape == (SIZE, 2 * SIZE, 3)
+
+
 def test_registered_id_makes_env():
-    """``gymnasium.make("fixrl/StereoFixation-v0")`` builds the env with kwargs."""
+    """``gymnasium.make("fixrl/StereoFixation-v0")`` builds the task (supervised reward
+    by default) with kwargs; its spaces are the bare world's."""
     assert GYM_ID == "fixrl/StereoFixation-v0" and GYM_ID in gymnasium.registry
     env = gymnasium.make(GYM_ID, image_size=SIZE, max_steps=4)
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
-    assert isinstance(env.unwrapped, GymStereoFixationEnv)
-    steps, truncated = 0, False
+    assert isinstance(env.unwrapped, StereoFixationTask)
+    assert env.unwrapped.reward == "supervised"
+    bare = GymStereoFixationEnv("train", image_size=SIZE)
+    assert env.observation_space == bare.observation_space
+    assert env.action_space == bare.action_space
+    bare.close()
+    steps, truncated, rewards = 0, False, []
     while not truncated:
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         steps += 1
-        assert not terminated and reward == 0.0
+        rewards.append(reward)
+        assert not terminated and -2.5 <= reward <= 2.0
     env.close()
-    assert steps == 4
+    assert steps == 4 and len(set(rewards)) > 1
 
 
 def test_reset_seed_reproduces_and_differs():

@@ -1,16 +1,17 @@
 """``GymStereoFixationEnv``: the stereo head world as a gymnasium env (SII-B).
 
 The same world as ``StereoFixationEnv`` (both are thin adapters around
-``StereoHeadSim``), for users of other RL libraries. Registered at import of
-``fixrl.envs`` as ``fixrl/StereoFixation-v0``::
+``StereoHeadSim``), for users of other RL libraries, without a reward. The id
+``fixrl/StereoFixation-v0``, registered at import of ``fixrl.envs``, makes
+``fixrl.gym_task.StereoFixationTask``: the same spaces with the paper's rewards::
 
     import gymnasium, fixrl.envs
-    env = gymnasium.make("fixrl/StereoFixation-v0", image_size=64)
+    env = gymnasium.make("fixrl/StereoFixation-v0", image_size=64)  # supervised
 
 Observations (S of SII-B1): a ``Dict`` of ``pixels_left``/``pixels_right`` (uint8
 H x W x 3) and ``joints`` (q, float32, 3). Action: Delta q (float32, 3), each
-component in [-max_step_rad, max_step_rad]. Reward 0 (the reward is a choice of the
-experiment). Episodes end as *truncated* after ``max_steps`` = N_eps = 35 steps.
+component in [-max_step_rad, max_step_rad]. Reward 0 (the task adds the reward).
+Episodes end as *truncated* after ``max_steps`` = N_eps = 35 steps.
 
 ``info`` holds **privileged** ground truth (the policy must never read it): the exact
 projections of the object's centre of gravity in the 200 x 200 frame, whether they
@@ -29,6 +30,25 @@ from gymnasium import spaces
 from fixrl.envs.simulator import FULL_IMAGE_SIZE, HeadConfig, StereoHeadSim
 
 GYM_ID = "fixrl/StereoFixation-v0"
+# a string entry point: fixrl.envs must not import the transforms (a layer above it)
+GYM_ENTRY_POINT = "fixrl.gym_task:StereoFixationTask"
+
+
+def fixation_spaces(sim: StereoHeadSim) -> tuple[spaces.Dict, spaces.Box]:
+    """The observation space (S of SII-B1) and the action space (Delta q) of ``sim``."""
+    s, bound = sim.config.image_size, sim.config.max_step_rad
+    observation = spaces.Dict(
+        {
+            "pixels_left": spaces.Box(0, 255, (s, s, 3), dtype=np.uint8),
+            "pixels_right": spaces.Box(0, 255, (s, s, 3), dtype=np.uint8),
+            "joints": spaces.Box(
+                sim.joint_low.astype(np.float32),
+                sim.joint_high.astype(np.float32),
+                dtype=np.float32,
+            ),
+        }
+    )
+    return observation, spaces.Box(-bound, bound, (3,), dtype=np.float32)
 
 
 class GymStereoFixationEnv(gymnasium.Env):
@@ -68,22 +88,7 @@ class GymStereoFixationEnv(gymnasium.Env):
             max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
         )
         self.sim = StereoHeadSim(object_set, self.config, empty_table=empty_table)
-        s = image_size
-        pixels = spaces.Box(0, 255, (s, s, 3), dtype=np.uint8)
-        self.observation_space = spaces.Dict(
-            {
-                "pixels_left": pixels,
-                "pixels_right": spaces.Box(0, 255, (s, s, 3), dtype=np.uint8),
-                "joints": spaces.Box(
-                    self.sim.joint_low.astype(np.float32),
-                    self.sim.joint_high.astype(np.float32),
-                    dtype=np.float32,
-                ),
-            }
-        )
-        self.action_space = spaces.Box(
-            -max_step_rad, max_step_rad, (3,), dtype=np.float32
-        )
+        self.observation_space, self.action_space = fixation_spaces(self.sim)
         self._t = 0
         self._frame: tuple[np.ndarray, np.ndarray] | None = None
 

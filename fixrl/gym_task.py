@@ -1,0 +1,298 @@
+"""``StereoFixationTask``: the fixation task for gymnasium learners, with its rewards.
+
+Registered at import of ``fixrl.envs`` as ``fixrl/StereoFixation-v0`` through a string
+entry point (this module, and with it torch and the transforms, is imported on the
+first ``gymnasium.make``)::
+
+    import gymnasium, fixrl.envs
+    env = gymnasium.make("fixrl/StereoFixation-v0", reward="supervised", image_size=64)
+    vec = gymnasium.make_vec("fixrl/StereoFixation-v0", num_envs=2,
+                             vectorization_mode="async", image_size=64)
+
+One implementation of the rewards: the task steps the TorchRL ``StereoFixationEnv`` in
+a ``TransformedEnv`` holding the transforms of ``fixrl.transforms`` and converts its
+tensordicts to gymnasium's arrays, so a reward here is the number those transforms
+give a TorchRL learner for the same state. ``reward=``:
+
+- ``"supervised"`` (the default): eqs. 9-10 on the exact projections of the object's
+  centre (``FixationReward.supervised()``) plus the vergence penalty of SIII-C
+  (``VergencePenalty``), in [-2.5, 2].
+- ``"weak"``: the paper's weakly supervised reward, eqs. 5-8 on the detections of the
+  scene's pretrained background autoencoders (``AnomalyDetection``, pretrained on first
+  use into the fixrl cache, as the learner recipe does), plus the vergence penalty.
+  ``DetectionChange`` and ``GPOutlierFilter`` (SII-C3, the learner's ``filtered``
+  settings) judge each transition; the decision is ``info["inlier"]``. The env cannot
+  drop a transition itself (it has no say over what a gymnasium learner stores): a
+  learner that follows Algorithm 1, line 3 skips storing the steps with
+  ``info["inlier"] == False``.
+- ``"none"``: reward 0, the bare world (as ``GymStereoFixationEnv``).
+
+Why supervised is the default: it is the task's reference reward, exact and ready at
+once. The weak reward is the paper's point, but it costs a pretraining on first use
+(minutes at 200 px) and is the paper's *noisy* case unless the learner applies the
+filter's decision, so it is asked for by name.
+
+Observations, actions and truncation are those of ``GymStereoFixationEnv``. ``info``
+holds the privileged truth (projections, in-view flags, e_p of eq. 11; never for the
+policy), each reward term (``reward_left``, ``reward_right``, ``reward_vergence``) and,
+for the weak reward, the detections, Delta Det, ||Delta q||, ``inlier`` and
+``gp_fitted``.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import warnings
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.envs import Compose, Transform, TransformedEnv
+from torchrl.envs.utils import step_mdp
+
+from fixrl import keys
+from fixrl.envs.gym_env import fixation_spaces
+from fixrl.envs.simulator import FULL_IMAGE_SIZE
+from fixrl.envs.stereo_fixation import StereoFixationEnv
+from fixrl.pretrain import GridSpec, PretrainConfig, load_autoencoders, pretrain
+from fixrl.pretrain.data import GRID, cache_dir
+from fixrl.transforms import (
+    AnomalyDetection,
+    DetectionChange,
+    DownsampleGray,
+    FixationReward,
+    GPOutlierFilter,
+    VergencePenalty,
+)
+from fixrl.transforms.detection_change import CAMERA_JOINTS
+from fixrl.transforms.gp_filter import N_GP
+
+REWARDS = ("supervised", "weak", "none")
+DETECTOR_INPUTS = ("gray", "rgb")
+PIXEL_KEYS = (keys.PIXELS_LEFT, keys.PIXELS_RIGHT)
+# the learner recipe's 'filtered' case (recipes/ddpg_filtered.py defaults)
+GP_LIKELIHOOD = "student_t"
+# tensordict entries copied into info (privileged truth first)
+INFO_KEYS = {
+    "projection_left": keys.PROJECTION_LEFT,
+    "projection_right": keys.PROJECTION_RIGHT,
+    "in_view_left": keys.IN_VIEW_LEFT,
+    "in_view_right": keys.IN_VIEW_RIGHT,
+    "fixation_error_px": keys.FIXATION_ERROR_PX,
+    "reward_left": keys.REWARD_LEFT,
+    "reward_right": keys.REWARD_RIGHT,
+    "reward_vergence": keys.REWARD_VERGENCE,
+    "detection_left": keys.DETECTION_LEFT,
+    "detection_right": keys.DETECTION_RIGHT,
+    "detection_change_px": keys.DETECTION_CHANGE_PX,
+    "joint_step_norm": keys.JOINT_STEP_NORM,
+    "inlier": keys.INLIER,
+}
+
+
+def load_or_pretrain_autoencoders(
+    scene_hash: str,
+    image_size: int,
+    *,
+    detector_input: str = "gray",
+    cache: str | Path | None = None,
+    ae_grid: int = GRID,
+    ae_epochs: int | None = None,
+    progress: bool = False,
+) -> tuple[nn.Module, nn.Module]:
+    """The scene's pretrained (left, right) autoencoders; pretrained first if none
+    match (SII-C1a), as ``recipes/ddpg_parts.py`` does. A file lock in the cache
+    makes concurrent envs (vector workers) pretrain once and the others wait."""
+    # the colour detector's option, forwarded where the pretraining API takes it
+    extra = {} if detector_input == "gray" else {"detector_input": detector_input}
+    folder = cache_dir(cache)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "pretrain.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        try:
+            return load_autoencoders(scene_hash, cache, **extra)
+        except FileNotFoundError as missing:
+            warnings.warn(
+                f"{missing}\n-> pretraining them now ({ae_grid} x {ae_grid} grid)",
+                stacklevel=3,
+            )
+        grid = GridSpec(n_pan=ae_grid, n_tilt=ae_grid, image_size=image_size, **extra)
+        epochs = {"epochs": ae_epochs} if ae_epochs else {}
+        pretrain(PretrainConfig(grid=grid, cache=cache, progress=progress, **epochs))
+        return load_autoencoders(scene_hash, cache, **extra)
+
+
+def detector_transforms(autoencoders, detector_input: str = "gray") -> list[Transform]:
+    """Downsampling to the autoencoders' input and the detection (eqs. 5-6)."""
+    size = autoencoders[0].config.image_size
+    extra = {} if detector_input == "gray" else {"mode": detector_input}
+    small = DownsampleGray(size=size, **extra)
+    return [small, AnomalyDetection(autoencoders, in_keys=small.out_keys)]
+
+
+class StereoFixationTask(gymnasium.Env):
+    """The fixation task with the reward of ``reward`` (see the module docstring).
+
+    Args:
+        object_set: ``"train"``, ``"test"``, ``"all"`` or a path to a JSON set file.
+        reward: ``"supervised"`` (default), ``"weak"`` or ``"none"``.
+        vergence_penalty: add the vergence term (SIII-C) to the fixation reward.
+        max_steps, image_size, max_step_rad: as ``GymStereoFixationEnv``.
+        render_mode: ``None`` or ``"rgb_array"``.
+        detector_input: what the weak reward's detector reads, ``"gray"`` (the
+            paper's) or ``"rgb"``; forwarded to the autoencoders' loading.
+        autoencoders: a (left, right) pair to use instead of the cached ones.
+        cache: fixrl cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``).
+        ae_grid, ae_epochs: pretraining grid side and epochs when the autoencoders
+            must be pretrained first (``None``: the pretraining default).
+        gp_filter: judge transitions with the GP filter (weak reward only).
+        n_gp: N_gp, transitions before the GP is fitted (Table I: 1000).
+        filter_per_camera: regress each camera's Delta Det on its own joints' step
+            (the learner's default); ``False``: the paper's ||Delta q||.
+        gp_likelihood: ``"student_t"`` (the learner's default) or ``"gaussian"``.
+
+    Seed with ``reset(seed=...)``: gymnasium's ``np_random`` then drives the object
+    choice and placement. The GP filter's state is per env (per vector worker).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        object_set: str | Path = "train",
+        *,
+        reward: str = "supervised",
+        vergence_penalty: bool = True,
+        max_steps: int = 35,
+        image_size: int = FULL_IMAGE_SIZE,
+        max_step_rad: float = 0.1,
+        render_mode: str | None = None,
+        detector_input: str = "gray",
+        autoencoders=None,
+        cache: str | Path | None = None,
+        ae_grid: int = GRID,
+        ae_epochs: int | None = None,
+        gp_filter: bool = True,
+        n_gp: int = N_GP,
+        filter_per_camera: bool = True,
+        gp_likelihood: str = GP_LIKELIHOOD,
+    ):
+        if reward not in REWARDS:
+            raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+        if detector_input not in DETECTOR_INPUTS:
+            raise ValueError(
+                f"detector_input must be one of {DETECTOR_INPUTS}, got "
+                f"{detector_input!r}"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        self.render_mode, self.reward = render_mode, reward
+        base = StereoFixationEnv(
+            object_set,
+            max_steps=max_steps,
+            image_size=image_size,
+            max_step_rad=max_step_rad,
+        )
+        self.sim, self.config = base.sim, base.config
+        transforms: list[Transform] = []
+        if reward == "supervised":
+            transforms.append(FixationReward.supervised())
+        elif reward == "weak":
+            if autoencoders is None:
+                autoencoders = load_or_pretrain_autoencoders(
+                    base.sim.scene_hash(),
+                    image_size,
+                    detector_input=detector_input,
+                    cache=cache,
+                    ae_grid=ae_grid,
+                    ae_epochs=ae_epochs,
+                )
+            transforms += [
+                *detector_transforms(autoencoders, detector_input),
+                FixationReward(),
+            ]
+        if reward != "none" and vergence_penalty:
+            transforms.append(VergencePenalty())
+        if reward == "weak" and gp_filter:
+            per_camera = CAMERA_JOINTS if filter_per_camera else None
+            transforms += [
+                DetectionChange(camera_joints=per_camera),
+                GPOutlierFilter(n_gp=n_gp, likelihood=gp_likelihood),
+            ]
+        self.torchrl_env = TransformedEnv(base, Compose(*transforms))
+        """The TorchRL env and transforms behind this env (its reward is ours)."""
+        self._gp = next((t for t in transforms if isinstance(t, GPOutlierFilter)), None)
+        self.observation_space, self.action_space = fixation_spaces(self.sim)
+        self._td: TensorDictBase | None = None
+        self._seeded = False
+
+    def _observation(self, td: TensorDictBase) -> dict[str, np.ndarray]:
+        return {
+            keys.PIXELS_LEFT: td.get(keys.PIXELS_LEFT).numpy(),
+            keys.PIXELS_RIGHT: td.get(keys.PIXELS_RIGHT).numpy(),
+            keys.JOINTS: td.get(keys.JOINTS).numpy(),
+        }
+
+    def _info(self, td: TensorDictBase) -> dict[str, Any]:
+        """Privileged truth, the reward terms, and the weak reward's detections and
+        filter decision: single values as Python scalars, vectors as arrays."""
+        info: dict[str, Any] = {}
+        for name, key in INFO_KEYS.items():
+            value = td.get(key, None)
+            if value is None:
+                continue
+            value = value.numpy()
+            info[name] = value.reshape(-1)[0].item() if value.size == 1 else value
+        if self._gp is not None:
+            info["gp_fitted"] = bool(self._gp.fitted)
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Algorithm 1, lines 5-6: a new random object, then the head back to s_0."""
+        super().reset(seed=seed)
+        if seed is not None or not self._seeded:
+            # gymnasium's generator is the env's: copy its state into the episodes'
+            base = self.torchrl_env.base_env
+            base.set_generator_state(self.np_random.bit_generator.state)
+            self._seeded = True
+        self._td = self.torchrl_env.reset()
+        return self._observation(self._td), self._info(self._td)
+
+    def step(self, action):
+        if self._td is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.float32)
+        if action.shape != (3,) or not np.all(np.isfinite(action)):
+            raise ValueError(
+                f"action must be 3 finite numbers (Delta q, rad), got {action}: "
+                "check the policy output"
+            )
+        self._td.set(keys.ACTION, torch.from_numpy(action.copy()))
+        out = self.torchrl_env.step(self._td)
+        nxt = out.get("next")
+        # t+1 becomes the root: DetectionChange reads the detections at t there
+        self._td = step_mdp(out)
+        reward = float(nxt.get(keys.REWARD))  # 0 from the bare env for "none"
+        truncated = bool(nxt.get("truncated"))
+        return self._observation(nxt), reward, False, truncated, self._info(nxt)
+
+    def render(self) -> np.ndarray | None:
+        """The last (left | right) views side by side (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            return None
+        if self._td is None:
+            left, right = self.sim.render()
+        else:
+            left, right = (self._td.get(k).numpy() for k in PIXEL_KEYS)
+        return np.concatenate([left, right], axis=1)
+
+    def close(self) -> None:
+        if not self.torchrl_env.is_closed:
+            self.torchrl_env.close()

@@ -1,0 +1,201 @@
+"""The gymnasium task: rewards equal the TorchRL transforms', vector envs, errors."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.utils import step_mdp
+
+from fixrl import keys
+from fixrl.envs import GYM_ID, StereoFixationEnv
+from fixrl.gym_task import StereoFixationTask
+from fixrl.pretrain import load_autoencoders
+from fixrl.transforms import (
+    AnomalyDetection,
+    DetectionChange,
+    DownsampleGray,
+    FixationReward,
+    GPOutlierFilter,
+    VergencePenalty,
+)
+from fixrl.transforms.detection_change import CAMERA_JOINTS
+
+SIZE, STEPS, N_GP = 48, 8, 10
+
+
+def _actions(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(-0.1, 0.1, (n, 3)).astype(np.float32)
+
+
+def _compare(task: StereoFixationTask, reference: TransformedEnv, n_steps: int):
+    """Step both on the same states and actions; returns the (gym, TorchRL) rewards,
+    inlier decisions and e_p, episode after episode (both reset at truncation)."""
+    _, info = task.reset(seed=5)
+    reference.base_env.set_generator_state(task.np_random.bit_generator.state)
+    td = reference.reset()
+    assert info["fixation_error_px"] == td.get(keys.FIXATION_ERROR_PX).item()
+    rows = []
+    for action in _actions(n_steps):
+        _, reward, _, truncated, info = task.step(action)
+        td.set(keys.ACTION, torch.from_numpy(action))
+        td = reference.step(td)
+        nxt = td.get("next")
+        rows.append(
+            (
+                (reward, info.get("inlier"), info["fixation_error_px"]),
+                (
+                    nxt.get(keys.REWARD).item(),
+                    nxt.get(keys.INLIER).item() if keys.INLIER in nxt.keys() else None,
+                    nxt.get(keys.FIXATION_ERROR_PX).item(),
+                ),
+            )
+        )
+        td = step_mdp(td)
+        if truncated:
+            task.reset()
+            td = reference.reset()
+    return rows
+
+
+def test_supervised_reward_equals_the_transforms():
+    """reward="supervised" gives, state by state, the number of
+    FixationReward.supervised() + VergencePenalty() on the TorchRL env."""
+    task = StereoFixationTask("train", image_size=SIZE, max_steps=STEPS)
+    reference = TransformedEnv(
+        StereoFixationEnv("train", image_size=SIZE, max_steps=STEPS),
+        Compose(FixationReward.supervised(), VergencePenalty()),
+    )
+    rows = _compare(task, reference, 2 * STEPS + 3)
+    task.close()
+    reference.close()
+    gym_rows, torchrl_rows = zip(*rows, strict=True)
+    assert gym_rows == torchrl_rows
+    assert len({r[0] for r in gym_rows}) > 5  # the reward varies, it is not a constant
+
+
+def test_reward_terms_add_up_in_info():
+    """info's reward_left + reward_right + reward_vergence is the step's reward."""
+    env = gymnasium.make(GYM_ID, image_size=SIZE, max_steps=STEPS)
+    env.reset(seed=2)
+    for action in _actions(STEPS, seed=1):
+        _, reward, terminated, _, info = env.step(action)
+        terms = info["reward_left"] + info["reward_right"] + info["reward_vergence"]
+        assert reward == pytest.approx(terms, abs=1e-6) and not terminated
+        assert -2.5 <= reward <= 2.0
+    env.close()
+
+
+def test_bad_options_name_the_value_and_choices():
+    """A bad reward or detector_input names the value and the choices."""
+    with pytest.raises(ValueError, match=r"reward must be one of .*'weak'.*'magic'"):
+        gymnasium.make(GYM_ID, reward="magic")
+    with pytest.raises(ValueError, match=r"detector_input must be one of .*'ir'"):
+        StereoFixationTask(reward="weak", detector_input="ir")
+
+
+def test_none_reward_is_the_bare_world():
+    """reward="none" gives 0 and no reward terms, only the privileged truth."""
+    env = StereoFixationTask(reward="none", image_size=SIZE, max_steps=2)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    env.close()
+    assert reward == 0.0 and "reward_left" not in info
+    assert info["fixation_error_px"] > 0
+
+
+@pytest.fixture(scope="module")
+def weak_task(tmp_path_factory):
+    """A weak-reward task whose tiny autoencoders it pretrained itself on first use."""
+    cache = tmp_path_factory.mktemp("fixrl_cache")
+    with pytest.warns(UserWarning, match="pretraining them now"):
+        task = StereoFixationTask(
+            "train",
+            reward="weak",
+            image_size=SIZE,
+            max_steps=STEPS,
+            cache=cache,
+            ae_grid=6,
+            ae_epochs=2,
+            n_gp=N_GP,
+        )
+    yield task, cache
+    task.close()
+
+
+def test_weak_reward_and_filter_equal_the_transforms(weak_task):
+    """reward="weak" gives the reward of the TorchRL detection + eqs. 7-8 + vergence
+    stack and the GP filter's inlier decisions, before and after its fit."""
+    task, cache = weak_task
+    base = StereoFixationEnv("train", image_size=SIZE, max_steps=STEPS)
+    aes = load_autoencoders(base.sim.scene_hash(), cache)
+    reference = TransformedEnv(
+        base,
+        Compose(
+            DownsampleGray(size=aes[0].config.image_size),
+            AnomalyDetection(aes),
+            FixationReward(),
+            VergencePenalty(),
+            DetectionChange(camera_joints=CAMERA_JOINTS),
+            GPOutlierFilter(n_gp=N_GP, likelihood="student_t"),
+        ),
+    )
+    rows = _compare(task, reference, 2 * STEPS)
+    reference.close()
+    gym_rows, torchrl_rows = zip(*rows, strict=True)
+    assert gym_rows == torchrl_rows
+    assert all(isinstance(r[1], bool) for r in gym_rows)
+    _, info = task.reset()
+    assert info["gp_fitted"] and set(info) >= {"detection_left", "detection_change_px"}
+
+
+def test_weak_task_loads_what_it_pretrained(weak_task):
+    """A second weak task finds the cached autoencoders: no pretraining, same scene."""
+    _, cache = weak_task
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a second pretraining would warn
+        task = StereoFixationTask(
+            reward="weak", image_size=SIZE, max_steps=STEPS, cache=cache
+        )
+    _, info = task.reset(seed=0)
+    task.close()
+    assert info["detection_left"].shape == (2,)
+    assert np.isfinite(info["detection_left"]).all()
+
+
+def test_make_vec_async_resets_steps_seeds_and_ends_episodes():
+    """make_vec(..., "async") with 2 workers: seeded resets (worker i = seed + i),
+    rewards, truncation after max_steps, then gymnasium's next-step autoreset."""
+    steps = 3
+    vec = gymnasium.make_vec(
+        GYM_ID, num_envs=2, vectorization_mode="async", image_size=32, max_steps=steps
+    )
+    single = gymnasium.make(GYM_ID, image_size=32, max_steps=steps)
+    try:
+        obs, info = vec.reset(seed=7)
+        again, _ = vec.reset(seed=7)
+        other, _ = vec.reset(seed=9)
+        first = [single.reset(seed=s)[0]["pixels_left"] for s in (7, 8)]
+        assert np.array_equal(obs["pixels_left"], again["pixels_left"])
+        assert not np.array_equal(obs["pixels_left"], other["pixels_left"])
+        assert np.array_equal(obs["pixels_left"], np.stack(first))
+        vec.reset(seed=7)
+        for t in range(steps):
+            obs, reward, terminated, truncated, info = vec.step(
+                np.stack(list(_actions(2, seed=t)))
+            )
+            assert reward.shape == (2,) and np.isfinite(reward).all()
+            assert not terminated.any() and truncated.all() == (t == steps - 1)
+        terms = info["reward_left"] + info["reward_right"] + info["reward_vergence"]
+        assert np.allclose(reward, terms, atol=1e-6)
+        obs, reward, _, truncated, _ = vec.step(np.zeros((2, 3), dtype=np.float32))
+        start = single.unwrapped.config.initial_joints
+        assert np.allclose(obs["joints"], np.float32(start)) and not truncated.any()
+        assert np.array_equal(reward, np.zeros(2))
+    finally:
+        vec.close()
+        single.close()
