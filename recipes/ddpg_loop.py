@@ -18,8 +18,8 @@ from torchrl.collectors import AsyncCollector, Collector
 
 from fixrl import keys
 from fixrl.training.checkpoint import (
-    load_checkpoint,
     read_manifest,
+    resume_checkpoint,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -77,15 +77,15 @@ def collect_and_learn(
     buffer.append_transform(QuantizeGray())
     filt, ckpt = make_gp_filter(cfg), run_dir / "checkpoint"
     step, state = 0, None
-    if cfg.resume and (ckpt / "manifest.json").exists():
-        state = load_checkpoint(ckpt, buffer, fingerprint)
+    # the latest checkpoint, or the previous one if the latest is corrupt (a warning)
+    if cfg.resume and (state := resume_checkpoint(ckpt, buffer, fingerprint)):
         check_quantized_storage(buffer, ckpt)
         agent.load_state_dict(state["agent"])
         if filt is not None:
             filt.load_state_dict(state["filter"])
         step = state["step"]
-        logs.truncate(step)
         print(f"resumed {run_dir} at step {step} (buffer {len(buffer)})")
+    logs.truncate(step)  # every CSV back to the checkpoint (a kill logged beyond it)
     if step >= cfg.total_steps:
         return True
     collector, env = _collector(cfg, make_env, agent, step, state)
@@ -154,6 +154,7 @@ def collect_and_learn(
                 buffer_size=len(buffer),
                 dropped=int(buffer.n_dropped),
             )
+            logs.learning_curve(cfg.episode_steps, title=run_dir.name)  # Fig. 8
             if cfg.stop_after and step >= cfg.stop_after:
                 break
     bar.close()

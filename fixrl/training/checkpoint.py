@@ -1,8 +1,13 @@
-"""Atomic checkpoints of a training run: write a fresh folder, then swap it in.
+"""Checkpoints of a training run: the latest and the previous one, both verified.
 
 A checkpoint folder holds ``state.pt`` (networks, target, optimizers, filter state,
 RNG states, counters), ``buffer/`` (``ReplayBuffer.dumps``) and, written last,
-``manifest.json``; a folder without a valid manifest is incomplete and refused.
+``manifest.json`` with a CRC-32 of every file. ``save_checkpoint`` writes a fresh
+folder, reads it back (checksums, ``torch.load``), and only then turns the latest
+checkpoint into the previous one (``<name>.prev``) and the new folder into the latest:
+a kill at any moment leaves at least one complete checkpoint. ``resume_checkpoint``
+falls back to the previous checkpoint, with a warning, when the latest is missing or
+fails its checksums.
 """
 
 from __future__ import annotations
@@ -10,16 +15,24 @@ from __future__ import annotations
 import json
 import random
 import shutil
+import warnings
+import zlib
 from pathlib import Path
 
 import numpy as np
 import torch
 
 MANIFEST = "manifest.json"
+STATE = "state.pt"
+CHUNK = 1 << 20  # bytes read at a time for the checksums
 
 
 class CheckpointError(RuntimeError):
     """A checkpoint that is missing, incomplete, corrupt or from another config."""
+
+
+class CheckpointMismatch(CheckpointError):
+    """A complete checkpoint written by a run with another configuration."""
 
 
 def rng_state() -> dict:
@@ -36,31 +49,55 @@ def set_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
 
 
+def previous_path(path: Path) -> Path:
+    """Where the checkpoint before the latest one is kept."""
+    return Path(path).with_name(Path(path).name + ".prev")
+
+
+def checksums(folder: Path) -> dict[str, int]:
+    """CRC-32 of every file under ``folder`` but the manifest, by relative path."""
+    sums = {}
+    for file in sorted(p for p in Path(folder).rglob("*") if p.is_file()):
+        rel = file.relative_to(folder).as_posix()
+        if rel == MANIFEST:
+            continue
+        crc = 0
+        with open(file, "rb") as f:
+            while chunk := f.read(CHUNK):
+                crc = zlib.crc32(chunk, crc)
+        sums[rel] = crc
+    return sums
+
+
 def save_checkpoint(
     path: Path, state: dict, buffer, fingerprint: str, step: int, **info
 ) -> None:
-    """Write ``path`` atomically: a crash mid-write leaves the previous checkpoint."""
+    """Write, verify, then install ``path``; the one it replaces becomes ``.prev``."""
     path = Path(path)
-    tmp, old = path.with_name(path.name + ".tmp"), path.with_name(path.name + ".old")
+    tmp, prev = path.with_name(path.name + ".tmp"), previous_path(path)
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    torch.save(state, tmp / "state.pt")
+    torch.save(state, tmp / STATE)
     buffer.dumps(tmp / "buffer")
-    manifest = {"step": step, "fingerprint": fingerprint, **info}
+    # read back what was written: the checksums, and a state that loads
+    files = checksums(tmp)
+    if torch.load(tmp / STATE, weights_only=False).get("step", step) != step:
+        raise CheckpointError(f"checkpoint {tmp} did not read back as step {step}")
+    manifest = {"step": step, "fingerprint": fingerprint, **info, "files": files}
     (tmp / MANIFEST).write_text(json.dumps(manifest))
     if path.exists():
-        shutil.rmtree(old, ignore_errors=True)
-        path.rename(old)
+        shutil.rmtree(prev, ignore_errors=True)
+        path.rename(prev)
     tmp.rename(path)
-    shutil.rmtree(old, ignore_errors=True)
 
 
 def read_manifest(path: Path, fingerprint: str | None = None) -> dict:
-    """The manifest of a complete checkpoint; raises ``CheckpointError`` otherwise."""
+    """The manifest of a complete checkpoint; raises ``CheckpointError`` otherwise
+    (``CheckpointMismatch`` when it comes from another configuration)."""
     path = Path(path)
     if not (path / MANIFEST).is_file():
-        old = path.with_name(path.name + ".old")
-        hint = f" (an older one is at {old})" if (old / MANIFEST).is_file() else ""
+        prev = previous_path(path)
+        hint = f" (an older one is at {prev})" if (prev / MANIFEST).is_file() else ""
         raise CheckpointError(
             f"no complete checkpoint at {path}: {MANIFEST} missing{hint}; "
             "start a fresh run without --resume"
@@ -70,25 +107,70 @@ def read_manifest(path: Path, fingerprint: str | None = None) -> dict:
     except json.JSONDecodeError as err:
         raise CheckpointError(f"corrupt manifest in {path}: {err}") from None
     if fingerprint is not None and manifest.get("fingerprint") != fingerprint:
-        raise CheckpointError(
+        raise CheckpointMismatch(
             f"checkpoint {path} was written by a run with another configuration "
             f"(fingerprint {manifest.get('fingerprint')} != {fingerprint}); "
-            "resume with the "
-            "same options, or start a new run folder"
+            "resume with the same options, or start a new run folder"
         )
     return manifest
 
 
+def verify_checkpoint(path: Path, fingerprint: str | None = None) -> dict:
+    """The manifest, once every file matches its checksum (manifests written before
+    checksums existed are taken as they are)."""
+    manifest = read_manifest(path, fingerprint)
+    expected = manifest.get("files")
+    if expected is not None:
+        found = checksums(path)
+        bad = sorted(
+            f for f in expected.keys() | found.keys() if expected.get(f) != found.get(f)
+        )
+        if bad:
+            raise CheckpointError(
+                f"corrupt checkpoint {path}: {len(bad)} file(s) missing or changed "
+                f"since it was written ({', '.join(bad[:3])})"
+            )
+    return manifest
+
+
 def load_checkpoint(path: Path, buffer, fingerprint: str | None = None) -> dict:
-    """Load ``state.pt`` (and the buffer, if given) of a complete checkpoint."""
+    """Load ``state.pt`` (and the buffer, if given) of a verified checkpoint."""
     path = Path(path)
-    read_manifest(path, fingerprint)
+    verify_checkpoint(path, fingerprint)
     try:
-        state = torch.load(path / "state.pt", weights_only=False)
+        state = torch.load(path / STATE, weights_only=False)
     except Exception as err:  # torch raises several types for a damaged file
-        raise CheckpointError(
-            f"corrupt checkpoint {path / 'state.pt'}: {err}"
-        ) from None
+        raise CheckpointError(f"corrupt checkpoint {path / STATE}: {err}") from None
     if buffer is not None:
         buffer.loads(path / "buffer")
+    return state
+
+
+def resume_checkpoint(path: Path, buffer, fingerprint: str) -> dict | None:
+    """The state of the latest usable checkpoint at ``path`` (None: there is none).
+
+    A latest checkpoint that is missing or corrupt is set aside as ``<name>.corrupt``
+    with a warning and the previous one takes its place; another configuration's
+    checkpoint is refused (``CheckpointMismatch``), never skipped.
+    """
+    path, prev = Path(path), previous_path(path)
+    if not (path.exists() or prev.exists()):
+        return None
+    try:
+        return load_checkpoint(path, buffer, fingerprint)
+    except CheckpointMismatch:
+        raise
+    except CheckpointError as err:
+        if not (prev / MANIFEST).is_file():
+            raise
+        warnings.warn(
+            f"{err}\n-> resuming from the previous checkpoint {prev} instead",
+            stacklevel=2,
+        )
+    state = load_checkpoint(prev, buffer, fingerprint)
+    if path.exists():
+        corrupt = path.with_name(path.name + ".corrupt")
+        shutil.rmtree(corrupt, ignore_errors=True)
+        path.rename(corrupt)
+    prev.rename(path)
     return state

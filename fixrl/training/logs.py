@@ -1,43 +1,100 @@
-"""Run logs: offline wandb + TorchRL CSV scalars, and the per-step e_p file (Fig. 8)."""
+"""Run logs: offline wandb + TorchRL CSV scalars, and the per-step e_p file (Fig. 8).
+
+A run killed after a checkpoint and resumed keeps one row per step: ``Logs.truncate``
+cuts every CSV of the run back to the checkpoint's step, and wandb continues the same
+run (its id is kept in the run folder, ``WANDB_ID_FILE``).
+"""
 
 from __future__ import annotations
 
 import csv
 import os
+import uuid
 from pathlib import Path
 
 import numpy as np
 from torchrl.record.loggers import CSVLogger, WandbLogger
+
+from fixrl.training.learning_curve import plot_learning_curve
+
+ERRORS_CSV = "fixation_error.csv"  # e_p at every training step
+METRICS_DIR = "metrics"  # CSVLogger's folder: metrics/scalars/<name>.csv
+WANDB_ID_FILE = "wandb_run_id"
+LEARNING_CURVE_PNG = "fig8_learning_curve.png"
+
+
+def truncate_csv(path: Path, step: int) -> int:
+    """Keep a CSV's header and its rows of steps <= ``step``; returns rows dropped.
+
+    The first column is the step. A row without its newline (cut by a kill in the
+    middle of a write) or whose step does not parse is dropped too.
+    """
+    path = Path(path)
+    lines = path.read_text().splitlines(keepends=True)
+    kept, dropped = [], 0
+    for i, line in enumerate(lines):
+        first, complete = line.split(",", 1)[0].strip(), line.endswith("\n")
+        if complete and i == 0 and not first.isdigit():
+            kept.append(line)  # the header
+        elif complete and first.isdigit() and int(first) <= step:
+            kept.append(line)
+        else:
+            dropped += 1
+    if dropped:
+        path.write_text("".join(kept))
+    return dropped
+
+
+def wandb_run_id(run_dir: Path) -> str:
+    """The run's wandb id, created on the first call and kept in the run folder."""
+    path = Path(run_dir) / WANDB_ID_FILE
+    if path.is_file() and path.read_text().strip():
+        return path.read_text().strip()
+    run_id = uuid.uuid4().hex[:8]  # wandb's own ids are 8 characters of [a-z0-9]
+    path.write_text(run_id + "\n")
+    return run_id
 
 
 class Logs:
     """Offline wandb + TorchRL CSV scalars, and the per-step e_p file (Fig. 8 data)."""
 
     def __init__(self, run_dir: Path, *, wandb: bool = True):
-        self.loggers = [CSVLogger(exp_name="metrics", log_dir=str(run_dir))]
+        self.run_dir = Path(run_dir)
+        self.loggers = [CSVLogger(exp_name=METRICS_DIR, log_dir=str(run_dir))]
         if wandb:
             os.environ.setdefault("WANDB_SILENT", "true")  # offline: nothing to report
             self.loggers.append(
                 WandbLogger(
-                    exp_name=run_dir.name,
+                    exp_name=self.run_dir.name,
                     offline=True,
                     save_dir=str(run_dir),
                     project="fixrl",
+                    # the same id on every resume: one wandb run (resume="allow")
+                    id=wandb_run_id(self.run_dir),
                 )
             )
-        self._ep_file = open(run_dir / "fixation_error.csv", "a", newline="")
+        self._ep_file = open(self.run_dir / ERRORS_CSV, "a", newline="")
         self._ep_csv = csv.writer(self._ep_file)
         if self._ep_file.tell() == 0:
             self._ep_csv.writerow(["step", "fixation_error_px"])
+            self._ep_file.flush()
+
+    def csv_files(self) -> list[Path]:
+        """Every step-indexed CSV of the run: the e_p file and the metric scalars."""
+        return [
+            self.run_dir / ERRORS_CSV,
+            *sorted((self.run_dir / METRICS_DIR).rglob("*.csv")),
+        ]
 
     def truncate(self, step: int) -> None:
-        """Forget the e_p rows after ``step``: a killed run re-does them on resume."""
+        """Forget every CSV row after ``step``: a killed run re-does them on resume.
+
+        Call before the first new row: the CSVLogger opens its files on first use.
+        """
         self._ep_file.close()
-        path = Path(self._ep_file.name)
-        rows = path.read_text().splitlines()
-        kept = [rows[0]] + [r for r in rows[1:] if int(r.split(",")[0]) <= step]
-        path.write_text("\n".join(kept) + "\n")
-        self._ep_file = open(path, "a", newline="")
+        for path in self.csv_files():
+            truncate_csv(path, step)
+        self._ep_file = open(self.run_dir / ERRORS_CSV, "a", newline="")
         self._ep_csv = csv.writer(self._ep_file)
 
     def fixation_errors(self, first_step: int, errors: np.ndarray) -> None:
@@ -50,6 +107,13 @@ class Logs:
         for logger in self.loggers:
             for name, value in metrics.items():
                 logger.log_scalar(name, value, step=step)
+
+    def learning_curve(self, episode_steps: int, title: str = "") -> Path:
+        """Fig. 8 of this run so far, as ``fig8_learning_curve.png`` in the run."""
+        self._ep_file.flush()
+        out = self.run_dir / LEARNING_CURVE_PNG
+        plot_learning_curve(self.run_dir / ERRORS_CSV, episode_steps, out, title)
+        return out
 
     def close(self) -> None:
         self._ep_file.close()

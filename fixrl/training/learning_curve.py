@@ -1,0 +1,80 @@
+"""One run's Fig. 8: e_p at the end of each training episode, and a smoothed line.
+
+Read from the run's per-step e_p file (``fixation_error.csv``). Episodes last exactly
+``episode_steps`` steps from step 1 (they end by truncation only, and checkpoints fall
+on episode boundaries), so episode k ends at step k * episode_steps. Smoothing the
+episodes' final errors, not the per-step e_p, keeps the curve free of the spikes of
+each episode's restart from s_0.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from fixrl.training.evaluation import exponential_smoothing
+
+SMOOTHING = 0.05  # weight of the newest episode in the smoothed line (~20 episodes)
+
+
+def episode_final_errors(
+    errors_csv: Path, episode_steps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, e_p) at the last step of every complete episode in ``errors_csv``."""
+    if episode_steps < 1:
+        raise ValueError(f"episode_steps must be >= 1, got {episode_steps}")
+    steps, errors = [], []
+    with open(errors_csv, newline="") as f:
+        for row in csv.reader(f):
+            if len(row) == 2 and row[0].isdigit() and int(row[0]) % episode_steps == 0:
+                steps.append(int(row[0]))
+                errors.append(float(row[1]))
+    return np.asarray(steps, dtype=int), np.asarray(errors, dtype=float)
+
+
+def plot_learning_curve(
+    errors_csv: Path,
+    episode_steps: int,
+    out: Path,
+    title: str = "",
+    smoothing: float = SMOOTHING,
+) -> int:
+    """Write the PNG ``out``; returns the number of episodes drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps, errors = episode_final_errors(errors_csv, episode_steps)
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    if steps.size:
+        ax.scatter(
+            steps,
+            errors,
+            s=4,
+            alpha=0.3,
+            color="tab:blue",
+            lw=0,
+            label="e_p at the end of an episode",
+        )
+        ax.plot(
+            steps,
+            exponential_smoothing(errors, smoothing),
+            color="tab:red",
+            label=f"smoothed (exponential, weight {smoothing})",
+        )
+        ax.legend(fontsize=8)
+    ax.set_xlabel("training step")
+    ax.set_ylabel("fixation error e_p (px)")
+    ax.set_title(
+        f"Fig. 8: {title or Path(errors_csv).parent.name} ({steps.size} episodes)",
+        fontsize=10,
+    )
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return int(steps.size)
