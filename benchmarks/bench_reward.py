@@ -1,9 +1,13 @@
-"""Cost of the weak reward stack per env step (DownsampleGray + AnomalyDetection +
-FixationReward + VergencePenalty, both cameras), against the bare env step.
+"""Cost of the weak reward stack per env step (DownsampleGray [+ DownsampleColor] +
+AnomalyDetection + FixationReward + VergencePenalty, both cameras), against the bare
+env step.
 
     python benchmarks/bench_reward.py [--repeats 7] [--steps 200] [--threads 1]
-        [--no-stacked] [--refine-steps 3]
+        [--no-stacked] [--refine-steps 3] [--detector-input gray|rgb]
+        [--center kde|blob] [--out FILE.json]
 
+With ``--detector-input rgb`` the stack holds both downsamplings: the policy's gray
+images and the colour detector's input.
 Prints one JSON line: the stack's ms per step (median over repeats, transforms alone
 on rendered observations), each stage's ms, the bare env step's ms and the ratio.
 Uses the pretrained autoencoders of the cache (``python -m fixrl.pretrain``), or
@@ -16,20 +20,23 @@ import argparse
 import json
 import statistics
 import time
+from pathlib import Path
 
 import torch
 from torchrl.envs import Compose
 
 from fixrl.envs import StereoFixationEnv
 from fixrl.models import TiedAutoencoder
-from fixrl.pretrain import load_autoencoders
+from fixrl.pretrain import load_autoencoders, load_background
 from fixrl.transforms import (
     AnomalyDetection,
+    DownsampleColor,
     DownsampleGray,
     FixationReward,
     VergencePenalty,
 )
-from fixrl.transforms.anomaly import REFINE_STEPS
+from fixrl.transforms.anomaly import CENTERS, REFINE_STEPS
+from fixrl.transforms.grayscale import CHANNELS, DETECTOR_INPUTS
 
 
 def _median_ms(fn, steps: int, repeats: int) -> float:
@@ -57,17 +64,34 @@ def main() -> None:
     p.add_argument(
         "--refine-steps", type=int, default=REFINE_STEPS, help="0: eq. 6 literally"
     )
+    p.add_argument("--detector-input", choices=DETECTOR_INPUTS, default="gray")
+    p.add_argument("--center", choices=CENTERS, default="kde")
+    p.add_argument("--floor", action="store_true", help="the background floor")
+    p.add_argument("--out", default="", help="also write the JSON line to this file")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     env = StereoFixationEnv("train", seed=0)
+    channels = CHANNELS[a.detector_input]
     aes = (
-        [TiedAutoencoder(), TiedAutoencoder()]
+        [TiedAutoencoder(channels=channels), TiedAutoencoder(channels=channels)]
         if a.random_weights
-        else load_autoencoders(env.sim.scene_hash())
+        else load_autoencoders(env.sim.scene_hash(), detector_input=a.detector_input)
     )
+    colour = [DownsampleColor()] if a.detector_input == "rgb" else []
     stages = [
         DownsampleGray(),
-        AnomalyDetection(aes, stacked=not a.no_stacked, refine_steps=a.refine_steps),
+        *colour,
+        AnomalyDetection(
+            aes,
+            stacked=not a.no_stacked,
+            refine_steps=a.refine_steps,
+            center=a.center,
+            background=load_background(
+                env.sim.scene_hash(), detector_input=a.detector_input
+            )
+            if a.floor
+            else None,
+        ),
         FixationReward(),
         VergencePenalty(),
     ]
@@ -97,23 +121,28 @@ def main() -> None:
             td = env.reset()
 
     bare_ms = _median_ms(bare, a.steps, a.repeats)
-    print(
-        json.dumps(
-            {
-                "bench": "reward_stack",
-                "stack_ms_per_step": round(stack_ms, 4),
-                "stage_ms": {k: round(v, 4) for k, v in stage_ms.items()},
-                "bare_env_step_ms": round(bare_ms, 4),
-                "ratio_to_env_step": round(stack_ms / bare_ms, 4),
-                "threads": a.threads,
-                "repeats": a.repeats,
-                "steps": a.steps,
-                "random_weights": a.random_weights,
-                "stacked": not a.no_stacked,
-                "refine_steps": a.refine_steps,
-            }
-        )
+    line = json.dumps(
+        {
+            "bench": "reward_stack",
+            "detector_input": a.detector_input,
+            "center": a.center,
+            "floor": a.floor,
+            "stack_ms_per_step": round(stack_ms, 4),
+            "stage_ms": {k: round(v, 4) for k, v in stage_ms.items()},
+            "bare_env_step_ms": round(bare_ms, 4),
+            "ratio_to_env_step": round(stack_ms / bare_ms, 4),
+            "threads": a.threads,
+            "repeats": a.repeats,
+            "steps": a.steps,
+            "random_weights": a.random_weights,
+            "stacked": not a.no_stacked,
+            "refine_steps": a.refine_steps,
+        }
     )
+    print(line)
+    if a.out:
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(line + "\n")
     env.close()
 
 

@@ -22,6 +22,10 @@ FIXATION_ERROR_PX = (TRUTH, "fixation_error_px")  # e_p, eq. 11
 
 GRAY_LEFT = "gray_left"  # float (1, 50, 50) grayscale image in [0, 1]
 GRAY_RIGHT = "gray_right"
+# float (3, 50, 50) RGB in [0, 1]: the colour anomaly detector's input (beyond the
+# paper, DownsampleColor); training envs drop it after the detection
+COLOR_LEFT = "color_left"
+COLOR_RIGHT = "color_right"
 DETECTION_LEFT = "detection_left"  # P_O^c, eq. 6, (u, v) in the full-frame pixels
 DETECTION_RIGHT = "detection_right"
 # |I - I_hat| of the autoencoder (Fig. 4), float (H, W) on the gray map; optional,

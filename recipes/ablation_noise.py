@@ -49,6 +49,12 @@ CASES = {
                 "--filter-trim", "2"),
     "huber": ("--reward", "filtered", "--critic-loss", "smooth_l1"),
     "median_reward": ("--reward", "noisy", "--reward-median-window", "3"),
+    # the paper's gray detector (SII-C1a) with the refined KDE argmax, beside the
+    # colour default
+    "filtered_gray": ("--reward", "filtered", "--detector-input", "gray",
+                      "--detector-center", "kde", "--detector-floor", "false"),
+    "noisy_gray": ("--reward", "noisy", "--detector-input", "gray",
+                   "--detector-center", "kde", "--detector-floor", "false"),
 }
 # learner options that do not change what a run computes
 NOT_COMPARED = {"progress", "threads", "device", "resume", "wandb", "stop_after",
@@ -66,7 +72,8 @@ class AblationConfig:
     default filtered case uses per-camera inputs and a Student-t fit), trimmed
     (per-camera Gaussian GP refit after dropping flagged rows, twice), huber (filtered +
     smooth-L1 critic loss), median_reward (noisy + a median of each camera's reward
-    over the last 3 steps, after [11])."""
+    over the last 3 steps, after [11]), filtered_gray / noisy_gray (the paper's gray
+    detector, KDE argmax, no background floor, instead of the default detector)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""
     sweep_dir: str = "runs/ablation_noise"

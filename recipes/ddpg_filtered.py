@@ -40,6 +40,8 @@ from fixrl.training.config import (  # noqa: E402
     save_config,
 )
 from fixrl.training.logs import Logs  # noqa: E402
+from fixrl.transforms.anomaly import CENTERS  # noqa: E402
+from fixrl.transforms.grayscale import DETECTOR_INPUTS  # noqa: E402
 
 
 @dataclass
@@ -79,6 +81,18 @@ class Config:
     """Env steps collected between two rounds of updates (as many updates as steps)."""
     n_gp: int = 1000
     """N_gp: transitions seen before the GP filter is fitted (Algorithm 1, line 16)."""
+    detector_input: str = "rgb"
+    """What the anomaly detector reads: 'rgb' (50 x 50 colour, beyond the paper: sees
+    objects whose luminance matches the table's) or 'gray' (50 x 50 gray, the paper's
+    SII-C1a); docs/reward.md. The policy reads gray images either way."""
+    detector_center: str = "blob"
+    """The detection P_O: 'blob' (the error-weighted centroid of the blob around the
+    KDE argmax: the object's centre also where its surface is not, e.g. a torus) or
+    'kde' (the refined argmax of eqs. 5-6)."""
+    detector_floor: bool = True
+    """Beyond the paper: detect on the error above the empty scene's own error at
+    the camera's pose (``BackgroundErrors``), which removes the table edges, legs and
+    floor squares the autoencoder never reconstructs well. False: the paper's E."""
     filter_threshold_px: float = 10.0
     """th: removal threshold on |Delta Det - f(||Delta q||)| in 200x200 pixels."""
     filter_per_camera: bool = True
@@ -224,6 +238,15 @@ def validate(cfg: Config) -> None:
     if cfg.batch_norm not in BATCH_NORM_CHOICES:
         raise ValueError(
             f"batch_norm must be one of {BATCH_NORM_CHOICES}, got {cfg.batch_norm!r}"
+        )
+    if cfg.detector_input not in DETECTOR_INPUTS:
+        raise ValueError(
+            f"detector_input must be one of {DETECTOR_INPUTS}, got "
+            f"{cfg.detector_input!r}"
+        )
+    if cfg.detector_center not in CENTERS:
+        raise ValueError(
+            f"detector_center must be one of {CENTERS}, got {cfg.detector_center!r}"
         )
     if cfg.collector not in ("async", "sync"):
         raise ValueError(f"collector must be 'async' or 'sync', got {cfg.collector!r}")

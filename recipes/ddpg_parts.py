@@ -27,13 +27,20 @@ from torchrl.objectives import DDPGLoss
 from fixrl import keys
 from fixrl.envs import StereoFixationEnv
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
-from fixrl.pretrain import GridSpec, PretrainConfig, load_autoencoders, pretrain
+from fixrl.pretrain import (
+    GridSpec,
+    PretrainConfig,
+    load_autoencoders,
+    load_background,
+    pretrain,
+)
 from fixrl.training.checkpoint import (
     load_checkpoint,
 )
 from fixrl.training.target_update import HardUpdateEvery
 from fixrl.transforms import (
     AnomalyDetection,
+    DownsampleColor,
     DownsampleGray,
     FixationReward,
     VergencePenalty,
@@ -73,8 +80,19 @@ def build_env(
     )
     transforms: list[Transform] = [InitTracker(), DownsampleGray()]
     weak = cfg.reward in ("filtered", "noisy")
+    colour = cfg.detector_input == "rgb"
     if detect if detect is not None else (training and weak):
-        transforms.append(AnomalyDetection(autoencoders or _autoencoders(cfg, base)))
+        if colour:  # the colour detector's own 3-channel images
+            transforms.append(DownsampleColor())
+        aes = autoencoders or _autoencoders(cfg, base)
+        floor = (
+            load_background(base.sim.scene_hash(), detector_input=cfg.detector_input)
+            if cfg.detector_floor
+            else None
+        )
+        transforms.append(
+            AnomalyDetection(aes, center=cfg.detector_center, background=floor)
+        )
     if training:
         transforms.append(FixationReward() if weak else FixationReward.supervised())
         if cfg.reward_median_window:  # beyond the paper (ablation case median_reward)
@@ -84,10 +102,10 @@ def build_env(
         if weak:
             per_camera = CAMERA_JOINTS if cfg.filter_per_camera else None
             transforms.append(DetectionChange(camera_joints=per_camera))
-        transforms += [
-            RewardSum(),
-            ExcludeTransform(keys.PIXELS_LEFT, keys.PIXELS_RIGHT),
-        ]
+        dropped = [keys.PIXELS_LEFT, keys.PIXELS_RIGHT]
+        if colour and weak:
+            dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
+        transforms += [RewardSum(), ExcludeTransform(*dropped)]
     return TransformedEnv(base, Compose(*transforms))
 
 
@@ -138,15 +156,20 @@ class TrainEnvMaker:
 
 def _autoencoders(cfg, base: StereoFixationEnv):
     """The pretrained per-camera autoencoders; trains them first if none match."""
-    scene = base.sim.scene_hash()
+    scene, mode = base.sim.scene_hash(), cfg.detector_input
     try:
-        return load_autoencoders(scene)
+        return load_autoencoders(scene, detector_input=mode)
     except FileNotFoundError as missing:
         print(f"{missing}\n-> pretraining them now (SII-C1a)")
-    grid = GridSpec(n_pan=cfg.ae_grid, n_tilt=cfg.ae_grid, image_size=cfg.image_size)
+    grid = GridSpec(
+        n_pan=cfg.ae_grid,
+        n_tilt=cfg.ae_grid,
+        image_size=cfg.image_size,
+        detector_input=mode,
+    )
     extra = {"epochs": cfg.ae_epochs} if cfg.ae_epochs else {}
     pretrain(PretrainConfig(grid=grid, progress=cfg.progress, **extra))
-    return load_autoencoders(scene)
+    return load_autoencoders(scene, detector_input=mode)
 
 
 def autoencoders_of(env: TransformedEnv):

@@ -39,7 +39,7 @@ def _onednn(enabled: bool):
 
 
 class StackedAutoencoders:
-    """Runs C ``TiedAutoencoder`` s of one config on (C, ..., 1, S, S) inputs.
+    """Runs C ``TiedAutoencoder`` s of one config on (C, ..., K, S, S) inputs.
 
     Not an ``nn.Module``: the members stay registered where they are (e.g. in
     ``AnomalyDetection.autoencoders``), so ``state_dict`` holds each weight once.
@@ -79,25 +79,28 @@ class StackedAutoencoders:
         return self._current_ptrs() == self._ptrs
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        """(C, ..., 1, S, S) -> reconstructions, same shape; camera c by member c."""
+        """(C, ..., K, S, S) -> reconstructions, same shape; camera c by member c
+        (K = ``config.channels``: 1 gray, 3 colour)."""
         if not self.linked():
             self._link()
         n_cam, s = len(self.members), self.config.image_size
-        if x.shape[0] != n_cam or x.shape[-3:] != (1, s, s):
+        k = self.config.channels
+        if x.shape[0] != n_cam or x.shape[-3:] != (k, s, s):
             raise ValueError(
-                f"expected ({n_cam}, ..., 1, {s}, {s}) inputs, got {tuple(x.shape)}"
+                f"expected ({n_cam}, ..., {k}, {s}, {s}) inputs, got {tuple(x.shape)}"
             )
         w = self.stacked
         lead = x.shape[1:-3]
-        flat = x.reshape(n_cam, -1, s, s)  # (C, B, S, S)
+        flat = x.reshape(n_cam, -1, k * s, s)  # (C, B, K * S, S)
         batch = flat.shape[1]
         ch = self.config.conv_channels
         # oneDNN's setup costs more than this tiny conv at env batch sizes (measured
         # 130 -> ~60 us); the learner's batch-16 convs keep oneDNN (40 % faster there)
         with _onednn(batch >= ONEDNN_MIN_BATCH):
             h = F.conv2d(
-                flat.transpose(0, 1),  # (B, C, S, S): camera c is conv group c
-                w["conv.weight"].reshape(n_cam * ch, 1, 5, 5),
+                # (B, C * K, S, S): camera c's K planes are conv group c
+                flat.transpose(0, 1).reshape(batch, n_cam * k, s, s),
+                w["conv.weight"].reshape(n_cam * ch, k, 5, 5),
                 w["conv.bias"].reshape(n_cam * ch),
                 stride=2,
                 padding=2,
@@ -108,7 +111,7 @@ class StackedAutoencoders:
         z = _linear(h, w["tied_weight"], w["code_bias"])
         h = F.relu(torch.baddbmm(w["hidden_bias"].unsqueeze(1), z, w["tied_weight"]))
         out = torch.sigmoid(_linear(h, w["fc_out.weight"], w["fc_out.bias"]))
-        return out.reshape(n_cam, *lead, 1, s, s)
+        return out.reshape(n_cam, *lead, k, s, s)
 
 
 def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:

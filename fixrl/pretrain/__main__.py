@@ -3,6 +3,7 @@
 Examples::
 
     python -m fixrl.pretrain        # paper settings: 100 x 100 grid, 50 x 50 gray
+    python -m fixrl.pretrain --detector-input rgb   # colour autoencoders
     python -m fixrl.pretrain --grid 10 --image-size 64 --gray-size 16 --epochs 2
     python -m fixrl.pretrain --out /tmp/cache  # another cache folder
 """
@@ -15,7 +16,8 @@ from dataclasses import fields
 
 from fixrl.models.autoencoder import AutoencoderConfig
 from fixrl.pretrain.data import GridSpec
-from fixrl.pretrain.train import PretrainConfig, pretrain
+from fixrl.pretrain.train import INPUT_DEFAULTS, PretrainConfig, pretrain
+from fixrl.transforms.grayscale import CHANNELS, DETECTOR_INPUTS
 
 
 def parse_args(argv: list[str] | None = None) -> PretrainConfig:
@@ -44,15 +46,29 @@ def parse_args(argv: list[str] | None = None) -> PretrainConfig:
         default=grid.gray_size,
         help="gray image side (px), the autoencoder's input",
     )
+    p.add_argument(
+        "--detector-input",
+        choices=DETECTOR_INPUTS,
+        default=grid.detector_input,
+        help="what the detector reads: gray (the paper's) or rgb (colour); each has "
+        "its own cache",
+    )
     for f in fields(AutoencoderConfig):
-        if f.name != "image_size":
+        if f.name not in ("image_size", "channels"):
             p.add_argument(
                 f"--{f.name.replace('_', '-')}",
                 type=int,
                 default=getattr(model, f.name),
                 help=f"autoencoder {f.name}",
             )
-    for name in ("epochs", "batch_size", "lr", "val_fraction", "seed", "threads"):
+    for name in ("epochs", "batch_size", "warmup_steps"):
+        p.add_argument(
+            f"--{name.replace('_', '-')}",
+            type=int,
+            default=None,
+            help=f"default per input: {INPUT_DEFAULTS}",
+        )
+    for name in ("lr", "val_fraction", "seed", "threads"):
         default = getattr(cfg, name)
         p.add_argument(
             f"--{name.replace('_', '-')}", type=type(default), default=default
@@ -64,13 +80,16 @@ def parse_args(argv: list[str] | None = None) -> PretrainConfig:
     )
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
     a = p.parse_args(argv)
-    grid = GridSpec(a.grid, a.grid, a.image_size, a.gray_size)
-    model = AutoencoderConfig(a.gray_size, a.conv_channels, a.hidden, a.code)
+    grid = GridSpec(a.grid, a.grid, a.image_size, a.gray_size, a.detector_input)
+    model = AutoencoderConfig(
+        a.gray_size, a.conv_channels, a.hidden, a.code, CHANNELS[a.detector_input]
+    )
     return PretrainConfig(
         grid=grid,
         model=model,
         epochs=a.epochs,
         batch_size=a.batch_size,
+        warmup_steps=a.warmup_steps,
         lr=a.lr,
         val_fraction=a.val_fraction,
         seed=a.seed,

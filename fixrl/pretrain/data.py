@@ -1,8 +1,8 @@
 """The autoencoders' pretraining databases D^left, D^right (SII-C1a).
 
 For each camera, a regular grid of configurations between the joint limits, rendered
-on the empty table and converted to 50 x 50 gray by
-``fixrl.transforms.grayscale.to_gray``, the function ``DownsampleGray`` uses. A
+on the empty table and converted to 50 x 50 gray (or colour, ``detector_input="rgb"``)
+by ``fixrl.transforms.grayscale.to_small``, the function ``DownsampleGray`` uses. A
 camera's image depends only on its own pan and the shared tilt, so the grid is per
 camera over (its pan, tilt): a grid over all three joints would repeat each view.
 One render serves both cameras: q = (pan_left[i], pan_right[i], tilt[j]) keeps each
@@ -26,7 +26,12 @@ from tqdm.auto import tqdm
 
 from fixrl.envs import HeadConfig, StereoHeadSim
 from fixrl.envs.simulator import FULL_IMAGE_SIZE
-from fixrl.transforms.grayscale import GRAY_SIZE, to_gray
+from fixrl.transforms.grayscale import (
+    CHANNELS,
+    GRAY_SIZE,
+    check_detector_input,
+    to_small,
+)
 
 CAMERAS = ("left", "right")
 GRID = 100  # 100 x 100 = 10,000 images per camera, the paper's database size
@@ -50,16 +55,23 @@ class GridSpec:
     image_size: int = FULL_IMAGE_SIZE
     """Side of the rendered RGB images (200 in the paper)."""
     gray_size: int = GRAY_SIZE
-    """Side of the stored gray images (50 in the paper)."""
+    """Side of the stored small images (50 in the paper), gray or colour."""
+    detector_input: str = "gray"
+    """What the detector reads: 'gray' (the paper's) or 'rgb' (colour, 3 channels)."""
 
     def __post_init__(self) -> None:
         if self.n_pan < 1 or self.n_tilt < 1:
             raise ValueError(f"grid must be >= 1 x 1, got {self.n_pan} x {self.n_tilt}")
+        check_detector_input(self.detector_input)
 
 
 def database_key(scene_hash: str, spec: GridSpec) -> str:
-    """Cache key of a database: hash of the scene and of the grid settings."""
-    text = json.dumps({"scene": scene_hash, **asdict(spec)}, sort_keys=True)
+    """Cache key of a database: hash of the scene and of the grid settings (gray
+    databases keep the key they had before colour existed)."""
+    fields = asdict(spec)
+    if fields["detector_input"] == "gray":
+        del fields["detector_input"]
+    text = json.dumps({"scene": scene_hash, **fields}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -76,18 +88,17 @@ def grid_joints(sim: StereoHeadSim, spec: GridSpec) -> np.ndarray:
 def render_database(
     sim: StereoHeadSim, spec: GridSpec, progress: bool = True
 ) -> dict[str, np.ndarray]:
-    """Render the grid on an empty-table ``sim``: {"left"|"right": uint8 (N, S, S)}."""
+    """Render the grid on an empty-table ``sim``: {"left"|"right": uint8 (N, C, S, S)}
+    (C = 1 gray, 3 rgb)."""
     q_all = grid_joints(sim, spec)
-    out = {
-        c: np.empty((len(q_all), spec.gray_size, spec.gray_size), np.uint8)
-        for c in CAMERAS
-    }
+    shape = (len(q_all), CHANNELS[spec.detector_input], spec.gray_size, spec.gray_size)
+    out = {c: np.empty(shape, np.uint8) for c in CAMERAS}
     for n, q in enumerate(
         tqdm(q_all, desc="render empty table", disable=not progress, unit="view")
     ):
         sim.set_joints(q)
         for camera, image in zip(CAMERAS, sim.render(), strict=True):
-            out[camera][n] = to_gray(image, spec.gray_size)
+            out[camera][n] = to_small(image, spec.gray_size, spec.detector_input)
     out["joints"] = q_all.astype(np.float32)
     return out
 
@@ -100,7 +111,7 @@ def load_or_build_database(
 ) -> tuple[dict[str, np.ndarray], str]:
     """The databases of ``spec`` from the cache, rendered and stored first if missing.
 
-    Returns ({"left", "right": uint8 (N, S, S), "joints": (N, 3)}, scene_hash).
+    Returns ({"left", "right": uint8 (N, C, S, S), "joints": (N, 3)}, scene_hash).
     """
     spec = spec or GridSpec()
     sim = StereoHeadSim(
@@ -117,6 +128,10 @@ def load_or_build_database(
                 np.save(folder / f"{name}.npy", data[name])
             meta = {"scene_hash": scene, **asdict(spec)}
             (folder / "meta.json").write_text(json.dumps(meta, indent=2))
-        return {n: np.load(folder / f"{n}.npy") for n in names}, scene
+        data = {n: np.load(folder / f"{n}.npy") for n in names}
+        for camera in CAMERAS:  # gray caches of earlier releases: (N, S, S)
+            if data[camera].ndim == 3:
+                data[camera] = data[camera][:, None]
+        return data, scene
     finally:
         sim.close()

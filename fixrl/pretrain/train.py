@@ -1,8 +1,9 @@
 """Train one ``TiedAutoencoder`` per camera on its database with Adam (SII-C1a).
 
-Checkpoints go to ``cache_dir()/autoencoders/<scene_hash>/<camera>.pt`` with the
-state_dict, the model config, the scene hash, the grid and the train/val MSE.
-``load_autoencoders`` refuses missing or stale ones with the command that makes them.
+Checkpoints go to ``cache_dir()/autoencoders/<scene_hash>/<camera>.pt`` (gray, the
+paper's) or ``.../<scene_hash>/rgb/<camera>.pt`` (colour) with the state_dict, the
+model config, the scene hash, the grid and the train/val MSE. ``load_autoencoders``
+refuses missing, stale or wrong-input ones with the command that makes them.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,9 @@ from tqdm.auto import tqdm
 
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
 from fixrl.pretrain.data import CAMERAS, GridSpec, cache_dir, load_or_build_database
+from fixrl.transforms.anomaly import channel_error
+from fixrl.transforms.background import BackgroundErrors
+from fixrl.transforms.grayscale import CHANNELS, check_detector_input
 
 COMMAND = "python -m fixrl.pretrain"
 
@@ -31,13 +35,16 @@ class PretrainConfig:
     grid: GridSpec = field(default_factory=GridSpec)
     """The per-camera (pan, tilt) grid and image sizes of the databases."""
     model: AutoencoderConfig = field(default_factory=AutoencoderConfig)
-    """Autoencoder sizes (``image_size`` is forced to ``grid.gray_size``)."""
-    epochs: int = 40
-    """Passes over the training split."""
-    batch_size: int = 32
-    """Images per Adam step."""
+    """Autoencoder sizes (``image_size`` and ``channels`` follow ``grid``)."""
+    epochs: int | None = None
+    """Passes over the training split (None: the input's, ``INPUT_DEFAULTS``)."""
+    batch_size: int | None = None
+    """Images per Adam step (None: the input's default)."""
     lr: float = 3e-3
     """Adam learning rate, cosine-annealed to 5 % of it."""
+    warmup_steps: int | None = None
+    """Adam steps of linear learning-rate warm-up before the cosine decay (None: the
+    input's default)."""
     val_fraction: float = 0.1
     """Held-out share of each database (random views, not a grid block)."""
     seed: int = 0
@@ -50,16 +57,43 @@ class PretrainConfig:
     progress: bool = True
     """tqdm progress bars."""
 
+    def resolved(self) -> PretrainConfig:
+        """This config with the unset training settings of its input filled in."""
+        defaults = INPUT_DEFAULTS[self.grid.detector_input]
+        unset = {k: v for k, v in defaults.items() if getattr(self, k) is None}
+        return replace(self, **unset)
 
-def checkpoint_dir(scene_hash: str, cache: str | os.PathLike | None = None) -> Path:
-    return cache_dir(cache) / "autoencoders" / scene_hash
+
+# Training settings per detector input. gray: the settings of the earlier releases.
+# rgb: at lr 3e-3 without warm-up the colour autoencoder collapsed to the mean image
+# within the first epoch (val MSE flat at the data variance); one epoch of warm-up
+# fixes it, and batches of 128 halve the time per epoch (docs/reward.md).
+INPUT_DEFAULTS = {
+    "gray": {"epochs": 40, "batch_size": 32, "warmup_steps": 0},
+    "rgb": {"epochs": 30, "batch_size": 128, "warmup_steps": 70},
+}
+
+
+def checkpoint_dir(
+    scene_hash: str,
+    cache: str | os.PathLike | None = None,
+    detector_input: str = "gray",
+) -> Path:
+    """Folder of a scene's autoencoders; colour ones in its ``rgb/`` subfolder."""
+    folder = cache_dir(cache) / "autoencoders" / scene_hash
+    return folder if check_detector_input(detector_input) == "gray" else folder / "rgb"
+
+
+def pretrain_command(detector_input: str = "gray") -> str:
+    """The command that makes a scene's autoencoders of that input."""
+    return COMMAND if detector_input == "gray" else f"{COMMAND} --detector-input rgb"
 
 
 @torch.no_grad()
 def evaluate_mse(
     model: TiedAutoencoder, images: torch.Tensor, batch: int = 1000
 ) -> float:
-    """Mean squared reconstruction error over (N, 1, S, S) images."""
+    """Mean squared reconstruction error over (N, C, S, S) images."""
     model.eval()
     total = sum(float(((model(x) - x) ** 2).sum()) for x in images.split(batch))
     return total / images.numel()
@@ -68,19 +102,30 @@ def evaluate_mse(
 def train_autoencoder(
     images: np.ndarray, cfg: PretrainConfig, desc: str = "autoencoder"
 ) -> tuple[TiedAutoencoder, dict]:
-    """Adam on uint8 (N, S, S) images, a held-out split; returns (model, metrics)."""
+    """Adam on uint8 (N, C, S, S) images ((N, S, S): gray), a held-out split;
+    returns (model, metrics)."""
+    if cfg.epochs is None or cfg.batch_size is None or cfg.warmup_steps is None:
+        cfg = cfg.resolved()
     gen = torch.Generator().manual_seed(cfg.seed)
-    x = torch.from_numpy(images).float().div_(255.0).unsqueeze(1)
+    x = torch.from_numpy(images).float().div_(255.0)
+    if x.ndim == 3:
+        x = x.unsqueeze(1)
     order = torch.randperm(len(x), generator=gen)
     n_val = max(1, int(round(cfg.val_fraction * len(x))))
     val, train = x[order[:n_val]], x[order[n_val:]]
     torch.manual_seed(cfg.seed)
-    model = TiedAutoencoder(cfg.model, image_size=images.shape[-1])
+    model = TiedAutoencoder(cfg.model, image_size=x.shape[-1], channels=x.shape[1])
     optim = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(
-        optim, steps, eta_min=0.05 * cfg.lr
-    )
+    warmup = min(cfg.warmup_steps, steps // 2)
+
+    def schedule(step: int) -> float:  # linear warm-up, then cosine to 5 %
+        if step < warmup:
+            return (step + 1) / warmup
+        t = (step - warmup) / max(steps - warmup, 1)
+        return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * t))
+
+    sched = torch.optim.lr_scheduler.LambdaLR(optim, schedule)
     bar = tqdm(range(cfg.epochs), desc=desc, disable=not cfg.progress, unit="epoch")
     start, history = time.perf_counter(), []
     for _ in bar:
@@ -108,13 +153,32 @@ def train_autoencoder(
     return model.eval(), metrics
 
 
+@torch.no_grad()
+def background_errors(models, data: dict, spec: GridSpec) -> BackgroundErrors:
+    """Each camera's error map |I - A(I)| over its whole database, on the grid."""
+    joints = data["joints"]
+    n_pan, n_tilt = spec.n_pan, spec.n_tilt
+    maps = []
+    for model, camera in zip(models, CAMERAS, strict=True):
+        images = data[camera]
+        errors = []
+        for chunk in np.array_split(np.arange(len(images)), max(len(images) // 500, 1)):
+            x = torch.from_numpy(images[chunk]).float().div_(255.0)
+            errors.append(channel_error(x, model.eval()(x)))
+        error = torch.cat(errors).clamp_(0, 1).mul_(255).round_().to(torch.uint8)
+        maps.append(error.reshape(n_pan, n_tilt, *error.shape[-2:]).numpy())
+    pans = [joints[::n_tilt, c] for c in range(len(CAMERAS))]
+    return BackgroundErrors(maps, pans, joints[:n_tilt, 2])
+
+
 def _pretrain(cfg: PretrainConfig) -> dict:
+    cfg = cfg.resolved()
     start = time.perf_counter()
     data, scene = load_or_build_database(
         cfg.grid, cache=cfg.cache, progress=cfg.progress
     )
     data_seconds = time.perf_counter() - start
-    folder = checkpoint_dir(scene, cfg.cache)
+    folder = checkpoint_dir(scene, cfg.cache, cfg.grid.detector_input)
     folder.mkdir(parents=True, exist_ok=True)
     report = {
         "scene_hash": scene,
@@ -122,10 +186,12 @@ def _pretrain(cfg: PretrainConfig) -> dict:
         "data_seconds": data_seconds,
         "cameras": {},
     }
+    models = []
     for camera in CAMERAS:
         model, metrics = train_autoencoder(
             data[camera], cfg, desc=f"autoencoder {camera}"
         )
+        models.append(model)
         torch.save(
             {
                 "state_dict": model.state_dict(),
@@ -140,6 +206,7 @@ def _pretrain(cfg: PretrainConfig) -> dict:
             folder / f"{camera}.pt",
         )
         report["cameras"][camera] = metrics
+    background_errors(models, data, cfg.grid).save(folder)  # the per-pose floor
     report["total_seconds"] = time.perf_counter() - start
     summary = {k: v for k, v in report.items() if k != "cameras"}
     summary["cameras"] = {
@@ -169,37 +236,49 @@ def load_autoencoders(
     scene_hash: str,
     cache: str | os.PathLike | None = None,
     *,
+    detector_input: str = "gray",
     map_location: str | torch.device = "cpu",
 ) -> tuple[TiedAutoencoder, TiedAutoencoder]:
     """The (left, right) pretrained autoencoders of a scene, in eval mode.
 
-    Raises FileNotFoundError naming ``python -m fixrl.pretrain`` when a checkpoint is
-    missing, and ValueError when one was made for another scene (stale).
+    ``detector_input``: 'gray' (the paper's) or 'rgb' (colour). Raises
+    FileNotFoundError naming ``python -m fixrl.pretrain [--detector-input rgb]`` when a
+    checkpoint is missing, and ValueError when one was made for another scene (stale)
+    or for the other input.
     """
-    folder = checkpoint_dir(scene_hash, cache)
+    command = pretrain_command(detector_input)
+    folder = checkpoint_dir(scene_hash, cache, detector_input)
+    root = checkpoint_dir(scene_hash, cache)
     models = []
     for camera in CAMERAS:
         path = folder / f"{camera}.pt"
         if not path.is_file():
-            others = sorted(p.name for p in folder.parent.glob("*") if p != folder)
+            others = sorted(p.name for p in root.parent.glob("*") if p != root)
             stale = (
                 f" (checkpoints exist only for other scenes {others}: stale)"
                 if others
                 else ""
             )
             raise FileNotFoundError(
-                f"no pretrained {camera} autoencoder for scene {scene_hash} at {path}"
-                f"{stale}; make one with `{COMMAND}` (same --image-size/--gray-size as "
-                "the env, --out for another cache folder)"
+                f"no pretrained {detector_input} {camera} autoencoder for scene "
+                f"{scene_hash} at {path}{stale}; make one with `{command}` (same "
+                "--image-size/--gray-size as the env, --out for another cache folder)"
             )
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
         if ckpt.get("scene_hash") != scene_hash:
             raise ValueError(
                 f"stale autoencoder checkpoint {path}: made for scene "
                 f"{ckpt.get('scene_hash')}, the env's scene is {scene_hash}; rerun "
-                f"`{COMMAND}`"
+                f"`{command}`"
             )
-        model = TiedAutoencoder(AutoencoderConfig(**ckpt["config"]))
+        config = AutoencoderConfig(**ckpt["config"])
+        if config.channels != CHANNELS[detector_input]:
+            raise ValueError(
+                f"{path} holds a {config.channels}-channel autoencoder, the "
+                f"{detector_input} detector needs {CHANNELS[detector_input]}; make "
+                f"the right one with `{command}`"
+            )
+        model = TiedAutoencoder(config)
         model.load_state_dict(ckpt["state_dict"])
         models.append(model.eval())
     return models[0], models[1]

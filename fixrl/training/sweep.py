@@ -36,8 +36,11 @@ class Job:
 
 def forwarded_env(threads: int) -> dict[str, str]:
     """The driver's variables a job needs, and ``threads`` for OpenMP/MKL."""
-    env = {k: v for k, v in os.environ.items()
-           if k.startswith(FORWARDED_PREFIXES) or k in FORWARDED_NAMES}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k.startswith(FORWARDED_PREFIXES) or k in FORWARDED_NAMES
+    }
     env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     return env
 
@@ -46,18 +49,30 @@ def run_job(job: Job) -> dict:
     """Run one job to its end; returns name, exit status, seconds and host."""
     start = time.time()
     with open(job.log, "a") as log:
-        log.write(f"\n$ {' '.join(job.command)}   (cwd {job.cwd}, "
-                  f"host {socket.gethostname()})\n")
+        log.write(
+            f"\n$ {' '.join(job.command)}   (cwd {job.cwd}, "
+            f"host {socket.gethostname()})\n"
+        )
         log.flush()
-        proc = subprocess.run(list(job.command), cwd=job.cwd, stdout=log,
-                              stderr=subprocess.STDOUT, env={**os.environ, **job.env},
-                              check=False)
-    return {"name": job.name, "returncode": proc.returncode,
-            "seconds": time.time() - start, "host": socket.gethostname()}
+        proc = subprocess.run(
+            list(job.command),
+            cwd=job.cwd,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, **job.env},
+            check=False,
+        )
+    return {
+        "name": job.name,
+        "returncode": proc.returncode,
+        "seconds": time.time() - start,
+        "host": socket.gethostname(),
+    }
 
 
-def run_local(jobs: Sequence[Job], workers: int,
-              on_done: Callable[[dict], None] = print) -> list[dict]:
+def run_local(
+    jobs: Sequence[Job], workers: int, on_done: Callable[[dict], None] = print
+) -> list[dict]:
     """At most ``workers`` jobs at once, each in its own process."""
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -69,9 +84,14 @@ def run_local(jobs: Sequence[Job], workers: int,
     return results
 
 
-def run_ray(jobs: Sequence[Job], address: str, cpus_per_job: int, *,
-            local_cpus: int | None = None,
-            on_done: Callable[[dict], None] = print) -> list[dict]:
+def run_ray(
+    jobs: Sequence[Job],
+    address: str,
+    cpus_per_job: int,
+    *,
+    local_cpus: int | None = None,
+    on_done: Callable[[dict], None] = print,
+) -> list[dict]:
     """Each job as a Ray task; ``address='local'`` starts (and stops) a local Ray.
 
     An already initialised Ray (``ray.init`` called by the caller) is used as is.
@@ -81,8 +101,12 @@ def run_ray(jobs: Sequence[Job], address: str, cpus_per_job: int, *,
     started = not ray.is_initialized()
     if started:
         local = address == "local"
-        ray.init(address=None if local else address, include_dashboard=False,
-                 num_cpus=local_cpus if local else None, log_to_driver=False)
+        ray.init(
+            address=None if local else address,
+            include_dashboard=False,
+            num_cpus=local_cpus if local else None,
+            log_to_driver=False,
+        )
     try:
         task = ray.remote(num_cpus=cpus_per_job, max_retries=0)(run_job)
         pending = {task.remote(job): job for job in jobs}
@@ -93,8 +117,9 @@ def run_ray(jobs: Sequence[Job], address: str, cpus_per_job: int, *,
             try:
                 results.append(ray.get(done[0]))
             except ray.exceptions.RayError as err:  # the task itself died, not the run
-                results.append({"name": job.name, "returncode": None,
-                                "error": str(err)})
+                results.append(
+                    {"name": job.name, "returncode": None, "error": str(err)}
+                )
             on_done(results[-1])
         return results
     finally:

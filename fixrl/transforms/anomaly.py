@@ -1,6 +1,7 @@
 """``AnomalyDetection``: the object from the autoencoder's error (Fig. 4, eqs. 5-6).
 
-Per camera: I_hat = A_psi(I_gray); error map |I - I_hat|; the N = 150 pixels of
+Per camera: I_hat = A_psi(I_gray); error map |I - I_hat| (for colour images, beyond
+the paper, the Euclidean norm of the per-channel errors); the N = 150 pixels of
 largest error P_j with weights I(j) = their error values; the kernel density
 
     p(i) = 1/N sum_j I(j) K(P_i - P_j),  K(D) = exp(-0.5 ||D||^2 / h^2) / (2 pi)  (5)
@@ -14,14 +15,15 @@ kernel), the default ``True`` is the Gaussian the text names.
 
 Beyond eq. 6 (a parameter; ``refine_steps=0`` is the paper's bare argmax): the
 transform refines P_k by a few mean-shift steps over the same weighted points, a
-sub-pixel position instead of the argmax cell's centre. Both cameras' autoencoders
-run in one batched call (``StackedAutoencoders``) when they share a config. See
-docs/reward.md.
+sub-pixel position instead of the argmax cell's centre; ``center="blob"`` replaces it
+by the error-weighted centroid of the connected blob around P_k (``fixrl.transforms.
+centre``), the projection of the object's centre also where its surface is not (a
+torus). Both cameras' autoencoders run in one batched call (``StackedAutoencoders``)
+when they share a config. See docs/reward.md.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
@@ -33,108 +35,16 @@ from fixrl import keys
 from fixrl.envs.simulator import FULL_IMAGE_SIZE
 from fixrl.models.stacked import StackedAutoencoders
 from fixrl.transforms._observation import ObservationTransform
+from fixrl.transforms.background import BackgroundErrors
+from fixrl.transforms.centre import BLOB_THRESHOLD, blob_centroid, peak_error
+from fixrl.transforms.kde import N_TOP, kde_detect
 
-N_TOP = 150  # N of eq. 6
+__all__ = ["AnomalyDetection", "channel_error", "kde_detect"]
+
 REFINE_STEPS = 3  # mean-shift steps after the argmax (0: eq. 6 literally)
 REFINE_BANDWIDTH = 3.0  # their kernel sd, gray-map pixels
 STACKED_MAX_BATCH = 16  # per-camera batch up to which the stacked forward is used
-
-
-def kde_detect(
-    error_map: torch.Tensor,
-    *,
-    n_top: int = N_TOP,
-    bandwidth: float = 1.0,
-    squared_norm: bool = True,
-    refine_steps: int = 0,
-    refine_bandwidth: float | None = None,
-) -> torch.Tensor:
-    """Eqs. 5-6 on (..., H, W) error maps -> (..., 2) positions (col, row) of P_O.
-
-    Returned positions are pixel centres of the map, (col + 0.5, row + 0.5).
-    ``refine_steps`` > 0 (a refinement beyond eq. 6, off by default) moves P_O = P_k
-    by that many mean-shift steps x <- sum_j I(j) G(P_j - x) P_j / sum_j I(j) G(P_j - x)
-    over the same N weighted points, G a Gaussian of sd ``refine_bandwidth`` map
-    pixels (default ``bandwidth``): the error-weighted mean of the points near the
-    argmax, a sub-pixel position instead of the bare cell centre.
-    """
-    if refine_steps < 0:
-        raise ValueError(f"refine_steps must be >= 0, got {refine_steps}")
-    refine_bandwidth = bandwidth if refine_bandwidth is None else refine_bandwidth
-    if not refine_bandwidth > 0:
-        raise ValueError(f"refine_bandwidth must be > 0, got {refine_bandwidth}")
-    *lead, h, w = error_map.shape
-    if not 1 <= n_top <= h * w:
-        raise ValueError(f"n_top must be in [1, {h * w}], got {n_top}")
-    if not bandwidth > 0:
-        raise ValueError(f"bandwidth must be > 0 (map pixels), got {bandwidth}")
-    flat = error_map.reshape(-1, h * w)
-    weights, index = flat.topk(n_top, dim=-1)  # I(j) and P_j, eq. 5
-    points = torch.stack([index % w, index // w], dim=-1).to(flat.dtype)
-    if squared_norm:
-        density = _separable_density(flat, weights, index, h, w, bandwidth)
-    else:
-        dist = torch.cdist(points, points) / bandwidth
-        # far pairs are clamped at exp(-80) ~ 1e-35 instead of underflowing through
-        # denormals (20x slower on CPU); their share of p(i) is negligible either way
-        kernel = torch.exp((-0.5 * dist).clamp_(min=-80.0)) / (2 * math.pi)
-        density = (kernel @ weights.unsqueeze(-1)).squeeze(-1)
-    density = density / n_top  # p(i), eq. 5
-    best = density.argmax(dim=-1)  # k, eq. 6
-    chosen = points.gather(1, best[:, None, None].expand(-1, 1, 2)).squeeze(1)
-    if refine_steps:  # mean shift from P_k (not part of eq. 6)
-        # homogeneous points (x, y, 1): one bmm gives sum w x, sum w y and sum w
-        homogeneous = torch.cat([points, torch.ones_like(points[..., :1])], dim=-1)
-        scale = -0.5 / refine_bandwidth**2
-        for _ in range(refine_steps):
-            diff = points - chosen.unsqueeze(1)
-            # P_k itself has w > 0; far points are clamped off the denormals
-            vote = torch.linalg.vecdot(diff, diff).mul_(scale).clamp_(min=-80.0).exp_()
-            sums = torch.bmm(vote.mul_(weights).unsqueeze(1), homogeneous).squeeze(1)
-            chosen = sums[:, :2] / sums[:, 2:]
-    return (chosen + 0.5).reshape(*lead, 2)
-
-
-def _gaussian_matrix(n: int, bandwidth: float, dtype, device) -> torch.Tensor:
-    """(n, n) matrix G[a, b] = exp(-0.5 (a - b)^2 / h^2), entries below 1e-12 set to
-    0 (they would otherwise underflow into denormals, 20x slower on CPU)."""
-    key = (n, float(bandwidth), dtype, device)
-    matrix = _GAUSSIAN_MATRICES.get(key)
-    if matrix is None:
-        grid = torch.arange(n, dtype=torch.float64)
-        d2 = (grid[:, None] - grid[None, :]).square() / bandwidth**2
-        matrix = torch.exp(-0.5 * d2)
-        matrix[matrix < 1e-12] = 0.0
-        matrix = matrix.to(dtype=dtype, device=device)
-        _GAUSSIAN_MATRICES[key] = matrix
-    return matrix
-
-
-_GAUSSIAN_MATRICES: dict = {}
-
-
-def _separable_density(
-    flat: torch.Tensor,
-    weights: torch.Tensor,
-    index: torch.Tensor,
-    h: int,
-    w: int,
-    bandwidth: float,
-) -> torch.Tensor:
-    """Eq. 5's sum_j I(j) K(P_i - P_j) at the N points, K the Gaussian, by separability.
-
-    K(P_i - P_j) = g(x_i - x_j) g(y_i - y_j), so with the sparse image S holding I(j)
-    at P_j (zero elsewhere), the sums at every pixel are G_rows S G_cols: two small
-    matmuls instead of the N x N pairwise kernel (4x faster at N = 150, same values up
-    to float rounding and the 1e-12 cut of the kernel's tails). Times 1/(2 pi).
-    """
-    sparse = torch.zeros_like(flat).scatter_(1, index, weights).view(-1, h, w)
-    g_rows = _gaussian_matrix(h, bandwidth, flat.dtype, flat.device)
-    g_cols = (
-        g_rows if h == w else _gaussian_matrix(w, bandwidth, flat.dtype, flat.device)
-    )
-    smoothed = torch.matmul(torch.matmul(g_rows, sparse), g_cols)
-    return smoothed.view(-1, h * w).gather(1, index) / (2 * math.pi)
+CENTERS = ("kde", "blob")  # P_O: refined KDE argmax (eq. 6), or the blob's centroid
 
 
 class AnomalyDetection(ObservationTransform):
@@ -145,7 +55,9 @@ class AnomalyDetection(ObservationTransform):
             submodules: they appear in ``state_dict``); used in eval mode, no grad.
 
     Keyword Args:
-        in_keys: gray images (..., 1, S, S), default ``(GRAY_LEFT, GRAY_RIGHT)``.
+        in_keys: images (..., C, S, S) with C the autoencoders' ``channels``; default
+            ``(GRAY_LEFT, GRAY_RIGHT)`` for gray (C = 1) autoencoders and
+            ``(COLOR_LEFT, COLOR_RIGHT)`` for colour (C = 3) ones.
         out_keys: detections (..., 2) as (u, v), default
             ``(DETECTION_LEFT, DETECTION_RIGHT)``.
         n_top: N, the number of largest-error pixels (150).
@@ -158,6 +70,17 @@ class AnomalyDetection(ObservationTransform):
         refine_steps: mean-shift steps from the argmax P_k (``kde_detect``), a
             sub-pixel refinement beyond eq. 6; 0 is the paper's bare argmax.
         refine_bandwidth: sd of the refinement's Gaussian, gray-map pixels.
+        center: ``"kde"`` (the refined argmax of eqs. 5-6) or ``"blob"`` (the
+            error-weighted centroid of the connected region around it,
+            ``blob_centroid``).
+        blob_threshold: the blob's threshold as a share of its peak error.
+        peak_keys: if given, also write there each camera's peak error (the largest
+            error within one map pixel of the KDE argmax), a confidence signal.
+        background: ``BackgroundErrors`` of the autoencoders (beyond the paper):
+            detect on max(E - floor, 0), the floor being the empty scene's own error
+            at the camera's pose (``fixrl.transforms.background``); None: on E.
+        joints_key: the joints q = (left pan, right pan, tilt) that index the floor;
+            camera c reads its pan q[c] and the tilt q[2].
         stacked: run all cameras' autoencoders in one batched call
             (``StackedAutoencoders``) when they share a config and every camera's
             image is there, for batches of at most ``STACKED_MAX_BATCH`` per
@@ -168,7 +91,7 @@ class AnomalyDetection(ObservationTransform):
         self,
         autoencoders: Sequence[nn.Module],
         *,
-        in_keys: Sequence = (keys.GRAY_LEFT, keys.GRAY_RIGHT),
+        in_keys: Sequence | None = None,
         out_keys: Sequence = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
         n_top: int = N_TOP,
         bandwidth: float = 1.0,
@@ -177,8 +100,28 @@ class AnomalyDetection(ObservationTransform):
         error_map_keys: Sequence | None = None,
         refine_steps: int = REFINE_STEPS,
         refine_bandwidth: float = REFINE_BANDWIDTH,
+        center: str = "kde",
+        blob_threshold: float = BLOB_THRESHOLD,
+        peak_keys: Sequence | None = None,
+        background: BackgroundErrors | None = None,
+        joints_key=keys.JOINTS,
         stacked: bool = True,
     ):
+        found = {
+            getattr(getattr(a, "config", None), "channels", 1) for a in autoencoders
+        }
+        channels = found.pop() if len(found) == 1 else None
+        if in_keys is None:
+            colour = channels == 3
+            in_keys = (
+                (keys.COLOR_LEFT, keys.COLOR_RIGHT)
+                if colour
+                else (keys.GRAY_LEFT, keys.GRAY_RIGHT)
+            )
+        if center not in CENTERS:
+            raise ValueError(f"center must be one of {CENTERS}, got {center!r}")
+        if not 0.0 < blob_threshold <= 1.0:
+            raise ValueError(f"blob_threshold must be in (0, 1], got {blob_threshold}")
         if not len(autoencoders) == len(in_keys) == len(out_keys):
             raise ValueError(
                 f"need one autoencoder per in_key/out_key, got "
@@ -195,11 +138,15 @@ class AnomalyDetection(ObservationTransform):
                 f"{refine_bandwidth}"
             )
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
+        self.channels = channels
         self.autoencoders = nn.ModuleList(autoencoders).eval().requires_grad_(False)
         self.n_top, self.bandwidth, self.squared_norm = n_top, bandwidth, squared_norm
         self.frame_size = frame_size
         self.error_map_keys = list(error_map_keys) if error_map_keys else None
         self.refine_steps, self.refine_bandwidth = refine_steps, refine_bandwidth
+        self.center, self.blob_threshold = center, blob_threshold
+        self.peak_keys = list(peak_keys) if peak_keys else None
+        self.background, self.joints_key = background, joints_key
         configs = {getattr(ae, "config", None) for ae in self.autoencoders}
         same = len(configs) == 1 and None not in configs
         self._stacked = (
@@ -208,12 +155,25 @@ class AnomalyDetection(ObservationTransform):
 
     @classmethod
     def from_pretrained(
-        cls, scene_hash: str, cache: str | None = None, **kwargs
+        cls,
+        scene_hash: str,
+        cache: str | None = None,
+        *,
+        detector_input: str = "gray",
+        floor: bool = False,
+        **kwargs,
     ) -> AnomalyDetection:
-        """Load the cached autoencoders of a scene (``python -m fixrl.pretrain``)."""
-        from fixrl.pretrain.train import load_autoencoders  # no import cycle at load
+        """Load the cached autoencoders of a scene (``python -m fixrl.pretrain``, with
+        ``--detector-input rgb`` for colour ones) and, with ``floor``, their
+        ``BackgroundErrors``."""
+        from fixrl.pretrain import load_autoencoders, load_background  # no cycle
 
-        return cls(load_autoencoders(scene_hash, cache), **kwargs)
+        models = load_autoencoders(scene_hash, cache, detector_input=detector_input)
+        if floor:
+            kwargs["background"] = load_background(
+                scene_hash, cache, detector_input=detector_input
+            )
+        return cls(models, **kwargs)
 
     def train(self, mode: bool = True) -> AnomalyDetection:
         # the autoencoders are frozen background models: keep them in eval mode
@@ -222,13 +182,18 @@ class AnomalyDetection(ObservationTransform):
         return self
 
     @torch.no_grad()
-    def error_map(self, gray: torch.Tensor, camera: int) -> torch.Tensor:
-        """(..., 1, S, S) gray -> (..., S, S) error map |I - A_psi(I)| (Fig. 4)."""
-        return (gray - self.autoencoders[camera](gray)).abs().squeeze(-3)
+    def error_map(self, image: torch.Tensor, camera: int) -> torch.Tensor:
+        """(..., C, S, S) images -> (..., S, S) error map |I - A_psi(I)| (Fig. 4): the
+        Euclidean norm over the C channels (the absolute error for gray)."""
+        return channel_error(image, self.autoencoders[camera](image))
 
     @torch.no_grad()
     def locate(self, error: torch.Tensor) -> torch.Tensor:
-        """(..., S, S) error maps -> (..., 2) full-frame detections (eqs. 5-6)."""
+        """(..., S, S) error maps -> (..., 2) full-frame detections (eqs. 5-6, and the
+        blob centroid for ``center="blob"``)."""
+        return self._locate(error)[0]
+
+    def _locate(self, error: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         position = kde_detect(
             error,
             n_top=self.n_top,
@@ -237,7 +202,10 @@ class AnomalyDetection(ObservationTransform):
             refine_steps=self.refine_steps,
             refine_bandwidth=self.refine_bandwidth,
         )
-        return position * (self.frame_size / error.shape[-1])
+        peak = peak_error(error, position) if self.peak_keys else None
+        if self.center == "blob":
+            position = blob_centroid(error, position, rel_threshold=self.blob_threshold)
+        return position * (self.frame_size / error.shape[-1]), peak
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         errors = {}
@@ -247,8 +215,10 @@ class AnomalyDetection(ObservationTransform):
                 if self.missing_tolerance:
                     continue
                 raise KeyError(
-                    f"{in_key!r} not found: put DownsampleGray before AnomalyDetection"
+                    f"{in_key!r} not found: put DownsampleGray (or DownsampleColor "
+                    "for colour autoencoders) before AnomalyDetection"
                 )
+            self._check_channels(in_key, gray)
             errors[c] = gray
         if not errors:
             return next_tensordict
@@ -261,17 +231,41 @@ class AnomalyDetection(ObservationTransform):
         ):
             gray = torch.stack(grays)
             with torch.no_grad():
-                error = (gray - self._stacked(gray)).abs_().squeeze(-3)
+                error = channel_error(gray, self._stacked(gray))
         else:
             error = torch.stack([self.error_map(g, c) for c, g in errors.items()])
+        if self.background is not None:
+            error = self._above_floor(next_tensordict, error, list(errors))
         # one KDE call for all cameras (half the per-call overhead at batch 1)
-        positions = self.locate(error).unbind(0)
-        errors = dict(zip(errors, error.unbind(0), strict=True))
-        for (c, error), position in zip(errors.items(), positions, strict=True):
-            next_tensordict.set(self.out_keys[c], position)
+        positions, peaks = self._locate(error)
+        for i, c in enumerate(errors):
+            next_tensordict.set(self.out_keys[c], positions[i])
             if self.error_map_keys:
-                next_tensordict.set(self.error_map_keys[c], error)
+                next_tensordict.set(self.error_map_keys[c], error[i])
+            if self.peak_keys:
+                next_tensordict.set(self.peak_keys[c], peaks[i])
         return next_tensordict
+
+    def _above_floor(self, td, error: torch.Tensor, cameras: list[int]):
+        """max(E - floor, 0) per camera, the floor at the camera's (pan, tilt)."""
+        q = td.get(self.joints_key, None)
+        if q is None:
+            raise KeyError(
+                f"{self.joints_key!r} not found: the background floor needs the joints"
+            )
+        floors = [self.background.floor(c, q[..., c], q[..., 2]) for c in cameras]
+        return (error - torch.stack(floors)).clamp_(min=0.0)
+
+    def _check_channels(self, key, image: torch.Tensor) -> None:
+        if self.channels is not None and image.shape[-3] != self.channels:
+            kind = {1: "gray", 3: "rgb"}.get(self.channels, f"{self.channels}-channel")
+            raise ValueError(
+                f"the autoencoders read {self.channels}-channel ({kind}) images, got "
+                f"{tuple(image.shape)} under {key!r}: give the detector "
+                f"{'DownsampleColor' if self.channels == 3 else 'DownsampleGray'} "
+                f"images, or autoencoders of this input (`python -m fixrl.pretrain "
+                f"--detector-input {'gray' if image.shape[-3] == 1 else 'rgb'}`)"
+            )
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for c, (in_key, out_key) in enumerate(
@@ -286,4 +280,17 @@ class AnomalyDetection(ObservationTransform):
                 observation_spec[self.error_map_keys[c]] = Unbounded(
                     (*lead, *spec.shape[-2:]), dtype=torch.float32, device=spec.device
                 )
+            if self.peak_keys:
+                observation_spec[self.peak_keys[c]] = Unbounded(
+                    lead, dtype=torch.float32, device=spec.device
+                )
         return observation_spec
+
+
+def channel_error(image: torch.Tensor, reconstruction: torch.Tensor) -> torch.Tensor:
+    """(..., C, S, S) pair -> (..., S, S): sqrt(sum_c (I_c - I_hat_c)^2), the absolute
+    error |I - I_hat| of Fig. 4 for one channel, the colour distance for three."""
+    diff = image - reconstruction
+    if diff.shape[-3] == 1:
+        return diff.abs_().squeeze(-3)
+    return torch.linalg.vector_norm(diff, dim=-3)

@@ -54,7 +54,9 @@ class DetectionChange(Transform):
         self,
         *,
         detection_keys: Sequence[NestedKey] = (
-            keys.DETECTION_LEFT, keys.DETECTION_RIGHT),
+            keys.DETECTION_LEFT,
+            keys.DETECTION_RIGHT,
+        ),
         joints_key: NestedKey = keys.JOINTS,
         camera_joints: Sequence[Sequence[int]] | None = None,
         detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
@@ -64,16 +66,19 @@ class DetectionChange(Transform):
         if not detection_keys:
             raise ValueError("detection_keys must name at least one camera, got []")
         if camera_joints is not None and len(camera_joints) != len(detection_keys):
-            raise ValueError(f"camera_joints needs one joint list per camera "
-                             f"({len(detection_keys)}), got {camera_joints}")
+            raise ValueError(
+                f"camera_joints needs one joint list per camera "
+                f"({len(detection_keys)}), got {camera_joints}"
+            )
         super().__init__(
             in_keys=[*detection_keys, joints_key],
             out_keys=[detection_change_key, joint_step_key],
         )
         self.detection_keys = detection_keys
         self.joints_key = joints_key
-        self.camera_joints = None if camera_joints is None else [
-            list(j) for j in camera_joints]
+        self.camera_joints = (
+            None if camera_joints is None else [list(j) for j in camera_joints]
+        )
         self.detection_change_key = detection_change_key
         self.joint_step_key = joint_step_key
 
@@ -90,8 +95,13 @@ class DetectionChange(Transform):
         if self.camera_joints is None:
             norm = torch.linalg.vector_norm(step, dim=-1, keepdim=True)
         else:
-            norm = torch.stack([torch.linalg.vector_norm(step[..., j], dim=-1)
-                                for j in self.camera_joints], dim=-1)
+            norm = torch.stack(
+                [
+                    torch.linalg.vector_norm(step[..., j], dim=-1)
+                    for j in self.camera_joints
+                ],
+                dim=-1,
+            )
         after.set(self.detection_change_key, change.to(torch.float32))
         after.set(self.joint_step_key, norm.to(torch.float32))
 
@@ -110,10 +120,12 @@ class DetectionChange(Transform):
     ) -> TensorDictBase:
         shape, dev = tensordict_reset.shape, tensordict_reset.device
         n_cam = len(self.detection_keys)
-        tensordict_reset.set(self.detection_change_key,
-                             torch.zeros(*shape, n_cam, device=dev))
-        tensordict_reset.set(self.joint_step_key,
-                             torch.zeros(*shape, self._step_dim, device=dev))
+        tensordict_reset.set(
+            self.detection_change_key, torch.zeros(*shape, n_cam, device=dev)
+        )
+        tensordict_reset.set(
+            self.joint_step_key, torch.zeros(*shape, self._step_dim, device=dev)
+        )
         return tensordict_reset
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

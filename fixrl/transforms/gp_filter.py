@@ -92,15 +92,22 @@ class GPOutlierFilter(Transform):
         if trim_iterations < 0:
             raise ValueError(f"trim_iterations must be >= 0, got {trim_iterations}")
         if likelihood not in LIKELIHOODS:
-            raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got "
-                             f"{likelihood!r}")
-        super().__init__(in_keys=[detection_change_key, joint_step_key],
-                         out_keys=[inlier_key])
+            raise ValueError(
+                f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}"
+            )
+        super().__init__(
+            in_keys=[detection_change_key, joint_step_key], out_keys=[inlier_key]
+        )
         self.n_gp, self.threshold_px, self.n_cameras = n_gp, threshold_px, n_cameras
         self.refit_every, self.trim_iterations = refit_every, trim_iterations
         self.likelihood, self.enabled = likelihood, enabled
-        self.fit_kwargs = dict(iterations=iterations, lr=lr, n_grid=n_grid,
-                               n_hyper=n_hyper, likelihood=likelihood)
+        self.fit_kwargs = dict(
+            iterations=iterations,
+            lr=lr,
+            n_grid=n_grid,
+            n_hyper=n_hyper,
+            likelihood=likelihood,
+        )
         self.detection_change_key = detection_change_key
         self.joint_step_key = joint_step_key
         self.inlier_key = inlier_key
@@ -121,8 +128,10 @@ class GPOutlierFilter(Transform):
     def predict(self, joint_step: torch.Tensor) -> torch.Tensor:
         """f(||Delta q||_2) per camera, (m,) or (m, n_cameras) -> (m, n_cameras) px."""
         if not bool(self.fitted):
-            raise RuntimeError(f"the GP is fitted after n_gp={self.n_gp} transitions, "
-                               f"only {int(self.n_seen)} seen so far")
+            raise RuntimeError(
+                f"the GP is fitted after n_gp={self.n_gp} transitions, "
+                f"only {int(self.n_seen)} seen so far"
+            )
         return interpolate_grid(self.grid_mean, self.grid_hi, joint_step)
 
     def residual(self, change: torch.Tensor, joint_step: torch.Tensor) -> torch.Tensor:
@@ -134,8 +143,10 @@ class GPOutlierFilter(Transform):
         x, y = self.train_x, self.train_y
         keep = torch.isfinite(x).all(-1) & torch.isfinite(y).all(-1)
         if int(keep.sum()) < MIN_FIT_POINTS:
-            raise RuntimeError(f"only {int(keep.sum())} finite transitions among the "
-                               f"{self.n_gp} of the window: check the detection keys")
+            raise RuntimeError(
+                f"only {int(keep.sum())} finite transitions among the "
+                f"{self.n_gp} of the window: check the detection keys"
+            )
         for i in range(self.trim_iterations + 1):
             self._install(fit_detection_change_gp(x[keep], y[keep], **self.fit_kwargs))
             if i == self.trim_iterations:
@@ -159,7 +170,7 @@ class GPOutlierFilter(Transform):
     # -- streaming ----------------------------------------------------------------
     def _record(self, x: torch.Tensor, y: torch.Tensor) -> None:
         """Write rows into the circular training window (latest n_gp kept)."""
-        x, y = x[-self.n_gp:], y[-self.n_gp:]
+        x, y = x[-self.n_gp :], y[-self.n_gp :]
         pos = (self.n_seen + torch.arange(x.shape[0], device=x.device)) % self.n_gp
         self.train_x[pos] = x.to(self.train_x)
         self.train_y[pos] = y.to(self.train_y)
@@ -193,8 +204,10 @@ class GPOutlierFilter(Transform):
         if self.refit_every is not None:
             self._record(x, y)
         self.n_seen.add_(x.shape[0])
-        if (self.refit_every is not None
-                and int(self.n_seen - self.last_fit_at) >= self.refit_every):
+        if (
+            self.refit_every is not None
+            and int(self.n_seen - self.last_fit_at) >= self.refit_every
+        ):
             self.fit()
         return inlier if self.enabled else torch.ones_like(inlier)
 
@@ -202,12 +215,16 @@ class GPOutlierFilter(Transform):
         change = next_tensordict.get(self.detection_change_key, default=None)
         step = next_tensordict.get(self.joint_step_key, default=None)
         if change is None or step is None:
-            raise KeyError(f"GPOutlierFilter needs {self.detection_change_key!r} and "
-                           f"{self.joint_step_key!r}: put DetectionChange before it")
+            raise KeyError(
+                f"GPOutlierFilter needs {self.detection_change_key!r} and "
+                f"{self.joint_step_key!r}: put DetectionChange before it"
+            )
         if change.shape[-1] != self.n_cameras:
-            raise ValueError(f"{self.detection_change_key!r} has {change.shape[-1]} "
-                             f"cameras, the filter was built with n_cameras="
-                             f"{self.n_cameras}")
+            raise ValueError(
+                f"{self.detection_change_key!r} has {change.shape[-1]} "
+                f"cameras, the filter was built with n_cameras="
+                f"{self.n_cameras}"
+            )
         batch = change.shape[:-1]
         # (*batch, 1) = the paper's ||Delta q||_2; (*batch, n_cameras) = per camera
         step = step.reshape(-1, step.shape[-1]).float().expand(-1, self.n_cameras)
@@ -217,15 +234,19 @@ class GPOutlierFilter(Transform):
         return next_tensordict
 
     # -- Transform hooks ------------------------------------------------------------
-    def _step(self, tensordict: TensorDictBase,
-              next_tensordict: TensorDictBase) -> TensorDictBase:
+    def _step(
+        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+    ) -> TensorDictBase:
         return self._filter(next_tensordict)
 
-    def _reset(self, tensordict: TensorDictBase,
-               tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         shape = (*tensordict_reset.shape, 1)
-        tensordict_reset.set(self.inlier_key, torch.ones(
-            shape, dtype=torch.bool, device=tensordict_reset.device))
+        tensordict_reset.set(
+            self.inlier_key,
+            torch.ones(shape, dtype=torch.bool, device=tensordict_reset.device),
+        )
         return tensordict_reset
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -235,6 +256,9 @@ class GPOutlierFilter(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         observation_spec[self.inlier_key] = Categorical(
-            2, (*observation_spec.shape, 1), dtype=torch.bool,
-            device=observation_spec.device)
+            2,
+            (*observation_spec.shape, 1),
+            dtype=torch.bool,
+            device=observation_spec.device,
+        )
         return observation_spec

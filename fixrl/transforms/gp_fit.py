@@ -113,8 +113,10 @@ def fit_detection_change_gp(
     if x.ndim == 1:
         x = x.unsqueeze(-1)
     if y.ndim != 2 or x.shape[0] != y.shape[0] or x.shape[1] not in (1, y.shape[1]):
-        raise ValueError(f"need x (n,) or (n, n_cameras) and y (n, n_cameras), got "
-                         f"{tuple(x.shape)} and {tuple(y.shape)}")
+        raise ValueError(
+            f"need x (n,) or (n, n_cameras) and y (n, n_cameras), got "
+            f"{tuple(x.shape)} and {tuple(y.shape)}"
+        )
     if x.shape[0] < 2:
         raise ValueError(f"need at least 2 finite transitions to fit, got {x.shape[0]}")
     n_cam = y.shape[1]
@@ -136,8 +138,11 @@ def fit_detection_change_gp(
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     mll = gpytorch.mlls.ExactMarginalLogLikelihood(gaussian, model)
     # enable_grad: the filter decides under no_grad, and fits from inside that call
-    with (gpytorch.settings.max_cholesky_size(MAX_CHOLESKY_SIZE), torch.enable_grad(),
-          _one_thread()):
+    with (
+        gpytorch.settings.max_cholesky_size(MAX_CHOLESKY_SIZE),
+        torch.enable_grad(),
+        _one_thread(),
+    ):
         for _ in range(iterations):
             optimizer.zero_grad()
             loss = -mll(model(xs[:, sub]), ys[:, sub]).sum()
@@ -170,10 +175,14 @@ def fit_detection_change_gp(
     )
 
 
-def _student_t_mean(model: _BatchedExactGP, xs: torch.Tensor, ys: torch.Tensor,
-                    grid: torch.Tensor, df: float,
-                    iterations: int = ROBUST_ITERATIONS,
-                    ) -> tuple[torch.Tensor, torch.Tensor]:
+def _student_t_mean(
+    model: _BatchedExactGP,
+    xs: torch.Tensor,
+    ys: torch.Tensor,
+    grid: torch.Tensor,
+    df: float,
+    iterations: int = ROBUST_ITERATIONS,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Posterior mean on ``grid`` under y_i = f(x_i) + t_nu(0, sigma^2) noise.
 
     EM with the kernel of the fitted Gaussian ``model`` held fixed: E-step weights
@@ -187,7 +196,8 @@ def _student_t_mean(model: _BatchedExactGP, xs: torch.Tensor, ys: torch.Tensor,
     sigma2 = model.likelihood.noise.detach().reshape(n_cam, 1)
     weights = torch.ones_like(ys)
     lik = gpytorch.likelihoods.FixedNoiseGaussianLikelihood(
-        noise=(sigma2 / weights).clone(), batch_shape=torch.Size([n_cam])).double()
+        noise=(sigma2 / weights).clone(), batch_shape=torch.Size([n_cam])
+    ).double()
     robust = _BatchedExactGP(xs, ys, lik, n_cam).double()
     robust.mean_module.load_state_dict(model.mean_module.state_dict())
     robust.covar_module.load_state_dict(model.covar_module.state_dict())
@@ -207,8 +217,9 @@ def _student_t_mean(model: _BatchedExactGP, xs: torch.Tensor, ys: torch.Tensor,
     return f[:, n:], sigma2.reshape(n_cam)
 
 
-def interpolate_grid(grid_mean: torch.Tensor, grid_hi: torch.Tensor,
-                     x: torch.Tensor) -> torch.Tensor:
+def interpolate_grid(
+    grid_mean: torch.Tensor, grid_hi: torch.Tensor, x: torch.Tensor
+) -> torch.Tensor:
     """f(x) by linear interpolation of the cached grid, clamped at its ends.
 
     Args:

@@ -1,5 +1,8 @@
 """``DownsampleGray``: camera RGB 200 x 200 -> gray 50 x 50 in [0, 1] (Fig. 4, step 1).
 
+``DownsampleColor`` (beyond the paper) keeps the three colour channels at 50 x 50: the
+input of the colour anomaly detector (``--detector-input rgb``).
+
 The same conversion (``to_gray``) builds the autoencoders' pretraining databases
 (SII-C1a, ``fixrl.pretrain.data``), so the autoencoder sees at run time exactly the
 images it was trained on.
@@ -18,6 +21,18 @@ from fixrl import keys
 from fixrl.transforms._observation import ObservationTransform
 
 GRAY_SIZE = 50  # the paper's 50 x 50 grayscale images (SII-C1a)
+# what the anomaly detector reads: the paper's gray images, or colour (beyond the
+# paper: an object whose luminance matches the table's is invisible in gray)
+DETECTOR_INPUTS = ("gray", "rgb")
+CHANNELS = {"gray": 1, "rgb": 3}
+
+
+def check_detector_input(mode: str) -> str:
+    if mode not in DETECTOR_INPUTS:
+        raise ValueError(
+            f"detector input must be one of {DETECTOR_INPUTS}, got {mode!r}"
+        )
+    return mode
 
 
 def to_gray(image: np.ndarray, size: int = GRAY_SIZE) -> np.ndarray:
@@ -30,22 +45,42 @@ def to_gray(image: np.ndarray, size: int = GRAY_SIZE) -> np.ndarray:
     return cv2.resize(gray, (size, size), interpolation=cv2.INTER_AREA)
 
 
+def to_small(image: np.ndarray, size: int = GRAY_SIZE, mode: str = "gray"):
+    """uint8 (H, W, 3) RGB -> uint8 (C, size, size): ``to_gray`` (C = 1) or the RGB
+    image area-resized (C = 3), channels first as the autoencoders read them."""
+    if mode == "gray":
+        return to_gray(image, size)[None]
+    check_detector_input(mode)
+    small = cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(small.transpose(2, 0, 1))
+
+
+def to_small_batch(
+    images: np.ndarray, size: int = GRAY_SIZE, mode: str = "gray"
+) -> np.ndarray:
+    """uint8 (..., H, W, 3) -> uint8 (..., C, size, size), one ``to_small`` each."""
+    flat = images.reshape(-1, *images.shape[-3:])
+    out = np.empty((flat.shape[0], CHANNELS[mode], size, size), dtype=np.uint8)
+    for i, image in enumerate(flat):  # OpenCV has no batched resize
+        out[i] = to_small(image, size, mode)
+    return out.reshape(*images.shape[:-3], *out.shape[1:])
+
+
 def to_gray_batch(images: np.ndarray, size: int = GRAY_SIZE) -> np.ndarray:
     """uint8 (..., H, W, 3) -> uint8 (..., size, size), one ``to_gray`` per image."""
-    flat = images.reshape(-1, *images.shape[-3:])
-    out = np.empty((flat.shape[0], size, size), dtype=np.uint8)
-    for i, image in enumerate(flat):  # OpenCV has no batched resize
-        out[i] = to_gray(image, size)
-    return out.reshape(*images.shape[:-3], size, size)
+    return to_small_batch(images, size, "gray")[..., 0, :, :]
 
 
 class DownsampleGray(ObservationTransform):
-    """Per camera, uint8 (..., H, W, 3) pixels -> float32 (..., 1, size, size), [0, 1].
+    """Per camera, uint8 (..., H, W, 3) pixels -> float32 (..., C, size, size), [0, 1].
 
     Keyword Args:
         in_keys: the RGB images, default ``(PIXELS_LEFT, PIXELS_RIGHT)``.
-        out_keys: the gray images, default ``(GRAY_LEFT, GRAY_RIGHT)``.
+        out_keys: the small images, default ``(GRAY_LEFT, GRAY_RIGHT)`` for gray and
+            ``(COLOR_LEFT, COLOR_RIGHT)`` for rgb.
         size: side of the output images (50 in the paper).
+        mode: ``"gray"`` (C = 1, the paper's) or ``"rgb"`` (C = 3, the colour
+            detector's input; ``DownsampleColor``).
 
     Works in ``reset`` and ``step`` of a ``TransformedEnv`` and, in ``forward`` (a
     replay buffer's transform), on the root and on the ``"next"`` entry.
@@ -55,9 +90,17 @@ class DownsampleGray(ObservationTransform):
         self,
         *,
         in_keys: Sequence = (keys.PIXELS_LEFT, keys.PIXELS_RIGHT),
-        out_keys: Sequence = (keys.GRAY_LEFT, keys.GRAY_RIGHT),
+        out_keys: Sequence | None = None,
         size: int = GRAY_SIZE,
+        mode: str = "gray",
     ):
+        check_detector_input(mode)
+        if out_keys is None:
+            out_keys = (
+                (keys.GRAY_LEFT, keys.GRAY_RIGHT)
+                if mode == "gray"
+                else (keys.COLOR_LEFT, keys.COLOR_RIGHT)
+            )
         if len(in_keys) != len(out_keys):
             raise ValueError(
                 f"in_keys {in_keys} and out_keys {out_keys} differ in length"
@@ -65,7 +108,7 @@ class DownsampleGray(ObservationTransform):
         if size < 1:
             raise ValueError(f"size must be >= 1 px, got {size}")
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
-        self.size = int(size)
+        self.size, self.mode = int(size), mode
 
     def _apply_transform(self, pixels: torch.Tensor) -> torch.Tensor:
         if pixels.dtype != torch.uint8 or pixels.shape[-1] != 3:
@@ -73,15 +116,22 @@ class DownsampleGray(ObservationTransform):
                 f"expected uint8 (..., H, W, 3) pixels, got {pixels.dtype} "
                 f"{tuple(pixels.shape)}"
             )
-        gray = to_gray_batch(pixels.detach().cpu().numpy(), self.size)
-        out = torch.from_numpy(gray).to(pixels.device, torch.float32).div_(255.0)
-        return out.unsqueeze(-3)
+        small = to_small_batch(pixels.detach().cpu().numpy(), self.size, self.mode)
+        return torch.from_numpy(small).to(pixels.device, torch.float32).div_(255.0)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             spec = observation_spec[in_key]
-            shape = (*spec.shape[:-3], 1, self.size, self.size)
+            shape = (*spec.shape[:-3], CHANNELS[self.mode], self.size, self.size)
             observation_spec[out_key] = Bounded(
                 0.0, 1.0, shape, dtype=torch.float32, device=spec.device
             )
         return observation_spec
+
+
+class DownsampleColor(DownsampleGray):
+    """``DownsampleGray(mode="rgb")``: float32 (..., 3, size, size) colour images for
+    the colour anomaly detector, under ``(COLOR_LEFT, COLOR_RIGHT)`` by default."""
+
+    def __init__(self, **kwargs):
+        super().__init__(mode="rgb", **kwargs)

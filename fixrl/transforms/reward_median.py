@@ -58,11 +58,13 @@ class RewardMedianFilter(Transform):
         self.window, self.reward_key, self.history_key = window, reward_key, history_key
 
     def _empty_history(self, shape: torch.Size, device) -> torch.Tensor:
-        return torch.full((*shape, len(self.in_keys), self.window - 1), float("nan"),
-                          device=device)
+        return torch.full(
+            (*shape, len(self.in_keys), self.window - 1), float("nan"), device=device
+        )
 
-    def _step(self, tensordict: TensorDictBase,
-              next_tensordict: TensorDictBase) -> TensorDictBase:
+    def _step(
+        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+    ) -> TensorDictBase:
         history = tensordict.get(self.history_key, None)
         if history is None:  # stepped without a reset through this transform
             history = self._empty_history(next_tensordict.shape, next_tensordict.device)
@@ -70,15 +72,17 @@ class RewardMedianFilter(Transform):
         values = torch.cat([history, raw.unsqueeze(-1)], dim=-1)
         median = torch.nanquantile(values, 0.5, dim=-1)  # (*batch, n_terms)
         for i, key in enumerate(self.in_keys):
-            next_tensordict.set(key, median[..., i:i + 1])
+            next_tensordict.set(key, median[..., i : i + 1])
         reward = next_tensordict.get(self.reward_key)
-        next_tensordict.set(self.reward_key,
-                            reward + (median - raw).sum(-1, keepdim=True))
+        next_tensordict.set(
+            self.reward_key, reward + (median - raw).sum(-1, keepdim=True)
+        )
         next_tensordict.set(self.history_key, values[..., 1:])
         return next_tensordict
 
-    def _reset(self, tensordict: TensorDictBase,
-               tensordict_reset: TensorDictBase) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
         shape = tensordict_reset.shape
         fresh = self._empty_history(shape, tensordict_reset.device)
         old = tensordict.get(self.history_key, None) if tensordict is not None else None
@@ -91,11 +95,15 @@ class RewardMedianFilter(Transform):
         return tensordict_reset
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        raise RuntimeError("RewardMedianFilter needs the episode's past rewards: use "
-                           "it inside a TransformedEnv, not on replay-buffer samples")
+        raise RuntimeError(
+            "RewardMedianFilter needs the episode's past rewards: use "
+            "it inside a TransformedEnv, not on replay-buffer samples"
+        )
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         observation_spec[self.history_key] = Unbounded(
             (*observation_spec.shape, len(self.in_keys), self.window - 1),
-            dtype=torch.float32, device=observation_spec.device)
+            dtype=torch.float32,
+            device=observation_spec.device,
+        )
         return observation_spec

@@ -1,0 +1,38 @@
+"""The empty scene's error maps at every database pose (``BackgroundErrors``).
+
+Computed once per scene and input after the autoencoders are trained (a forward pass
+over both databases, seconds) and cached beside the checkpoints as
+``background_errors.npz``; ``load_background`` makes it on first use for
+checkpoints of earlier releases.
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+
+from fixrl.pretrain.data import CAMERAS, GridSpec, load_or_build_database
+from fixrl.pretrain.train import background_errors, checkpoint_dir, load_autoencoders
+from fixrl.transforms.background import FILE, BackgroundErrors
+
+
+def load_background(
+    scene_hash: str,
+    cache: str | os.PathLike | None = None,
+    *,
+    detector_input: str = "gray",
+    progress: bool = False,
+) -> BackgroundErrors:
+    """The cached ``BackgroundErrors`` of a scene's autoencoders; computed from the
+    pretraining database (rendered again if it was deleted) when missing."""
+    folder = checkpoint_dir(scene_hash, cache, detector_input)
+    if (folder / FILE).is_file():
+        return BackgroundErrors.load(folder)
+    models = load_autoencoders(scene_hash, cache, detector_input=detector_input)
+    ckpt = torch.load(folder / f"{CAMERAS[0]}.pt", weights_only=True)
+    spec = GridSpec(**{**ckpt["grid"], "detector_input": detector_input})
+    data, _ = load_or_build_database(spec, cache=cache, progress=progress)
+    background = background_errors(models, data, spec)
+    background.save(folder)
+    return background

@@ -1,0 +1,251 @@
+"""Tests of the colour detector and the blob centre (issue 12): a luminance-matched
+object, the rgb path end to end, wrong-input errors, the centre of a ring."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from fixrl import keys
+from fixrl.models import AutoencoderConfig
+from fixrl.pretrain import GridSpec, PretrainConfig, load_autoencoders, pretrain
+from fixrl.pretrain.data import database_key
+from fixrl.pretrain.train import checkpoint_dir
+from fixrl.transforms import (
+    AnomalyDetection,
+    DownsampleColor,
+    DownsampleGray,
+    FixationReward,
+)
+from fixrl.transforms.centre import blob_centroid
+
+IMAGE, SMALL = 100, 25  # a tiny scene: 100 px renders, 25 x 25 detector maps
+DETECTIONS = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)
+
+
+def _ring_map(centre=(20.0, 30.0), radius=6.0, size=50):
+    rows, cols = np.mgrid[0:size, 0:size] + 0.5
+    r = np.hypot(cols - centre[0], rows - centre[1])
+    ring = np.exp(-((r - radius) ** 2) / (2 * 1.0**2))
+    return torch.tensor(ring, dtype=torch.float32)
+
+
+def test_blob_centroid_of_a_ring_is_its_centre():
+    """Seeded on the ring, the blob estimate returns the ring's centre, not a rim
+    point."""
+    ring = _ring_map()
+    seed = torch.tensor([26.5, 30.5])  # on the rim
+    centre = blob_centroid(ring, seed)
+    assert centre.tolist() == pytest.approx([20.0, 30.0], abs=0.05)
+
+
+def test_detector_blob_centre_vs_kde_on_a_ring():
+    """Through the transform: center='blob' finds the ring's centre, the KDE argmax
+    stays on its rim."""
+
+    class Zero(torch.nn.Module):
+        config = AutoencoderConfig(image_size=50)
+
+        def forward(self, x):
+            return torch.zeros_like(x)
+
+    ring = _ring_map().unsqueeze(0)  # (1, 50, 50) "image" = its own error map
+    td = TensorDict({keys.GRAY_LEFT: ring, keys.GRAY_RIGHT: ring.clone()}, [])
+    blob = AnomalyDetection([Zero(), Zero()], center="blob", stacked=False)(td.clone())
+    kde = AnomalyDetection([Zero(), Zero()], center="kde", stacked=False)(td.clone())
+    truth = torch.tensor([80.0, 120.0])  # (20, 30) map px x 4
+    assert (blob[keys.DETECTION_LEFT] - truth).norm() < 0.5
+    assert (kde[keys.DETECTION_LEFT] - truth).norm() > 15  # ~ radius 6 x 4 px
+
+
+def test_blob_centroid_checks_its_arguments():
+    """A bad threshold or seed shape names the value."""
+    with pytest.raises(ValueError, match="rel_threshold"):
+        blob_centroid(_ring_map(), torch.zeros(2), rel_threshold=0.0)
+    with pytest.raises(ValueError, match="seeds"):
+        blob_centroid(_ring_map(), torch.zeros(3))
+
+
+def _tiny_pretrain(cache, mode: str) -> dict:
+    cfg = PretrainConfig(
+        grid=GridSpec(12, 12, IMAGE, SMALL, mode),
+        model=AutoencoderConfig(SMALL, 4, 128, 32),
+        epochs=60,
+        batch_size=16,
+        cache=str(cache),
+        progress=False,
+    )
+    return pretrain(cfg)
+
+
+@pytest.fixture(scope="module")
+def tiny_cache(tmp_path_factory):
+    """Gray and colour autoencoders of the tiny scene, in one cache."""
+    cache = tmp_path_factory.mktemp("cache")
+    summaries = {mode: _tiny_pretrain(cache, mode) for mode in ("gray", "rgb")}
+    return cache, summaries
+
+
+def test_colour_cache_is_separate_and_wrong_input_is_refused(tiny_cache):
+    """rgb has its own database key and checkpoint folder; loading or feeding the
+    wrong input fails with the command that makes the right one."""
+    cache, summaries = tiny_cache
+    scene = summaries["gray"]["scene_hash"]
+    gray_grid = GridSpec(12, 12, IMAGE, SMALL, "gray")
+    rgb_grid = GridSpec(12, 12, IMAGE, SMALL, "rgb")
+    assert database_key(scene, gray_grid) != database_key(scene, rgb_grid)
+    assert checkpoint_dir(scene, cache, "rgb") != checkpoint_dir(scene, cache)
+    rgb = load_autoencoders(scene, cache, detector_input="rgb")
+    assert rgb[0].config.channels == 3
+    gray = load_autoencoders(scene, cache)
+    assert gray[0].config.channels == 1
+    # a gray checkpoint where the colour one should be
+    other = cache / "other"
+    folder = checkpoint_dir(scene, other, "rgb")
+    folder.mkdir(parents=True)
+    for camera in ("left", "right"):
+        (folder / f"{camera}.pt").write_bytes(
+            (checkpoint_dir(scene, cache) / f"{camera}.pt").read_bytes()
+        )
+    with pytest.raises(ValueError, match="--detector-input rgb"):
+        load_autoencoders(scene, other, detector_input="rgb")
+    with pytest.raises(FileNotFoundError, match="--detector-input rgb"):
+        load_autoencoders("0" * 16, cache, detector_input="rgb")
+    # colour images into gray autoencoders
+    td = TensorDict(
+        {
+            keys.GRAY_LEFT: torch.rand(3, SMALL, SMALL),
+            keys.GRAY_RIGHT: torch.rand(3, SMALL, SMALL),
+        },
+        [],
+    )
+    with pytest.raises(ValueError, match="fixrl.pretrain --detector-input rgb"):
+        AnomalyDetection(gray)(td)
+
+
+def test_colour_path_end_to_end(tiny_cache):
+    """rgb pretraining -> DownsampleColor -> AnomalyDetection -> FixationReward on a
+    real env: detections near the truth at the oracle fixation, a reward per camera."""
+    from torchrl.envs import Compose, TransformedEnv
+
+    from fixrl.envs import StereoFixationEnv
+
+    cache, summaries = tiny_cache
+    assert summaries["rgb"]["cameras"]["left"]["val_mse"] < 0.01
+    base = StereoFixationEnv("train", seed=3, image_size=IMAGE)
+    aes = load_autoencoders(base.sim.scene_hash(), cache, detector_input="rgb")
+    env = TransformedEnv(
+        base,
+        Compose(
+            DownsampleColor(size=SMALL),
+            AnomalyDetection(aes, center="blob"),
+            FixationReward(),
+        ),
+    )
+    td = env.reset()
+    assert td[keys.COLOR_LEFT].shape == (3, SMALL, SMALL)
+    errors = []
+    for _ in range(8):
+        td = env.reset()
+        base.set_joints(base.oracle_joints())
+        td = env.step(td.set(keys.ACTION, torch.zeros(3)))["next"]
+        for det, proj in (
+            (keys.DETECTION_LEFT, keys.PROJECTION_LEFT),
+            (keys.DETECTION_RIGHT, keys.PROJECTION_RIGHT),
+        ):
+            errors.append(float((td[det] - td[proj]).norm()))
+        assert td[keys.REWARD_LEFT].shape == (1,)
+    assert np.median(errors) < 25  # 25 x 25 maps: 8 px of the frame per map pixel
+    env.close()
+
+
+def _box_set(path, colour) -> None:
+    """An object set of one flat box (its top faces up, shaded as the tabletop)."""
+    box = {"name": "box", "shape": "box", "size": [0.07, 0.07, 0.004]}
+    colour = [round(float(v), 4) for v in colour]
+    path.write_text(json.dumps({"objects": [{**box, "color": colour}]}))
+
+
+def _object_and_table(image, uv) -> tuple[np.ndarray, np.ndarray]:
+    """Mean rendered RGB at the object's centre and on the table in a ring around it
+    (``uv`` in the 200 x 200 frame)."""
+    uv = np.asarray(uv) * image.shape[1] / 200
+    rows, cols = np.mgrid[0 : image.shape[0], 0 : image.shape[1]] + 0.5
+    r = np.hypot(cols - uv[0], rows - uv[1])
+    return image[r < 3].mean(0), np.median(image[(r > 16) & (r < 22)], axis=0)
+
+
+def _luminance_matched_colour(tmp_path) -> np.ndarray:
+    """The box colour whose render has the table's luminance, with the opposite hue.
+
+    A mid-gray box is rendered first: the ratio of its rendered to its material
+    luminance is the lighting's gain, the same for the table's face-up top.
+    """
+    from fixrl.envs import HeadConfig, StereoHeadSim
+
+    probe = tmp_path / "probe.json"
+    _box_set(probe, (0.5, 0.5, 0.5))
+    sim = StereoHeadSim(probe, HeadConfig(image_size=IMAGE))
+    sim.place_object(np.random.default_rng(0), 0)
+    sim.set_joints(sim.oracle_joints())
+    left, _ = sim.render()
+    obj, table = _object_and_table(left / 255.0, sim.projections_px()[0])
+    sim.close()
+    weights = np.array([0.299, 0.587, 0.114])  # OpenCV's RGB -> gray
+    gain = float(weights @ obj) / 0.5
+    target = float(weights @ table) / gain  # material luminance of the table's render
+    # the hue opposite the table's in the plane of constant luminance: minus the
+    # part of the table's chroma orthogonal to the luminance weights
+    direction = -np.cross(weights, np.cross(table - weights @ table, weights))
+    direction /= np.linalg.norm(direction)
+    room = min((1 - target) / d if d > 0 else target / -d for d in direction if d)
+    return target + 0.9 * room * direction
+
+
+def test_luminance_matched_object_seen_in_colour_not_in_gray(tiny_cache, tmp_path):
+    """An object of the table's luminance: the colour detector finds it within a
+    few pixels, the gray one does not (their errors near fixation, same renders)."""
+    from fixrl.envs import HeadConfig, StereoHeadSim
+
+    cache, summaries = tiny_cache
+    scene = summaries["gray"]["scene_hash"]
+    object_set = tmp_path / "matched.json"
+    _box_set(object_set, _luminance_matched_colour(tmp_path))
+    sim = StereoHeadSim(object_set, HeadConfig(image_size=IMAGE))
+    gray = AnomalyDetection(load_autoencoders(scene, cache), center="blob")
+    rgb = AnomalyDetection(
+        load_autoencoders(scene, cache, detector_input="rgb"), center="blob"
+    )
+    rng = np.random.default_rng(0)
+    err = {"gray": [], "rgb": []}
+    contrast = []
+    for _ in range(10):
+        sim.place_object(rng, 0)
+        sim.set_joints(sim.oracle_joints() + rng.uniform(-0.03, 0.03, 3))
+        images = sim.render()
+        uv = sim.projections_px()[:2]
+        td = TensorDict(
+            {
+                keys.PIXELS_LEFT: torch.from_numpy(images[0]),
+                keys.PIXELS_RIGHT: torch.from_numpy(images[1]),
+            },
+            [],
+        )
+        td = DownsampleColor(size=SMALL)(DownsampleGray(size=SMALL)(td))
+        for name, det in (("gray", gray), ("rgb", rgb)):
+            out = det(td.clone())
+            for key, truth in zip(
+                (keys.DETECTION_LEFT, keys.DETECTION_RIGHT), uv, strict=True
+            ):
+                err[name].append(float(np.linalg.norm(out[key].numpy() - truth)))
+        # the object against the table around it, in gray and in colour
+        obj, table = _object_and_table(images[0].astype(float), uv[0])
+        weights = np.array([0.299, 0.587, 0.114])
+        contrast.append(abs(weights @ (obj - table)))
+        assert np.abs(obj - table).max() > 40
+    sim.close()
+    assert np.median(contrast) < 8  # of 255: nearly invisible in gray
+    assert np.median(err["rgb"]) < 10
+    assert np.median(err["gray"]) > 3 * np.median(err["rgb"])
