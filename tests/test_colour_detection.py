@@ -20,6 +20,7 @@ from fixrl.transforms import (
     FixationReward,
 )
 from fixrl.transforms.centre import blob_centroid
+from fixrl.transforms.grayscale import to_small
 
 IMAGE, SMALL = 100, 25  # a tiny scene: 100 px renders, 25 x 25 detector maps
 DETECTIONS = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)
@@ -249,3 +250,76 @@ def test_luminance_matched_object_seen_in_colour_not_in_gray(tiny_cache, tmp_pat
     assert np.median(contrast) < 8  # of 255: nearly invisible in gray
     assert np.median(err["rgb"]) < 10
     assert np.median(err["gray"]) > 3 * np.median(err["rgb"])
+
+
+def test_background_floor_lookup_and_removal():
+    """The floor is the max over the 2 x 2 grid poses around the joints, dilated by
+    one pixel; above it, a background edge vanishes and an object stays."""
+    from fixrl.transforms.background import BackgroundErrors
+
+    pans, tilt = np.linspace(-0.5, 0.5, 3), np.linspace(0.4, 1.2, 5)
+    maps = np.zeros((3, 5, 50, 50), np.uint8)
+    maps[1, 2, 10, 10] = 255  # grid pose (pan 0.0, tilt 0.8): one bright pixel
+    maps[0, 4, 40, 40] = 128  # (-0.5, 1.2)
+    bg = BackgroundErrors([maps, maps], [pans, pans], tilt)
+    floor = bg.floor(0, torch.tensor(0.1), torch.tensor(0.85))  # between 4 poses
+    assert floor[10, 10] == 1.0 and floor[9, 11] == 1.0  # dilated by one pixel
+    assert floor[12, 10] == 0.0 and floor[40, 40] == 0.0  # far pixel, far pose
+    batch = bg.floor(1, torch.tensor([0.1, -0.45]), torch.tensor([0.85, 1.15]))
+    assert batch.shape == (2, 50, 50) and batch[1, 40, 40] == pytest.approx(128 / 255)
+    with pytest.raises(ValueError, match="uint8"):
+        BackgroundErrors([maps.astype(np.float32)], [pans], tilt)
+
+    class Zero(torch.nn.Module):
+        config = AutoencoderConfig(image_size=50)
+
+        def forward(self, x):
+            return torch.zeros_like(x)
+
+    image = torch.zeros(1, 50, 50)
+    image[0, 8:13, 8:13] = 1.0  # a "table edge" the empty scene has too
+    image[0, 30:33, 20:23] = 0.6  # the object
+    td = TensorDict(
+        {
+            keys.GRAY_LEFT: image,
+            keys.GRAY_RIGHT: image.clone(),
+            keys.JOINTS: torch.tensor([0.0, 0.0, 0.8]),
+        },
+        [],
+    )
+    maps[1, 2, 8:13, 8:13] = 255
+    bg = BackgroundErrors([maps, maps], [pans, pans], tilt)
+    plain = AnomalyDetection([Zero(), Zero()], stacked=False)(td.clone())
+    above = AnomalyDetection([Zero(), Zero()], stacked=False, background=bg)(td.clone())
+    assert (plain[keys.DETECTION_LEFT] - torch.tensor([42.0, 42.0])).norm() < 4
+    assert (above[keys.DETECTION_LEFT] - torch.tensor([86.0, 126.0])).norm() < 4
+
+
+def test_background_errors_made_and_cached(tiny_cache):
+    """Pretraining stores the floor beside the checkpoints; ``load_background``
+    reads it (and remakes it when deleted); at a database pose the empty scene's
+    error is under its floor."""
+    from fixrl.envs import HeadConfig, StereoHeadSim
+    from fixrl.pretrain import load_background
+    from fixrl.transforms.background import FILE
+
+    cache, summaries = tiny_cache
+    scene = summaries["rgb"]["scene_hash"]
+    folder = checkpoint_dir(scene, cache, "rgb")
+    assert (folder / FILE).is_file()
+    bg = load_background(scene, cache, detector_input="rgb")
+    assert bg.maps_0.shape == (12, 12, SMALL, SMALL)
+    (folder / FILE).unlink()
+    again = load_background(scene, cache, detector_input="rgb")
+    assert torch.equal(again.maps_0, bg.maps_0) and (folder / FILE).is_file()
+    sim = StereoHeadSim("train", HeadConfig(image_size=IMAGE), empty_table=True)
+    q = np.array([bg.pan_0[5].item(), bg.pan_1[5].item(), bg.tilt[7].item()])
+    sim.set_joints(q)
+    left, _ = sim.render()
+    sim.close()
+    aes = load_autoencoders(scene, cache, detector_input="rgb")
+    det = AnomalyDetection(aes)
+    image = torch.from_numpy(to_small(left, SMALL, "rgb")).float() / 255
+    error = det.error_map(image, 0)
+    floor = bg.floor(0, torch.tensor(q[0]), torch.tensor(q[2]))
+    assert float((error - floor).max()) < 0.01
