@@ -70,9 +70,9 @@ from fixrl.transforms import (
 )
 from fixrl.transforms.detection_change import CAMERA_JOINTS
 from fixrl.transforms.gp_filter import N_GP
+from fixrl.transforms.grayscale import DETECTOR_INPUTS
 
 REWARDS = ("supervised", "weak", "none")
-DETECTOR_INPUTS = ("gray", "rgb")
 PIXEL_KEYS = (keys.PIXELS_LEFT, keys.PIXELS_RIGHT)
 # the learner recipe's 'filtered' case (recipes/ddpg_filtered.py defaults)
 GP_LIKELIHOOD = "student_t"
@@ -107,31 +107,63 @@ def load_or_pretrain_autoencoders(
     """The scene's pretrained (left, right) autoencoders; pretrained first if none
     match (SII-C1a), as ``recipes/ddpg_parts.py`` does. A file lock in the cache
     makes concurrent envs (vector workers) pretrain once and the others wait."""
-    # the colour detector's option, forwarded where the pretraining API takes it
-    extra = {} if detector_input == "gray" else {"detector_input": detector_input}
     folder = cache_dir(cache)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "pretrain.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
         try:
-            return load_autoencoders(scene_hash, cache, **extra)
+            return load_autoencoders(scene_hash, cache, detector_input=detector_input)
         except FileNotFoundError as missing:
             warnings.warn(
                 f"{missing}\n-> pretraining them now ({ae_grid} x {ae_grid} grid)",
                 stacklevel=3,
             )
-        grid = GridSpec(n_pan=ae_grid, n_tilt=ae_grid, image_size=image_size, **extra)
+        grid = GridSpec(
+            n_pan=ae_grid,
+            n_tilt=ae_grid,
+            image_size=image_size,
+            detector_input=detector_input,
+        )
         epochs = {"epochs": ae_epochs} if ae_epochs else {}
         pretrain(PretrainConfig(grid=grid, cache=cache, progress=progress, **epochs))
-        return load_autoencoders(scene_hash, cache, **extra)
+        return load_autoencoders(scene_hash, cache, detector_input=detector_input)
 
 
 def detector_transforms(autoencoders, detector_input: str = "gray") -> list[Transform]:
     """Downsampling to the autoencoders' input and the detection (eqs. 5-6)."""
-    size = autoencoders[0].config.image_size
-    extra = {} if detector_input == "gray" else {"mode": detector_input}
-    small = DownsampleGray(size=size, **extra)
+    small = DownsampleGray(size=autoencoders[0].config.image_size, mode=detector_input)
     return [small, AnomalyDetection(autoencoders, in_keys=small.out_keys)]
+
+
+def reward_transforms(
+    reward: str,
+    *,
+    autoencoders=None,
+    detector_input: str = "gray",
+    vergence_penalty: bool = True,
+    gp_filter: bool = True,
+    gp_options: dict | None = None,
+    filter_per_camera: bool = True,
+) -> list[Transform]:
+    """The transforms of a reward case, in the order of ``build_env``'s ``Compose``."""
+    if reward == "none":
+        return []
+    if reward == "supervised":
+        transforms = [FixationReward.supervised()]
+    else:
+        transforms = [
+            *detector_transforms(autoencoders, detector_input),
+            FixationReward(),
+        ]
+    if vergence_penalty:
+        transforms.append(VergencePenalty())
+    if reward == "weak" and gp_filter:
+        per_camera = CAMERA_JOINTS if filter_per_camera else None
+        transforms += [
+            DetectionChange(camera_joints=per_camera),
+            GPOutlierFilter(**(gp_options or {})),
+        ]
+    return transforms
 
 
 class StereoFixationTask(gymnasium.Env):
@@ -201,31 +233,24 @@ class StereoFixationTask(gymnasium.Env):
             max_step_rad=max_step_rad,
         )
         self.sim, self.config = base.sim, base.config
-        transforms: list[Transform] = []
-        if reward == "supervised":
-            transforms.append(FixationReward.supervised())
-        elif reward == "weak":
-            if autoencoders is None:
-                autoencoders = load_or_pretrain_autoencoders(
-                    base.sim.scene_hash(),
-                    image_size,
-                    detector_input=detector_input,
-                    cache=cache,
-                    ae_grid=ae_grid,
-                    ae_epochs=ae_epochs,
-                )
-            transforms += [
-                *detector_transforms(autoencoders, detector_input),
-                FixationReward(),
-            ]
-        if reward != "none" and vergence_penalty:
-            transforms.append(VergencePenalty())
-        if reward == "weak" and gp_filter:
-            per_camera = CAMERA_JOINTS if filter_per_camera else None
-            transforms += [
-                DetectionChange(camera_joints=per_camera),
-                GPOutlierFilter(n_gp=n_gp, likelihood=gp_likelihood),
-            ]
+        if reward == "weak" and autoencoders is None:
+            autoencoders = load_or_pretrain_autoencoders(
+                base.sim.scene_hash(),
+                image_size,
+                detector_input=detector_input,
+                cache=cache,
+                ae_grid=ae_grid,
+                ae_epochs=ae_epochs,
+            )
+        transforms = reward_transforms(
+            reward,
+            autoencoders=autoencoders,
+            detector_input=detector_input,
+            vergence_penalty=vergence_penalty,
+            gp_filter=gp_filter,
+            gp_options=dict(n_gp=n_gp, likelihood=gp_likelihood),
+            filter_per_camera=filter_per_camera,
+        )
         self.torchrl_env = TransformedEnv(base, Compose(*transforms))
         """The TorchRL env and transforms behind this env (its reward is ours)."""
         self._gp = next((t for t in transforms if isinstance(t, GPOutlierFilter)), None)

@@ -16,6 +16,7 @@ from fixrl.pretrain import load_autoencoders
 from fixrl.transforms import (
     AnomalyDetection,
     DetectionChange,
+    DownsampleColor,
     DownsampleGray,
     FixationReward,
     GPOutlierFilter,
@@ -167,6 +168,39 @@ def test_weak_task_loads_what_it_pretrained(weak_task):
     assert np.isfinite(info["detection_left"]).all()
 
 
+def test_weak_reward_with_the_colour_detector(tmp_path):
+    """detector_input="rgb" reaches the pretraining and the detector: the task's
+    reward equals DownsampleColor + the colour AnomalyDetection stack's."""
+    with pytest.warns(UserWarning, match="pretraining them now"):
+        task = StereoFixationTask(
+            reward="weak",
+            detector_input="rgb",
+            image_size=SIZE,
+            max_steps=STEPS,
+            cache=tmp_path,
+            ae_grid=4,
+            ae_epochs=1,
+            gp_filter=False,
+        )
+    base = StereoFixationEnv("train", image_size=SIZE, max_steps=STEPS)
+    aes = load_autoencoders(base.sim.scene_hash(), tmp_path, detector_input="rgb")
+    assert aes[0].config.channels == 3
+    reference = TransformedEnv(
+        base,
+        Compose(
+            DownsampleColor(size=aes[0].config.image_size),
+            AnomalyDetection(aes),
+            FixationReward(),
+            VergencePenalty(),
+        ),
+    )
+    rows = _compare(task, reference, STEPS)
+    task.close()
+    reference.close()
+    gym_rows, torchrl_rows = zip(*rows, strict=True)
+    assert gym_rows == torchrl_rows and gym_rows[0][1] is None  # no filter, no inlier
+
+
 def test_make_vec_async_resets_steps_seeds_and_ends_episodes():
     """make_vec(..., "async") with 2 workers: seeded resets (worker i = seed + i),
     rewards, truncation after max_steps, then gymnasium's next-step autoreset."""
@@ -199,3 +233,27 @@ def test_make_vec_async_resets_steps_seeds_and_ends_episodes():
     finally:
         vec.close()
         single.close()
+
+
+def test_sb3_checker_and_a_few_td3_updates():
+    """SB3's own env checker passes and TD3 updates on the supervised task (skipped
+    without the optional ``sb3`` extra)."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gymnasium.make(GYM_ID, reward="supervised", image_size=36, max_steps=5)
+    sb3_check_env(env.unwrapped, warn=True)
+    model = sb3.TD3(
+        "MultiInputPolicy",
+        env,
+        buffer_size=64,
+        learning_starts=10,
+        batch_size=4,
+        seed=0,
+        device="cpu",
+    )
+    model.learn(total_timesteps=20)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    env.close()
+    assert action.shape == (3,) and np.all(np.abs(action) <= 0.1)
+    assert model.num_timesteps == 20
