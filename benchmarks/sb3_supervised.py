@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
-    print(json.dumps(report, indent=2))
+    print(json.dumps(report))  # one JSON line, as the other benchmarks
     return report
 
 

@@ -10,15 +10,9 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-
-import ddpg_filtered  # noqa: E402
-
 TOTAL, CHECKPOINT, LOG_EVERY = 350, 175, 35  # the tiny preset's
-OPTIONS = {"video_episodes": 0, "eval_episodes": 2, "progress": False}
+OPTIONS = ("--video-episodes", "0", "--eval-episodes", "2")
 
 
 def _steps(path: Path) -> list[int]:
@@ -42,62 +36,47 @@ def _check_logs(run: Path) -> None:
     assert full == list(range(LOG_EVERY, TOTAL + 1, LOG_EVERY))
 
 
-def _kill_after_first_checkpoint(run: Path, cache: Path) -> list[int]:
-    """Start the recipe in a process, SIGKILL it once it has logged past its first
-    checkpoint; returns the e_p file's steps at the kill."""
-    cmd = [
-        sys.executable,
-        str(ROOT / "recipes" / "ddpg_filtered.py"),
-        "--preset",
-        "tiny",
-        "--run-dir",
-        str(run),
-        "--progress",
-        "false",
-    ]
+def _recipe(run: Path, cache: Path, *extra: str, kill_past: int | None = None) -> str:
+    """Run the recipe in its own process, as a user does; with ``kill_past``, SIGKILL
+    it once a checkpoint exists and the e_p file is past that step. Returns its
+    output."""
+    cmd = [sys.executable, str(ROOT / "recipes" / "ddpg_filtered.py"), "--preset"]
+    cmd += ["tiny", "--run-dir", str(run), "--progress", "false", *extra]
     env = {**os.environ, "FIXRL_CACHE": str(cache), "OMP_NUM_THREADS": "1"}
-    log = run.with_suffix(".log")
+    log = run.with_suffix(f".{len(list(run.parent.glob('*.log')))}.log")
     with open(log, "w") as out:
         proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
-    errors, deadline = run / "fixation_error.csv", time.time() + 400
+    errors, deadline = run / "fixation_error.csv", time.time() + 600
     try:
-        while time.time() < deadline and proc.poll() is None:
+        while kill_past is not None and proc.poll() is None:
             manifest = run / "checkpoint" / "manifest.json"
-            # two metric rows past the checkpoint: what a kill used to duplicate
-            if (
-                manifest.is_file()
-                and errors.is_file()
-                and len(errors.read_text().split()) > CHECKPOINT + 2 * LOG_EVERY
-            ):
+            if manifest.is_file() and max(_steps(errors), default=0) > kill_past:
                 os.kill(proc.pid, signal.SIGKILL)
                 break
+            assert time.time() < deadline, "the run took too long to reach the kill"
             time.sleep(0.02)
-        proc.wait(timeout=60)
+        proc.wait(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == -signal.SIGKILL, log.read_text()[-3000:]
-    return _steps(errors)
+    expected = -signal.SIGKILL if kill_past is not None else 0
+    assert proc.returncode == expected, log.read_text()[-3000:]
+    return log.read_text()
 
 
-def test_sigkill_then_resume_logs_each_step_once_in_one_wandb_run(
-    tmp_path, monkeypatch
-):
+def test_sigkill_then_resume_logs_each_step_once_in_one_wandb_run(tmp_path):
     """SIGKILL after the first checkpoint, --resume: same final step, every CSV has
     each step once, one wandb id; then a corrupt latest checkpoint falls back to the
     previous one (a warning) and the run again ends with each step once."""
     cache, run = tmp_path / "cache", tmp_path / "run"
-    monkeypatch.setenv("FIXRL_CACHE", str(cache))
-    at_kill = _kill_after_first_checkpoint(run, cache)
-    assert _step_of(run) == CHECKPOINT and max(at_kill) > CHECKPOINT + LOG_EVERY
+    # two metric rows past the checkpoint: what a kill used to leave duplicated
+    _recipe(run, cache, kill_past=CHECKPOINT + 2 * LOG_EVERY)
+    assert _step_of(run) == CHECKPOINT
+    assert max(_steps(run / "fixation_error.csv")) > CHECKPOINT + 2 * LOG_EVERY
     assert (run / "fig8_learning_curve.png").stat().st_size > 0
 
-    cfg = {"preset": "tiny", "run_dir": str(run), "resume": True, **OPTIONS}
-    config = ddpg_filtered.build_config(
-        ddpg_filtered.Config, cfg, ddpg_filtered.PRESETS
-    )
-    table = ddpg_filtered.main(config)
-    assert _step_of(run) == TOTAL and set(table) == {"train", "test"}
+    _recipe(run, cache, "--resume", *OPTIONS)
+    assert _step_of(run) == TOTAL
     _check_logs(run)
     run_id = (run / "wandb_run_id").read_text().strip()
     offline = sorted((run / "wandb").glob("offline-run-*"))
@@ -107,8 +86,9 @@ def test_sigkill_then_resume_logs_each_step_once_in_one_wandb_run(
     data = bytearray(state.read_bytes())
     data[len(data) // 2] ^= 0xFF
     state.write_bytes(bytes(data))
-    with pytest.warns(UserWarning, match="previous checkpoint"):
-        ddpg_filtered.main(config)
+    out = _recipe(run, cache, "--resume", *OPTIONS)
+    assert "resuming from the previous checkpoint" in out
+    assert f"resumed {run} at step {CHECKPOINT}" in out
     assert _step_of(run) == TOTAL and (run / "checkpoint.corrupt").is_dir()
     _check_logs(run)
     assert len(list((run / "wandb").glob(f"offline-run-*-{run_id}"))) == 3
