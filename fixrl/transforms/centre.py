@@ -17,12 +17,21 @@ selects it with ``center="blob"`` (docs/reward.md).
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 BLOB_THRESHOLD = 0.3  # t as a share of the error peak at the seed
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = np.mgrid[0:h, 0:w]
+    rows.flags.writeable = cols.flags.writeable = False
+    return rows, cols
 
 
 def blob_centroid(
@@ -47,7 +56,7 @@ def blob_centroid(
     maps = error_map.detach().reshape(-1, h, w).cpu().numpy()
     cells = seeds.detach().reshape(-1, 2).cpu().numpy()
     out = np.empty((len(maps), 2), np.float64)
-    rows, cols = np.mgrid[0:h, 0:w]
+    rows, cols = _pixel_grid(h, w)
     for b, (emap, seed) in enumerate(zip(maps, cells, strict=True)):
         c = int(np.clip(np.floor(seed[0]), 0, w - 1))
         r = int(np.clip(np.floor(seed[1]), 0, h - 1))
