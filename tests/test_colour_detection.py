@@ -323,3 +323,15 @@ def test_background_errors_made_and_cached(tiny_cache):
     error = det.error_map(image, 0)
     floor = bg.floor(0, torch.tensor(q[0]), torch.tensor(q[2]))
     assert float((error - floor).max()) < 0.01
+
+
+def test_all_zero_map_gives_a_finite_detection():
+    """Nothing above the floor (an all-zero residual): KDE and blob stay finite."""
+    from fixrl.transforms.kde import kde_detect
+
+    zero = torch.zeros(2, 50, 50)
+    pos = kde_detect(zero, refine_steps=3, refine_bandwidth=3.0)
+    assert torch.isfinite(pos).all()
+    assert torch.isfinite(blob_centroid(zero, pos)).all()
+    nan_seed = blob_centroid(_ring_map(), torch.tensor([float("nan"), 1.0]))
+    assert torch.isnan(nan_seed[0])

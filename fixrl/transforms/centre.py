@@ -58,6 +58,9 @@ def blob_centroid(
     out = np.empty((len(maps), 2), np.float64)
     rows, cols = _pixel_grid(h, w)
     for b, (emap, seed) in enumerate(zip(maps, cells, strict=True)):
+        if not np.isfinite(seed).all():
+            out[b] = seed
+            continue
         c = int(np.clip(np.floor(seed[0]), 0, w - 1))
         r = int(np.clip(np.floor(seed[1]), 0, h - 1))
         window = emap[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2]

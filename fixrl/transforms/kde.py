@@ -64,7 +64,12 @@ def kde_detect(
             # P_k itself has w > 0; far points are clamped off the denormals
             vote = torch.linalg.vecdot(diff, diff).mul_(scale).clamp_(min=-80.0).exp_()
             sums = torch.bmm(vote.mul_(weights).unsqueeze(1), homogeneous).squeeze(1)
-            chosen = sums[:, :2] / sums[:, 2:]
+            # an all-zero map (nothing above the background floor) has no votes:
+            # keep P_k instead of dividing 0 by 0
+            total = sums[:, 2:]
+            chosen = torch.where(
+                total > 0, sums[:, :2] / total.clamp(min=1e-30), chosen
+            )
     return (chosen + 0.5).reshape(*lead, 2)
 
 
