@@ -58,7 +58,13 @@ from fixrl import keys
 from fixrl.envs.gym_env import fixation_spaces
 from fixrl.envs.simulator import FULL_IMAGE_SIZE
 from fixrl.envs.stereo_fixation import StereoFixationEnv
-from fixrl.pretrain import GridSpec, PretrainConfig, load_autoencoders, pretrain
+from fixrl.pretrain import (
+    GridSpec,
+    PretrainConfig,
+    load_autoencoders,
+    load_background,
+    pretrain,
+)
 from fixrl.pretrain.data import GRID, cache_dir
 from fixrl.transforms import (
     AnomalyDetection,
@@ -129,10 +135,20 @@ def load_or_pretrain_autoencoders(
         return load_autoencoders(scene_hash, cache, detector_input=detector_input)
 
 
-def detector_transforms(autoencoders, detector_input: str = "gray") -> list[Transform]:
-    """Downsampling to the autoencoders' input and the detection (eqs. 5-6)."""
+def detector_transforms(
+    autoencoders,
+    detector_input: str = "gray",
+    *,
+    center: str = "kde",
+    background=None,
+) -> list[Transform]:
+    """Downsampling to the autoencoders' input and the detection (eqs. 5-6), with the
+    recipe's options beyond the paper (``center``, the ``background`` floor)."""
     small = DownsampleGray(size=autoencoders[0].config.image_size, mode=detector_input)
-    return [small, AnomalyDetection(autoencoders, in_keys=small.out_keys)]
+    detect = AnomalyDetection(
+        autoencoders, in_keys=small.out_keys, center=center, background=background
+    )
+    return [small, detect]
 
 
 def reward_transforms(
@@ -140,6 +156,8 @@ def reward_transforms(
     *,
     autoencoders=None,
     detector_input: str = "gray",
+    detector_center: str = "kde",
+    background=None,
     vergence_penalty: bool = True,
     gp_filter: bool = True,
     gp_options: dict | None = None,
@@ -152,7 +170,12 @@ def reward_transforms(
         transforms = [FixationReward.supervised()]
     else:
         transforms = [
-            *detector_transforms(autoencoders, detector_input),
+            *detector_transforms(
+                autoencoders,
+                detector_input,
+                center=detector_center,
+                background=background,
+            ),
             FixationReward(),
         ]
     if vergence_penalty:
@@ -177,6 +200,11 @@ class StereoFixationTask(gymnasium.Env):
         render_mode: ``None`` or ``"rgb_array"``.
         detector_input: what the weak reward's detector reads, ``"gray"`` (the
             paper's) or ``"rgb"``; forwarded to the autoencoders' loading.
+        detector_center: ``"kde"`` (the paper's argmax, refined) or ``"blob"``.
+        detector_floor: detect above the empty scene's per-pose error (the cached
+            ``BackgroundErrors`` of the scene's autoencoders). The recipe's default
+            detector is ``detector_input="rgb", detector_center="blob",
+            detector_floor=True``; this env's default is the paper's.
         autoencoders: a (left, right) pair to use instead of the cached ones.
         cache: fixrl cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``).
         ae_grid, ae_epochs: pretraining grid side and epochs when the autoencoders
@@ -204,6 +232,8 @@ class StereoFixationTask(gymnasium.Env):
         max_step_rad: float = 0.1,
         render_mode: str | None = None,
         detector_input: str = "gray",
+        detector_center: str = "kde",
+        detector_floor: bool = False,
         autoencoders=None,
         cache: str | Path | None = None,
         ae_grid: int = GRID,
@@ -242,10 +272,17 @@ class StereoFixationTask(gymnasium.Env):
                 ae_grid=ae_grid,
                 ae_epochs=ae_epochs,
             )
+        background = (
+            load_background(base.sim.scene_hash(), cache, detector_input=detector_input)
+            if reward == "weak" and detector_floor
+            else None
+        )
         transforms = reward_transforms(
             reward,
             autoencoders=autoencoders,
             detector_input=detector_input,
+            detector_center=detector_center,
+            background=background,
             vergence_penalty=vergence_penalty,
             gp_filter=gp_filter,
             gp_options=dict(n_gp=n_gp, likelihood=gp_likelihood),

@@ -12,7 +12,7 @@ from torchrl.envs.utils import step_mdp
 from fixrl import keys
 from fixrl.envs import GYM_ID, StereoFixationEnv
 from fixrl.gym_task import StereoFixationTask
-from fixrl.pretrain import load_autoencoders
+from fixrl.pretrain import load_autoencoders, load_background
 from fixrl.transforms import (
     AnomalyDetection,
     DetectionChange,
@@ -169,12 +169,15 @@ def test_weak_task_loads_what_it_pretrained(weak_task):
 
 
 def test_weak_reward_with_the_colour_detector(tmp_path):
-    """detector_input="rgb" reaches the pretraining and the detector: the task's
-    reward equals DownsampleColor + the colour AnomalyDetection stack's."""
+    """The recipe's default detector (rgb, blob centre, background floor) reaches the
+    pretraining and the detector: the task's reward equals DownsampleColor + the
+    colour AnomalyDetection stack's."""
     with pytest.warns(UserWarning, match="pretraining them now"):
         task = StereoFixationTask(
             reward="weak",
             detector_input="rgb",
+            detector_center="blob",
+            detector_floor=True,
             image_size=SIZE,
             max_steps=STEPS,
             cache=tmp_path,
@@ -189,7 +192,13 @@ def test_weak_reward_with_the_colour_detector(tmp_path):
         base,
         Compose(
             DownsampleColor(size=aes[0].config.image_size),
-            AnomalyDetection(aes),
+            AnomalyDetection(
+                aes,
+                center="blob",
+                background=load_background(
+                    base.sim.scene_hash(), tmp_path, detector_input="rgb"
+                ),
+            ),
             FixationReward(),
             VergencePenalty(),
         ),
