@@ -72,8 +72,10 @@ def plot_learning_curve(
         f"Fig. 8: {title or Path(errors_csv).parent.name} ({steps.size} episodes)",
         fontsize=10,
     )
-    ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
+    # log scale: the last pixels of precision are what runs differ in, under the
+    # first episodes' hundreds of px
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
