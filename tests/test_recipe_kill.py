@@ -42,7 +42,10 @@ def _recipe(run: Path, cache: Path, *extra: str, kill_past: int | None = None) -
     output."""
     cmd = [sys.executable, str(ROOT / "recipes" / "ddpg_filtered.py"), "--preset"]
     cmd += ["tiny", "--run-dir", str(run), "--progress", "false", *extra]
-    env = {**os.environ, "FIXRL_CACHE": str(cache), "OMP_NUM_THREADS": "1"}
+    # not the test process's wandb service (WANDB_SERVICE, set once an earlier test
+    # logged to wandb in-process): sharing it, the killed run's id stayed "in use"
+    env = {k: v for k, v in os.environ.items() if k != "WANDB_SERVICE"}
+    env.update(FIXRL_CACHE=str(cache), OMP_NUM_THREADS="1")
     log = run.with_suffix(f".{len(list(run.parent.glob('*.log')))}.log")
     with open(log, "w") as out:
         proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
