@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import os
-import time
 import uuid
 from pathlib import Path
 
@@ -56,33 +55,6 @@ def wandb_run_id(run_dir: Path) -> str:
     return run_id
 
 
-WANDB_IN_USE_WAIT_S = 120.0  # how long a resume waits for a killed run's wandb
-
-
-def _wandb_logger(run_dir: Path) -> WandbLogger:
-    """The run's offline ``WandbLogger``, with the same id on every resume (one wandb
-    run, ``resume="allow"``).
-
-    A SIGKILL of the learner leaves its wandb service process alive for a while,
-    holding the id ("run ID ... is in use"): a resume started at once waits for it to
-    exit, up to ``WANDB_IN_USE_WAIT_S``, instead of failing.
-    """
-    deadline = time.monotonic() + WANDB_IN_USE_WAIT_S
-    while True:
-        try:
-            return WandbLogger(
-                exp_name=run_dir.name,
-                offline=True,
-                save_dir=str(run_dir),
-                project="fixrl",
-                id=wandb_run_id(run_dir),
-            )
-        except Exception as error:  # wandb's ServerResponseError, not exported
-            if "in use" not in str(error) or time.monotonic() > deadline:
-                raise
-            time.sleep(2.0)
-
-
 class Logs:
     """Offline wandb + TorchRL CSV scalars, and the per-step e_p file (Fig. 8 data)."""
 
@@ -91,7 +63,16 @@ class Logs:
         self.loggers = [CSVLogger(exp_name=METRICS_DIR, log_dir=str(run_dir))]
         if wandb:
             os.environ.setdefault("WANDB_SILENT", "true")  # offline: nothing to report
-            self.loggers.append(_wandb_logger(self.run_dir))
+            self.loggers.append(
+                WandbLogger(
+                    exp_name=self.run_dir.name,
+                    offline=True,
+                    save_dir=str(run_dir),
+                    project="fixrl",
+                    # the same id on every resume: one wandb run (resume="allow")
+                    id=wandb_run_id(self.run_dir),
+                )
+            )
         self._ep_file = open(self.run_dir / ERRORS_CSV, "a", newline="")
         self._ep_csv = csv.writer(self._ep_file)
         if self._ep_file.tell() == 0:
