@@ -79,26 +79,28 @@ def explore(env: TransformedEnv, episodes: int, steps: int) -> dict[str, np.ndar
     return {k: np.asarray(v) for k, v in rows.items()}
 
 
+def error_stats(err: np.ndarray) -> dict:
+    """Median, mean, p90 and impulse rate of detection errors (px)."""
+    if err.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(err.size),
+        "median_px": float(np.median(err)),
+        "mean_px": float(err.mean()),
+        "p90_px": float(np.percentile(err, 90)),
+        "impulse_rate": float((err > IMPULSE_PX).mean()),
+    }
+
+
 def summarise(stream: dict[str, np.ndarray], names: list[str]) -> dict:
     """Error statistics over the camera-states with the object in view."""
     err = np.linalg.norm(stream["detection"] - stream["projection"], axis=-1)  # (T, 2)
     seen = stream["in_view"]
 
-    def stats(e: np.ndarray) -> dict:
-        if e.size == 0:
-            return {"n": 0}
-        return {
-            "n": int(e.size),
-            "median_px": float(np.median(e)),
-            "mean_px": float(e.mean()),
-            "p90_px": float(np.percentile(e, 90)),
-            "impulse_rate": float((e > IMPULSE_PX).mean()),
-        }
-
     out = {
-        "all": stats(err[seen]),
-        "left": stats(err[:, 0][seen[:, 0]]),
-        "right": stats(err[:, 1][seen[:, 1]]),
+        "all": error_stats(err[seen]),
+        "left": error_stats(err[:, 0][seen[:, 0]]),
+        "right": error_stats(err[:, 1][seen[:, 1]]),
         "both_in_view_states": int(seen.all(1).sum()),
         "states": int(len(err)),
         "impulse_threshold_px": IMPULSE_PX,
@@ -106,7 +108,7 @@ def summarise(stream: dict[str, np.ndarray], names: list[str]) -> dict:
     }
     for k, name in enumerate(names):
         mask = seen & (stream["object"] == k)[:, None]
-        out["per_object"][name] = stats(err[mask])
+        out["per_object"][name] = error_stats(err[mask])
     return out
 
 

@@ -37,6 +37,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+
+# the Fig. 6 study beside this file (benchmarks/ is on sys.path when run as a script):
+# the same impulse threshold and error statistics
+from detection_noise import IMPULSE_PX, error_stats  # noqa: E402
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
@@ -44,7 +48,6 @@ from fixrl import keys
 from fixrl.envs import StereoHeadSim
 from fixrl.transforms import AnomalyDetection, DownsampleColor, DownsampleGray
 
-IMPULSE_PX = 20.0  # an impulse: a detection this far from the truth (Fig. 6)
 NEAR_RAD = 0.05  # near fixation: oracle joints +- this, per joint
 CAMS = ("left", "right")
 
@@ -135,18 +138,6 @@ def empty_views(detectors, n: int, rng) -> dict[str, np.ndarray]:
         rec.record(object=-1, joints=sim.joints.copy())
     sim.close()
     return rec.arrays()
-
-
-def error_stats(err: np.ndarray) -> dict:
-    if err.size == 0:
-        return {"n": 0}
-    return {
-        "n": int(err.size),
-        "median_px": float(np.median(err)),
-        "mean_px": float(err.mean()),
-        "p90_px": float(np.percentile(err, 90)),
-        "impulse_rate": float((err > IMPULSE_PX).mean()),
-    }
 
 
 def errors(data: dict, name: str) -> np.ndarray:
