@@ -37,8 +37,11 @@ def transitions(n: int, gen: torch.Generator) -> TensorDict:
     d1[impulse] += 60.0
 
     def state(q, d):
-        return {keys.JOINTS: q, keys.DETECTION_LEFT: d[:, 0],
-                keys.DETECTION_RIGHT: d[:, 1]}
+        return {
+            keys.JOINTS: q,
+            keys.DETECTION_LEFT: d[:, 0],
+            keys.DETECTION_RIGHT: d[:, 1],
+        }
 
     return TensorDict({**state(q0, d0), "next": state(q0 + dq, d1)}, [n]).squeeze(0)
 
@@ -54,16 +57,21 @@ def median_s(fn, repeats: int, inner: int = 1) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--n-gp", type=int, default=1000)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--likelihood", default="gaussian",
-                   choices=("gaussian", "student_t"))
-    p.add_argument("--per-camera", action="store_true",
-                   help="each camera's own joints' step (the learner's default)")
+    p.add_argument(
+        "--likelihood", default="gaussian", choices=("gaussian", "student_t")
+    )
+    p.add_argument(
+        "--per-camera",
+        action="store_true",
+        help="each camera's own joints' step (the learner's default)",
+    )
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     gen = torch.Generator().manual_seed(a.seed)
@@ -78,19 +86,26 @@ def main() -> None:
     single = transitions(1, gen)
     batch = transitions(1000, gen)
     single_ms = 1e3 * median_s(lambda: both(single), a.repeats, inner=500)
-    filter_only_ms = 1e3 * median_s(lambda: filt._step(single, single.get("next")),
-                                    a.repeats, inner=500)
+    filter_only_ms = 1e3 * median_s(
+        lambda: filt._step(single, single.get("next")), a.repeats, inner=500
+    )
     batch_ms = 1e3 * median_s(lambda: both(batch), a.repeats, inner=20) / 1000
-    print(json.dumps({
-        "n_gp": a.n_gp, "threads": a.threads, "repeats": a.repeats,
-        "gp_fit_s": round(fit_s, 3),
-        "overhead_ms_per_transition_single": round(single_ms, 4),
-        "filter_only_ms_single": round(filter_only_ms, 4),
-        "overhead_ms_per_transition_batch1000": round(batch_ms, 5),
-        "lengthscale_rad": filt.lengthscale.tolist(),
-        "noise_px2": filt.noise.tolist(),
-        "targets": {"gp_fit_s": 10.0, "overhead_ms_per_transition": 0.2},
-    }))
+    print(
+        json.dumps(
+            {
+                "n_gp": a.n_gp,
+                "threads": a.threads,
+                "repeats": a.repeats,
+                "gp_fit_s": round(fit_s, 3),
+                "overhead_ms_per_transition_single": round(single_ms, 4),
+                "filter_only_ms_single": round(filter_only_ms, 4),
+                "overhead_ms_per_transition_batch1000": round(batch_ms, 5),
+                "lengthscale_rad": filt.lengthscale.tolist(),
+                "noise_px2": filt.noise.tolist(),
+                "targets": {"gp_fit_s": 10.0, "overhead_ms_per_transition": 0.2},
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

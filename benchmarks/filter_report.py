@@ -47,8 +47,15 @@ def generate(path: Path, episodes: int, seed: int) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import detection_noise  # noqa: PLC0415 - the sibling script, imported on demand
 
-    sys.argv = ["detection_noise.py", "--episodes", str(episodes), "--seed", str(seed),
-                "--out", str(path.parent)]
+    sys.argv = [
+        "detection_noise.py",
+        "--episodes",
+        str(episodes),
+        "--seed",
+        str(seed),
+        "--out",
+        str(path.parent),
+    ]
     detection_noise.main()
 
 
@@ -60,8 +67,11 @@ def transitions(s: dict) -> tuple[TensorDict, np.ndarray, np.ndarray]:
 
     def state(i):
         det = torch.as_tensor(s["detection"][i], dtype=torch.float32)
-        return {keys.DETECTION_LEFT: det[:, 0], keys.DETECTION_RIGHT: det[:, 1],
-                keys.JOINTS: torch.as_tensor(s["joints"][i], dtype=torch.float32)}
+        return {
+            keys.DETECTION_LEFT: det[:, 0],
+            keys.DETECTION_RIGHT: det[:, 1],
+            keys.JOINTS: torch.as_tensor(s["joints"][i], dtype=torch.float32),
+        }
 
     td = TensorDict({**state(before), "next": state(after)}, batch_size=[len(after)])
     return td, before, after
@@ -69,10 +79,13 @@ def transitions(s: dict) -> tuple[TensorDict, np.ndarray, np.ndarray]:
 
 def scores(removed: np.ndarray, positive: np.ndarray) -> dict:
     hit = int((removed & positive).sum())
-    return {"positives": int(positive.sum()), "removed": int(removed.sum()),
-            "true_removed": hit,
-            "recall": hit / max(int(positive.sum()), 1),
-            "precision": hit / max(int(removed.sum()), 1)}
+    return {
+        "positives": int(positive.sum()),
+        "removed": int(removed.sum()),
+        "true_removed": hit,
+        "recall": hit / max(int(positive.sum()), 1),
+        "precision": hit / max(int(removed.sum()), 1),
+    }
 
 
 def plot_fig6(out: Path, resid, removed, corrupted, err, threshold, window=600):
@@ -82,86 +95,134 @@ def plot_fig6(out: Path, resid, removed, corrupted, err, threshold, window=600):
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     ax.plot(t, resid[:n], lw=0.7, color="C0", label="max_c |ΔDet − f(‖Δq‖)|")
     ax.axhline(threshold, color="k", ls="--", lw=0.8, label=f"th = {threshold:g} px")
-    ax.scatter(t[removed[:n]], resid[:n][removed[:n]], s=18, color="C3", zorder=3,
-               label="removed")
-    ax.scatter(t[corrupted[:n]], np.zeros(int(corrupted[:n].sum())), marker="x",
-               color="k", s=20, label="s_{t+1} is an impulse")
-    ax.set(ylabel="px (200×200)", yscale="symlog",
-           title="Error in object motion estimation after the fit (cf. Fig. 6)")
+    ax.scatter(
+        t[removed[:n]],
+        resid[:n][removed[:n]],
+        s=18,
+        color="C3",
+        zorder=3,
+        label="removed",
+    )
+    ax.scatter(
+        t[corrupted[:n]],
+        np.zeros(int(corrupted[:n].sum())),
+        marker="x",
+        color="k",
+        s=20,
+        label="s_{t+1} is an impulse",
+    )
+    ax.set(
+        ylabel="px (200×200)",
+        yscale="symlog",
+        title="Error in object motion estimation after the fit (cf. Fig. 6)",
+    )
     ax.legend(fontsize=8, ncol=4)
     bx.plot(t, err[:n], lw=0.7, color="C1")
     bx.axhline(IMPULSE_PX, color="k", ls="--", lw=0.8)
-    bx.set(xlabel="transition after N_gp", ylabel="detection error at t+1 (px)",
-           yscale="symlog")
+    bx.set(
+        xlabel="transition after N_gp",
+        ylabel="detection error at t+1 (px)",
+        yscale="symlog",
+    )
     fig.tight_layout()
     fig.savefig(out / "fig6_filter.png", dpi=120)
     plt.close(fig)
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--stream", default="runs/detection_noise/stream.npz")
-    p.add_argument("--generate", action="store_true",
-                   help="run the exploration first if the stream is missing")
+    p.add_argument(
+        "--generate",
+        action="store_true",
+        help="run the exploration first if the stream is missing",
+    )
     p.add_argument("--episodes", type=int, default=60)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-gp", type=int, default=1000)
     p.add_argument("--threshold-px", type=float, default=10.0)
     p.add_argument("--trim", type=int, default=0, help="trim_iterations (0 = paper)")
-    p.add_argument("--likelihood", default="gaussian",
-                   choices=("gaussian", "student_t"),
-                   help="GP likelihood (gaussian = paper; student_t = robust fit)")
-    p.add_argument("--per-camera", action="store_true",
-                   help="beyond the paper: f of each camera's own joints (pan, tilt)")
+    p.add_argument(
+        "--likelihood",
+        default="gaussian",
+        choices=("gaussian", "student_t"),
+        help="GP likelihood (gaussian = paper; student_t = robust fit)",
+    )
+    p.add_argument(
+        "--per-camera",
+        action="store_true",
+        help="beyond the paper: f of each camera's own joints (pan, tilt)",
+    )
     p.add_argument("--out", default="runs/filter_report")
     a = p.parse_args()
     stream_path, out = Path(a.stream), Path(a.out)
     if not stream_path.exists():
         if not a.generate:
-            sys.exit(f"no stream at {stream_path}: run benchmarks/detection_noise.py "
-                     "or pass --generate")
+            sys.exit(
+                f"no stream at {stream_path}: run benchmarks/detection_noise.py "
+                "or pass --generate"
+            )
         generate(stream_path, a.episodes, a.seed)
     out.mkdir(parents=True, exist_ok=True)
     s = dict(np.load(stream_path))
     td, before, after = transitions(s)
     if len(td) <= a.n_gp:
-        sys.exit(f"the stream has {len(td)} transitions, need more than n_gp={a.n_gp}: "
-                 "record more episodes (--episodes)")
-    filt = GPOutlierFilter(n_gp=a.n_gp, threshold_px=a.threshold_px,
-                           trim_iterations=a.trim, likelihood=a.likelihood)
+        sys.exit(
+            f"the stream has {len(td)} transitions, need more than n_gp={a.n_gp}: "
+            "record more episodes (--episodes)"
+        )
+    filt = GPOutlierFilter(
+        n_gp=a.n_gp,
+        threshold_px=a.threshold_px,
+        trim_iterations=a.trim,
+        likelihood=a.likelihood,
+    )
     change = DetectionChange(camera_joints=CAMERA_JOINTS if a.per_camera else None)
     filt(change(td))
     post = slice(a.n_gp, None)
     removed = ~td["next", keys.INLIER].squeeze(-1).numpy()[post]
     nxt = td["next"][post]
-    resid = filt.residual(nxt[keys.DETECTION_CHANGE_PX],
-                          nxt[keys.JOINT_STEP_NORM])
+    resid = filt.residual(nxt[keys.DETECTION_CHANGE_PX], nxt[keys.JOINT_STEP_NORM])
     resid = torch.nan_to_num(resid, nan=1e3).amax(-1).numpy()
     err = np.linalg.norm(s["detection"] - s["projection"], axis=-1)
     impulse = ((err > IMPULSE_PX) & s["in_view"]).any(-1)  # per state
     corrupted = impulse[after][post]
     touched = (impulse[before] | impulse[after])[post]
     both = (impulse[before] & impulse[after])[post]
-    sweep = {f"{th:g}": {"removal_rate": float((resid >= th).mean()),
-                         "corrupted": scores(resid >= th, corrupted),
-                         "touched": scores(resid >= th, touched)} for th in SWEEP_PX}
+    sweep = {
+        f"{th:g}": {
+            "removal_rate": float((resid >= th).mean()),
+            "corrupted": scores(resid >= th, corrupted),
+            "touched": scores(resid >= th, touched),
+        }
+        for th in SWEEP_PX
+    }
     report = {
-        "stream": str(stream_path), "transitions": len(td),
-        "scored_after_fit": int(len(removed)), "n_gp": a.n_gp,
-        "threshold_px": a.threshold_px, "trim_iterations": a.trim,
+        "stream": str(stream_path),
+        "transitions": len(td),
+        "scored_after_fit": int(len(removed)),
+        "n_gp": a.n_gp,
+        "threshold_px": a.threshold_px,
+        "trim_iterations": a.trim,
         "per_camera_input": a.per_camera,
         "impulse_state_rate": float(impulse.mean()),
         "removal_rate": float(removed.mean()),
         "corrupted_t1": scores(removed, corrupted),
         "touched_t_or_t1": scores(removed, touched),
-        "both_endpoints_impulse": {"n": int(both.sum()),
-                                   "removed": int((removed & both).sum())},
+        "both_endpoints_impulse": {
+            "n": int(both.sum()),
+            "removed": int((removed & both).sum()),
+        },
         "precision_touched_recall_corrupted": {
             "precision": scores(removed, touched)["precision"],
-            "recall": scores(removed, corrupted)["recall"]},
-        "gp": {k: getattr(filt, k).tolist() for k in
-               ("lengthscale", "outputscale", "noise", "mean_constant")},
+            "recall": scores(removed, corrupted)["recall"],
+        },
+        "gp": {
+            k: getattr(filt, k).tolist()
+            for k in ("lengthscale", "outputscale", "noise", "mean_constant")
+        },
         "threshold_sweep": sweep,
         "targets": {"recall": 0.8, "precision": 0.5, "paper_removal_rate": 0.03},
     }
@@ -169,16 +230,32 @@ def main() -> None:
     plot_fig6(out, resid, removed, corrupted, err[after][post].max(-1), a.threshold_px)
     fig, ax = plt.subplots(figsize=(5, 4))
     for name in ("corrupted", "touched"):
-        ax.plot([sweep[k][name]["recall"] for k in sweep],
-                [sweep[k][name]["precision"] for k in sweep], "o-", label=name)
-    ax.set(xlabel="recall", ylabel="precision", title="threshold sweep " +
-           ", ".join(sweep))
+        ax.plot(
+            [sweep[k][name]["recall"] for k in sweep],
+            [sweep[k][name]["precision"] for k in sweep],
+            "o-",
+            label=name,
+        )
+    ax.set(
+        xlabel="recall", ylabel="precision", title="threshold sweep " + ", ".join(sweep)
+    )
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "threshold_sweep.png", dpi=120)
     plt.close(fig)
-    print(json.dumps({k: report[k] for k in ("removal_rate", "impulse_state_rate",
-                                             "corrupted_t1", "touched_t_or_t1")}))
+    print(
+        json.dumps(
+            {
+                k: report[k]
+                for k in (
+                    "removal_rate",
+                    "impulse_state_rate",
+                    "corrupted_t1",
+                    "touched_t_or_t1",
+                )
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

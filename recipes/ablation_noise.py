@@ -43,22 +43,59 @@ CASES = {
     "filtered": ("--reward", "filtered"),
     "supervised": ("--reward", "supervised"),
     # the literal rule of Algorithm 1: one Gaussian GP on the whole ||Delta q||
-    "paper_filter": ("--reward", "filtered", "--filter-per-camera", "false",
-                     "--gp-likelihood", "gaussian"),
-    "trimmed": ("--reward", "filtered", "--gp-likelihood", "gaussian",
-                "--filter-trim", "2"),
+    "paper_filter": (
+        "--reward",
+        "filtered",
+        "--filter-per-camera",
+        "false",
+        "--gp-likelihood",
+        "gaussian",
+    ),
+    "trimmed": (
+        "--reward",
+        "filtered",
+        "--gp-likelihood",
+        "gaussian",
+        "--filter-trim",
+        "2",
+    ),
     "huber": ("--reward", "filtered", "--critic-loss", "smooth_l1"),
     "median_reward": ("--reward", "noisy", "--reward-median-window", "3"),
     # the paper's gray detector (SII-C1a) with the refined KDE argmax, beside the
     # colour default
-    "filtered_gray": ("--reward", "filtered", "--detector-input", "gray",
-                      "--detector-center", "kde", "--detector-floor", "false"),
-    "noisy_gray": ("--reward", "noisy", "--detector-input", "gray",
-                   "--detector-center", "kde", "--detector-floor", "false"),
+    "filtered_gray": (
+        "--reward",
+        "filtered",
+        "--detector-input",
+        "gray",
+        "--detector-center",
+        "kde",
+        "--detector-floor",
+        "false",
+    ),
+    "noisy_gray": (
+        "--reward",
+        "noisy",
+        "--detector-input",
+        "gray",
+        "--detector-center",
+        "kde",
+        "--detector-floor",
+        "false",
+    ),
 }
 # learner options that do not change what a run computes
-NOT_COMPARED = {"progress", "threads", "device", "resume", "wandb", "stop_after",
-                "eval_only", "checkpoint", "run_dir"}
+NOT_COMPARED = {
+    "progress",
+    "threads",
+    "device",
+    "resume",
+    "wandb",
+    "stop_after",
+    "eval_only",
+    "checkpoint",
+    "run_dir",
+}
 EVAL_ONLY = {"eval_episodes", "video_episodes"}  # changed: re-evaluate, not retrain
 
 
@@ -108,9 +145,15 @@ class AblationConfig:
 
 PRESETS = {
     "quick": {"learner_preset": "quick"},
-    "tiny": {"cases": ("noisy", "filtered"), "seeds": (0,), "learner_preset": "tiny",
-             "total_steps": 175, "eval_episodes": 2, "oracle_placements": 20,
-             "learner_args": "--video-episodes 0 --wandb false"},
+    "tiny": {
+        "cases": ("noisy", "filtered"),
+        "seeds": (0,),
+        "learner_preset": "tiny",
+        "total_steps": 175,
+        "eval_episodes": 2,
+        "oracle_placements": 20,
+        "learner_args": "--video-episodes 0 --wandb false",
+    },
 }
 
 
@@ -133,8 +176,18 @@ def learner_argv(cfg: AblationConfig, case: str, seed: int, run_dir: Path) -> li
     if cfg.eval_episodes:
         argv += ["--eval-episodes", str(cfg.eval_episodes)]
     argv += shlex.split(cfg.learner_args)
-    return [*argv, "--seed", str(seed), "--run-dir", str(run_dir), "--threads",
-            str(cfg.threads), "--progress", "false", *CASES[case]]
+    return [
+        *argv,
+        "--seed",
+        str(seed),
+        "--run-dir",
+        str(run_dir),
+        "--threads",
+        str(cfg.threads),
+        "--progress",
+        "false",
+        *CASES[case],
+    ]
 
 
 def run_action(run_dir: Path, expected: dict) -> str:
@@ -143,18 +196,26 @@ def run_action(run_dir: Path, expected: dict) -> str:
     if not saved_file.exists():
         return "new"
     # an option the learner did not have yet when the run started had its default
-    saved = {**dataclasses.asdict(ddpg_filtered.Config()),
-             **json.loads(saved_file.read_text())}
-    changed = {k for k in expected
-               if k not in NOT_COMPARED and saved.get(k) != expected[k]}
+    saved = {
+        **dataclasses.asdict(ddpg_filtered.Config()),
+        **json.loads(saved_file.read_text()),
+    }
+    changed = {
+        k for k in expected if k not in NOT_COMPARED and saved.get(k) != expected[k]
+    }
     if changed - EVAL_ONLY:
-        diff = ", ".join(f"{k}: {saved.get(k)!r} -> {expected[k]!r}"
-                         for k in sorted(changed))
-        raise ValueError(f"{run_dir} was run with other options ({diff}); use another "
-                         "--sweep-dir or delete that run folder")
+        diff = ", ".join(
+            f"{k}: {saved.get(k)!r} -> {expected[k]!r}" for k in sorted(changed)
+        )
+        raise ValueError(
+            f"{run_dir} was run with other options ({diff}); use another "
+            "--sweep-dir or delete that run folder"
+        )
     evaluation = run_dir / "evaluation"
-    finished = all((evaluation / f).exists()
-                   for f in ("table.json", "errors_train.csv", "errors_test.csv"))
+    finished = all(
+        (evaluation / f).exists()
+        for f in ("table.json", "errors_train.csv", "errors_test.csv")
+    )
     if finished and not changed:
         return "done"
     if (run_dir / "checkpoint" / "manifest.json").exists():
@@ -193,34 +254,49 @@ def launch(cfg: AblationConfig, runs: list[Run]) -> list[dict]:
         if run.action == "new":
             clear_partial(run.run_dir)
         resume = ("--resume", "true") if run.action == "resume" else ()
-        jobs.append(Job(name=run.run_dir.name, cwd=str(Path.cwd()), env=env,
-                        command=(sys.executable, str(LEARNER), *run.argv, *resume),
-                        log=str(run.run_dir / "train.log")))
+        jobs.append(
+            Job(
+                name=run.run_dir.name,
+                cwd=str(Path.cwd()),
+                env=env,
+                command=(sys.executable, str(LEARNER), *run.argv, *resume),
+                log=str(run.run_dir / "train.log"),
+            )
+        )
     if not jobs:
         return []
 
     def report(result: dict) -> None:
         status = "ok" if result["returncode"] == 0 else f"FAILED ({result})"
-        print(f"[ablation] {result['name']}: {status}, "
-              f"{result.get('seconds', 0):.0f} s on {result.get('host', '?')}")
+        print(
+            f"[ablation] {result['name']}: {status}, "
+            f"{result.get('seconds', 0):.0f} s on {result.get('host', '?')}"
+        )
 
     print(f"[ablation] launching {len(jobs)} run(s): {', '.join(j.name for j in jobs)}")
     if cfg.ray_address:
-        return run_ray(jobs, cfg.ray_address, cfg.threads,
-                       local_cpus=cfg.workers * cfg.threads, on_done=report)
+        return run_ray(
+            jobs,
+            cfg.ray_address,
+            cfg.threads,
+            local_cpus=cfg.workers * cfg.threads,
+            on_done=report,
+        )
     return run_local(jobs, cfg.workers, on_done=report)
 
 
 def validate(cfg: AblationConfig) -> None:
     unknown = [c for c in cfg.cases if c not in CASES]
     if unknown or not cfg.cases:
-        raise ValueError(f"unknown cases {unknown or '(none given)'}; choose from "
-                         f"{list(CASES)}")
+        raise ValueError(
+            f"unknown cases {unknown or '(none given)'}; choose from {list(CASES)}"
+        )
     if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {cfg.seeds}")
     if cfg.workers < 1 or cfg.threads < 1:
-        raise ValueError(f"workers and threads must be >= 1, got {cfg.workers}, "
-                         f"{cfg.threads}")
+        raise ValueError(
+            f"workers and threads must be >= 1, got {cfg.workers}, {cfg.threads}"
+        )
 
 
 def main(cfg: AblationConfig) -> dict:
@@ -229,7 +305,8 @@ def main(cfg: AblationConfig) -> dict:
     sweep.mkdir(parents=True, exist_ok=True)
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
     (sweep / "ablation_config.json").write_text(
-        json.dumps(dataclasses.asdict(cfg), indent=2) + "\n")
+        json.dumps(dataclasses.asdict(cfg), indent=2) + "\n"
+    )
 
     # plan: which runs are finished, which resume, which start; then run them
     runs = plan(cfg)
@@ -239,20 +316,35 @@ def main(cfg: AblationConfig) -> dict:
     # aggregate whatever is finished into the report folder
     report_dir = Path(cfg.report_dir or sweep / "report")
     by_case = {case: [r.run_dir for r in runs if r.case == case] for case in cfg.cases}
-    summary = write_report(report_dir, by_case, smoothing=cfg.smoothing,
-                           reach_px=cfg.reach_px,
-                           oracle_placements=cfg.oracle_placements)
-    print(f"[ablation] report: {report_dir / 'report.md'}"
-          + (f"; failed: {', '.join(failed)} (see their train.log)" if failed else ""))
-    return {"launched": [r["name"] for r in results], "failed": failed,
-            "skipped": [r.run_dir.name for r in runs if r.action == "done"], **summary}
+    summary = write_report(
+        report_dir,
+        by_case,
+        smoothing=cfg.smoothing,
+        reach_px=cfg.reach_px,
+        oracle_placements=cfg.oracle_placements,
+    )
+    print(
+        f"[ablation] report: {report_dir / 'report.md'}"
+        + (f"; failed: {', '.join(failed)} (see their train.log)" if failed else "")
+    )
+    return {
+        "launched": [r["name"] for r in results],
+        "failed": failed,
+        "skipped": [r.run_dir.name for r in runs if r.action == "done"],
+        **summary,
+    }
 
 
 def parse_args(argv: list[str] | None = None) -> AblationConfig:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", choices=sorted(PRESETS), default=argparse.SUPPRESS,
-                        help="'quick' (the learner's quick preset), 'tiny' (tests)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=argparse.SUPPRESS,
+        help="'quick' (the learner's quick preset), 'tiny' (tests)",
+    )
     add_dataclass_arguments(parser, AblationConfig)
     known, rest = parser.parse_known_args(argv)
     values = vars(known)

@@ -31,10 +31,16 @@ from fixrl.training.evaluation import (
 SETS, STATS = ("train", "test"), ("mean", "median", "std")
 LABELS = {"noisy": "r_w", "filtered": "r_wf", "supervised": "r_s"}  # Table II columns
 PAPER_TABLE_II = {  # px, 200 x 200 frame; mean, median, std of e_p
-    "train": {"noisy": (14.11, 8.57, 14.66), "filtered": (4.95, 4.35, 5.31),
-              "supervised": (4.80, 4.28, 3.02)},
-    "test": {"noisy": (17.10, 11.20, 17.77), "filtered": (5.92, 4.85, 6.63),
-             "supervised": (6.81, 5.39, 8.42)},
+    "train": {
+        "noisy": (14.11, 8.57, 14.66),
+        "filtered": (4.95, 4.35, 5.31),
+        "supervised": (4.80, 4.28, 3.02),
+    },
+    "test": {
+        "noisy": (17.10, 11.20, 17.77),
+        "filtered": (5.92, 4.85, 6.63),
+        "supervised": (6.81, 5.39, 8.42),
+    },
 }
 PAPER_BUDGET = {"total_steps": 150_000, "eval_episodes": 2000, "seeds": 3}
 NOISY_OVER_FILTERED, FILTERED_VS_SUPERVISED, TEST_VS_TRAIN = 1.5, 0.25, 0.30
@@ -44,21 +50,25 @@ BOOTSTRAP_REPLICATES, CI_LEVEL = 2000, 0.95
 
 def finished(run_dir: Path) -> bool:
     ev = run_dir / "evaluation"
-    return all((ev / f).exists() for f in ("errors_train.csv", "errors_test.csv")) and (
-        run_dir / "fixation_error.csv").exists()
+    return (
+        all((ev / f).exists() for f in ("errors_train.csv", "errors_test.csv"))
+        and (run_dir / "fixation_error.csv").exists()
+    )
 
 
 def load_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """e_p per training step; a step logged twice (killed, resumed) keeps its last."""
-    data = np.loadtxt(run_dir / "fixation_error.csv", delimiter=",", skiprows=1,
-                      ndmin=2)
+    data = np.loadtxt(
+        run_dir / "fixation_error.csv", delimiter=",", skiprows=1, ndmin=2
+    )
     steps, first = np.unique(data[::-1, 0], return_index=True)
     return steps.astype(int), data[::-1, 1][first]
 
 
 def load_errors(run_dir: Path, object_set: str) -> np.ndarray:
-    return np.loadtxt(run_dir / "evaluation" / f"errors_{object_set}.csv", skiprows=1,
-                      ndmin=1)
+    return np.loadtxt(
+        run_dir / "evaluation" / f"errors_{object_set}.csv", skiprows=1, ndmin=1
+    )
 
 
 def table_ii(runs: dict[str, list[Path]]) -> dict:
@@ -75,8 +85,9 @@ def table_ii(runs: dict[str, list[Path]]) -> dict:
     return table
 
 
-def bootstrap_means(runs: dict[str, list[Path]],
-                    replicates: int = BOOTSTRAP_REPLICATES, seed: int = 0) -> dict:
+def bootstrap_means(
+    runs: dict[str, list[Path]], replicates: int = BOOTSTRAP_REPLICATES, seed: int = 0
+) -> dict:
     """{set: {case: (replicates,) seed-averaged means}}: seeds, then episodes resampled.
 
     Replicate r draws k seeds of the case with replacement and, for each draw, a
@@ -90,9 +101,12 @@ def bootstrap_means(runs: dict[str, list[Path]],
     for case, dirs in runs.items():
         pick = rng.integers(len(dirs), size=(replicates, len(dirs)))
         for object_set in SETS:
-            per_seed = np.stack([
-                e[rng.integers(e.size, size=(replicates, e.size))].mean(1)
-                for e in (load_errors(d, object_set) for d in dirs)])  # (k, R)
+            per_seed = np.stack(
+                [
+                    e[rng.integers(e.size, size=(replicates, e.size))].mean(1)
+                    for e in (load_errors(d, object_set) for d in dirs)
+                ]
+            )  # (k, R)
             out[object_set][case] = per_seed[pick, rows].mean(1)
     return out
 
@@ -111,6 +125,7 @@ def learning_curves(runs: dict[str, list[Path]], alpha: float) -> dict:
 
 def plot_fig8(curves: dict, reach_px: float, oracle: dict | None, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -118,7 +133,7 @@ def plot_fig8(curves: dict, reach_px: float, oracle: dict | None, path: Path) ->
     for case, c in curves.items():
         every = max(1, len(c["steps"]) // MAX_PLOT_POINTS)
         x, s = c["steps"][::every], c["smooth"][:, ::every]
-        line, = ax.plot(x, s.mean(0), label=f"{case} (seeds: {len(s)})")
+        (line,) = ax.plot(x, s.mean(0), label=f"{case} (seeds: {len(s)})")
         ax.fill_between(x, s.min(0), s.max(0), color=line.get_color(), alpha=0.2)
     ax.axhline(reach_px, color="gray", ls=":", lw=1, label=f"{reach_px:g} px")
     if oracle:
@@ -137,6 +152,7 @@ def plot_fig8(curves: dict, reach_px: float, oracle: dict | None, path: Path) ->
 
 def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -150,9 +166,13 @@ def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
         ax.set_xlabel("e_p (px)")
         ax.set_xlim(left=0)
         ax.grid(alpha=0.3)
-    _save_panels(fig, axes, "P(e_p^D < e_p) (%)",
-                 "Fig. 9: CDF of the final fixation error (episodes pooled over seeds)",
-                 path)
+    _save_panels(
+        fig,
+        axes,
+        "P(e_p^D < e_p) (%)",
+        "Fig. 9: CDF of the final fixation error (episodes pooled over seeds)",
+        path,
+    )
 
 
 def _save_panels(fig, axes, ylabel: str, title: str, path: Path) -> None:
@@ -174,47 +194,68 @@ def per_object_table(runs: dict[str, list[Path]]) -> dict:
     """
     table: dict = {s: {} for s in SETS}
     for case, dirs in runs.items():
-        loaded = [json.loads(f.read_text()) for f in
-                  (d / "evaluation" / "per_object.json" for d in dirs) if f.exists()]
+        loaded = [
+            json.loads(f.read_text())
+            for f in (d / "evaluation" / "per_object.json" for d in dirs)
+            if f.exists()
+        ]
         for object_set in SETS:
             names = sorted({n for run in loaded for n in run.get(object_set, {})})
             for name in names:
-                means = [run[object_set][name]["mean"] for run in loaded
-                         if name in run.get(object_set, {})]
+                means = [
+                    run[object_set][name]["mean"]
+                    for run in loaded
+                    if name in run.get(object_set, {})
+                ]
                 table[object_set].setdefault(name, {})[case] = float(np.mean(means))
     return table
 
 
 def plot_per_object(table: dict, cases: list[str], path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     widths = [max(1, len(table[s])) for s in SETS]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True,
-                             gridspec_kw={"width_ratios": widths})
+    fig, axes = plt.subplots(
+        1, 2, figsize=(10, 3.8), sharey=True, gridspec_kw={"width_ratios": widths}
+    )
     bar = 0.8 / max(1, len(cases))
     for ax, object_set in zip(axes, SETS, strict=True):
         names = list(table[object_set])
         x = np.arange(len(names))
         for i, case in enumerate(cases):
-            ax.bar(x + (i - (len(cases) - 1) / 2) * bar,
-                   [table[object_set][n].get(case, np.nan) for n in names], bar,
-                   label=case)
+            ax.bar(
+                x + (i - (len(cases) - 1) / 2) * bar,
+                [table[object_set][n].get(case, np.nan) for n in names],
+                bar,
+                label=case,
+            )
         ax.set_xticks(x, [n.replace("_", "\n") for n in names], fontsize=7)
         ax.set_title(f"{object_set} set")
         ax.grid(axis="y", alpha=0.3)
-    _save_panels(fig, axes, "mean final e_p (px)",
-                 "Final fixation error per object (averaged over seeds)", path)
+    _save_panels(
+        fig,
+        axes,
+        "mean final e_p (px)",
+        "Final fixation error per object (averaged over seeds)",
+        path,
+    )
 
 
 def _per_object_markdown(table: dict, cases: list[str]) -> list[str]:
-    lines = ["## Per object", "",
-             "Mean final e_p (px) per object, averaged over seeds "
-             "(from each run's `evaluation/per_object.json`).", "",
-             "![per object](per_object.png)", "",
-             "| set | object | " + " | ".join(cases) + " |",
-             "|---|---|" + "---|" * len(cases)]
+    lines = [
+        "## Per object",
+        "",
+        "Mean final e_p (px) per object, averaged over seeds "
+        "(from each run's `evaluation/per_object.json`).",
+        "",
+        "![per object](per_object.png)",
+        "",
+        "| set | object | " + " | ".join(cases) + " |",
+        "|---|---|" + "---|" * len(cases),
+    ]
     for object_set in SETS:
         for name, by_case in table[object_set].items():
             cells = [f"{by_case[c]:.2f}" if c in by_case else "-" for c in cases]
@@ -227,9 +268,11 @@ def _ratios(table: dict, pairs: dict) -> dict:
 
     Works on Table II (a float per entry) and on bootstrap replicates (an array).
     """
-    return {label: _mean(table[sa][ca]) / _mean(table[sb][cb])
-            for label, ((sa, ca), (sb, cb)) in pairs.items()
-            if ca in table[sa] and cb in table[sb]}
+    return {
+        label: _mean(table[sa][ca]) / _mean(table[sb][cb])
+        for label, ((sa, ca), (sb, cb)) in pairs.items()
+        if ca in table[sa] and cb in table[sb]
+    }
 
 
 def _mean(entry):
@@ -253,50 +296,72 @@ def findings(table: dict, boot: dict | None = None) -> list[dict]:
     :func:`bootstrap_means`), each ratio also gets its 95 % interval and where that
     interval lies against the region (inside, outside, straddles).
     """
-    paper = {s: {c: {"mean": v[0]} for c, v in cases.items()}
-             for s, cases in PAPER_TABLE_II.items()}
+    paper = {
+        s: {c: {"mean": v[0]} for c, v in cases.items()}
+        for s, cases in PAPER_TABLE_II.items()
+    }
     specs = [
-        (f"noisy mean e_p >= {NOISY_OVER_FILTERED}x filtered, both sets",
-         {f"{s}: noisy/filtered": ((s, "noisy"), (s, "filtered")) for s in SETS},
-         (NOISY_OVER_FILTERED, np.inf)),
-        (f"filtered within {FILTERED_VS_SUPERVISED:.0%} of supervised, both sets",
-         {f"{s}: filtered/supervised": ((s, "filtered"), (s, "supervised"))
-          for s in SETS},
-         (1 - FILTERED_VS_SUPERVISED, 1 + FILTERED_VS_SUPERVISED)),
-        (f"test set within {TEST_VS_TRAIN:.0%} of the training set, every case",
-         {f"{c}: test/train": (("test", c), ("train", c)) for c in table["test"]},
-         (1 - TEST_VS_TRAIN, 1 + TEST_VS_TRAIN)),
+        (
+            f"noisy mean e_p >= {NOISY_OVER_FILTERED}x filtered, both sets",
+            {f"{s}: noisy/filtered": ((s, "noisy"), (s, "filtered")) for s in SETS},
+            (NOISY_OVER_FILTERED, np.inf),
+        ),
+        (
+            f"filtered within {FILTERED_VS_SUPERVISED:.0%} of supervised, both sets",
+            {
+                f"{s}: filtered/supervised": ((s, "filtered"), (s, "supervised"))
+                for s in SETS
+            },
+            (1 - FILTERED_VS_SUPERVISED, 1 + FILTERED_VS_SUPERVISED),
+        ),
+        (
+            f"test set within {TEST_VS_TRAIN:.0%} of the training set, every case",
+            {f"{c}: test/train": (("test", c), ("train", c)) for c in table["test"]},
+            (1 - TEST_VS_TRAIN, 1 + TEST_VS_TRAIN),
+        ),
     ]
     tail = 100 * (1 - CI_LEVEL) / 2
     out = []
     for name, pairs, (a, b) in specs:
         ours = _ratios(table, pairs)
         complete = bool(pairs) and len(ours) == len(pairs)
-        check = {"check": name, "ratios": ours,
-                 "region": [a, b if np.isfinite(b) else None],
-                 "paper_ratios": _ratios(paper, pairs),
-                 "passed": (all(a <= r <= b for r in ours.values())
-                            if complete else None)}
+        check = {
+            "check": name,
+            "ratios": ours,
+            "region": [a, b if np.isfinite(b) else None],
+            "paper_ratios": _ratios(paper, pairs),
+            "passed": (all(a <= r <= b for r in ours.values()) if complete else None),
+        }
         if boot is not None:
-            ci = {k: [float(np.percentile(v, q)) for q in (tail, 100 - tail)]
-                  for k, v in _ratios(boot, pairs).items()}
+            ci = {
+                k: [float(np.percentile(v, q)) for q in (tail, 100 - tail)]
+                for k, v in _ratios(boot, pairs).items()
+            }
             check["ci"] = ci
-            check["ci_verdict"] = {k: _ci_verdict(lo, hi, (a, b))
-                                   for k, (lo, hi) in ci.items()}
+            check["ci_verdict"] = {
+                k: _ci_verdict(lo, hi, (a, b)) for k, (lo, hi) in ci.items()
+            }
         out.append(check)
     return out
 
 
 def budget(runs: dict[str, list[Path]]) -> dict:
     """Steps, evaluation episodes and seeds the runs used, against the paper's."""
-    configs = [json.loads((d / "config.json").read_text())
-               for dirs in runs.values() for d in dirs]
-    used = {"total_steps": sorted({c["total_steps"] for c in configs}),
-            "eval_episodes": sorted({c["eval_episodes"] for c in configs}),
-            "seeds": min(len(d) for d in runs.values())}
-    reduced = (min(used["total_steps"]) < PAPER_BUDGET["total_steps"]
-               or min(used["eval_episodes"]) < PAPER_BUDGET["eval_episodes"]
-               or used["seeds"] < PAPER_BUDGET["seeds"])
+    configs = [
+        json.loads((d / "config.json").read_text())
+        for dirs in runs.values()
+        for d in dirs
+    ]
+    used = {
+        "total_steps": sorted({c["total_steps"] for c in configs}),
+        "eval_episodes": sorted({c["eval_episodes"] for c in configs}),
+        "seeds": min(len(d) for d in runs.values()),
+    }
+    reduced = (
+        min(used["total_steps"]) < PAPER_BUDGET["total_steps"]
+        or min(used["eval_episodes"]) < PAPER_BUDGET["eval_episodes"]
+        or used["seeds"] < PAPER_BUDGET["seeds"]
+    )
     return {**used, "paper": PAPER_BUDGET, "reduced": reduced}
 
 
@@ -308,14 +373,31 @@ def write_table(table: dict, out: Path) -> str:
     """Table II as CSV (one row per set and case), JSON and markdown; returns the md."""
     with open(out / "table_ii.csv", "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["set", "case", *STATS, "mean_sd_over_seeds", "seeds",
-                         "episodes", *(f"paper_{s}" for s in STATS)])
+        writer.writerow(
+            [
+                "set",
+                "case",
+                *STATS,
+                "mean_sd_over_seeds",
+                "seeds",
+                "episodes",
+                *(f"paper_{s}" for s in STATS),
+            ]
+        )
         for object_set, cases in table.items():
             for case, e in cases.items():
                 paper = PAPER_TABLE_II[object_set].get(case, ("",) * 3)
-                writer.writerow([object_set, case, *(f"{e[s]:.3f}" for s in STATS),
-                                 f"{e['mean_sd']:.3f}", e["seeds"], e["episodes"],
-                                 *paper])
+                writer.writerow(
+                    [
+                        object_set,
+                        case,
+                        *(f"{e[s]:.3f}" for s in STATS),
+                        f"{e['mean_sd']:.3f}",
+                        e["seeds"],
+                        e["episodes"],
+                        *paper,
+                    ]
+                )
     (out / "table_ii.json").write_text(json.dumps(table, indent=2) + "\n")
     cols = [(s, c) for s in SETS for c in table[s]]
     header = " | ".join(f"{s} {_label(c)}" for s, c in cols)
@@ -329,8 +411,13 @@ def write_table(table: dict, out: Path) -> str:
             paper = PAPER_TABLE_II[s].get(c)
             cells.append(cell + (f" [{paper[STATS.index(stat)]:.2f}]" if paper else ""))
         lines.append(f"| {stat}(e_p) | " + " | ".join(cells) + " |")
-    lines.append("| seeds × episodes | " + " | ".join(
-        f"{table[s][c]['seeds']} × {table[s][c]['episodes']}" for s, c in cols) + " |")
+    lines.append(
+        "| seeds × episodes | "
+        + " | ".join(
+            f"{table[s][c]['seeds']} × {table[s][c]['episodes']}" for s, c in cols
+        )
+        + " |"
+    )
     markdown = "\n".join(lines) + "\n"
     (out / "table_ii.md").write_text(markdown)
     return markdown
@@ -340,68 +427,127 @@ def _verdict(passed: bool | None) -> str:
     return {True: "PASS", False: "FAIL", None: "n/a (a case is missing)"}[passed]
 
 
-def _markdown(table_md: str, speed: dict, oracle: dict | None, checks: list[dict],
-              used: dict, included: dict, missing: list[str], reach_px: float,
-              per_object: dict | None = None) -> str:
+def _markdown(
+    table_md: str,
+    speed: dict,
+    oracle: dict | None,
+    checks: list[dict],
+    used: dict,
+    included: dict,
+    missing: list[str],
+    reach_px: float,
+    per_object: dict | None = None,
+) -> str:
     lines = ["# Reward-noise ablation (SIII-C, SIII-D: Fig. 8, Table II, Fig. 9)", ""]
     steps, episodes = used["total_steps"], used["eval_episodes"]
-    lines.append(f"Budget: {', '.join(map(str, steps))} training steps per run, "
-                 f"{', '.join(map(str, episodes))} evaluation episodes per object set, "
-                 f"{used['seeds']} seed(s) per case (the paper: 150000, 2000, 3).")
+    lines.append(
+        f"Budget: {', '.join(map(str, steps))} training steps per run, "
+        f"{', '.join(map(str, episodes))} evaluation episodes per object set, "
+        f"{used['seeds']} seed(s) per case (the paper: 150000, 2000, 3)."
+    )
     if used["reduced"]:
-        lines.append("**Reduced budget**: these numbers are not the paper's protocol; "
-                     "compare trends, not values.")
-    lines += ["", "## Table II", "",
-              "Ours, averaged over seeds (± std of the per-seed means), [the paper's].",
-              "", table_md, "## Findings", ""]
+        lines.append(
+            "**Reduced budget**: these numbers are not the paper's protocol; "
+            "compare trends, not values."
+        )
+    lines += [
+        "",
+        "## Table II",
+        "",
+        "Ours, averaged over seeds (± std of the per-seed means), [the paper's].",
+        "",
+        table_md,
+        "## Findings",
+        "",
+    ]
     ci = checks and "ci" in checks[0]
     if ci:
         single = [case for case, dirs in included.items() if len(dirs) < 2]
-        lines += [f"Brackets after a ratio: its {CI_LEVEL:.0%} bootstrap interval "
-                  "(seeds, then episodes within a seed, resampled), and where it lies "
-                  "against the target."
-                  + (f" For the cases with one seed ({', '.join(single)}) it holds the "
-                     "evaluation's spread only, not the training seeds'."
-                     if single else ""), ""]
+        lines += [
+            f"Brackets after a ratio: its {CI_LEVEL:.0%} bootstrap interval "
+            "(seeds, then episodes within a seed, resampled), and where it lies "
+            "against the target."
+            + (
+                f" For the cases with one seed ({', '.join(single)}) it holds the "
+                "evaluation's spread only, not the training seeds'."
+                if single
+                else ""
+            ),
+            "",
+        ]
     for c in checks:
-        ours = ", ".join(
-            f"{k} = {v:.2f}" + (f" [{c['ci'][k][0]:.2f}, {c['ci'][k][1]:.2f}; "
-                                f"{c['ci_verdict'][k]}]" if ci else "")
-            for k, v in c["ratios"].items()) or "-"
+        ours = (
+            ", ".join(
+                f"{k} = {v:.2f}"
+                + (
+                    f" [{c['ci'][k][0]:.2f}, {c['ci'][k][1]:.2f}; {c['ci_verdict'][k]}]"
+                    if ci
+                    else ""
+                )
+                for k, v in c["ratios"].items()
+            )
+            or "-"
+        )
         ref = ", ".join(f"{k} = {v:.2f}" for k, v in c["paper_ratios"].items())
-        lines.append(f"- **{_verdict(c['passed'])}**: {c['check']}: {ours}"
-                     + (f" (the paper: {ref})" if ref else ""))
-    lines += ["", "## Fig. 8: learning curves", "",
-              "![Fig. 8](fig8_learning_curves.png)", "",
-              f"| case | steps to e_p <= {reach_px:g} px (mean curve) | per seed |",
-              "|---|---|---|"]
+        lines.append(
+            f"- **{_verdict(c['passed'])}**: {c['check']}: {ours}"
+            + (f" (the paper: {ref})" if ref else "")
+        )
+    lines += [
+        "",
+        "## Fig. 8: learning curves",
+        "",
+        "![Fig. 8](fig8_learning_curves.png)",
+        "",
+        f"| case | steps to e_p <= {reach_px:g} px (mean curve) | per seed |",
+        "|---|---|---|",
+    ]
     for case, s in speed.items():
         per_seed = ", ".join("never" if v is None else str(v) for v in s["per_seed"])
         mean = "never" if s["mean_curve"] is None else s["mean_curve"]
         lines.append(f"| {case} | {mean} | {per_seed} |")
-    lines += ["", "## Fig. 9: CDF of the final error", "",
-              "![Fig. 9](fig9_cdf.png)", ""]
+    lines += [
+        "",
+        "## Fig. 9: CDF of the final error",
+        "",
+        "![Fig. 9](fig9_cdf.png)",
+        "",
+    ]
     if per_object:
         lines += _per_object_markdown(per_object, list(included))
     if oracle:
-        lines += ["## Geometric oracle floor", "",
-                  "e_p at the exact inverse-kinematics fixation "
-                  "(`fixrl.envs.oracle.oracle_floor`):", ""]
-        lines += [f"- {s} set: mean {o['mean_px']:.2e} px, max {o['max_px']:.2e} px "
-                  f"over {o['n']} placements" for s, o in oracle.items()]
+        lines += [
+            "## Geometric oracle floor",
+            "",
+            "e_p at the exact inverse-kinematics fixation "
+            "(`fixrl.envs.oracle.oracle_floor`):",
+            "",
+        ]
+        lines += [
+            f"- {s} set: mean {o['mean_px']:.2e} px, max {o['max_px']:.2e} px "
+            f"over {o['n']} placements"
+            for s, o in oracle.items()
+        ]
         lines.append("")
     lines += ["## Runs", ""]
-    lines += [f"- {case}: {', '.join(d.name for d in dirs)}"
-              for case, dirs in included.items()]
+    lines += [
+        f"- {case}: {', '.join(d.name for d in dirs)}"
+        for case, dirs in included.items()
+    ]
     if missing:
         lines.append(f"- not finished (left out): {', '.join(missing)}")
     return "\n".join(lines) + "\n"
 
 
-def write_report(report_dir: Path, runs: dict[str, list[Path]], *,
-                 smoothing: float = 0.01, reach_px: float = 10.0,
-                 oracle_placements: int = 2000,
-                 bootstrap: int = BOOTSTRAP_REPLICATES) -> dict:
+def write_report(
+    report_dir: Path,
+    runs: dict[str, list[Path]],
+    *,
+    smoothing: float = 0.01,
+    reach_px: float = 10.0,
+    oracle_placements: int = 2000,
+    bootstrap: int = BOOTSTRAP_REPLICATES,
+) -> dict:
     """Aggregate the finished runs of each case into ``report_dir``; the summary.
 
     ``bootstrap``: replicates of each finding's interval (0: no intervals).
@@ -412,19 +558,27 @@ def write_report(report_dir: Path, runs: dict[str, list[Path]], *,
     included = {c: dirs for c, dirs in included.items() if dirs}
     if not included:
         (report_dir / "report.md").write_text(
-            f"# Reward-noise ablation\n\nNo finished run yet: {', '.join(missing)}\n")
+            f"# Reward-noise ablation\n\nNo finished run yet: {', '.join(missing)}\n"
+        )
         return {"table": {}, "findings": [], "missing": missing}
     table = table_ii(included)
     table_md = write_table(table, report_dir)
     curves = learning_curves(included, smoothing)
-    speed = {case: {"mean_curve": steps_to_reach(c["steps"], c["raw"].mean(0), reach_px,
-                                                 smoothing),
-                    "per_seed": [steps_to_reach(c["steps"], r, reach_px, smoothing)
-                                 for r in c["raw"]]}
-             for case, c in curves.items()}
+    speed = {
+        case: {
+            "mean_curve": steps_to_reach(
+                c["steps"], c["raw"].mean(0), reach_px, smoothing
+            ),
+            "per_seed": [
+                steps_to_reach(c["steps"], r, reach_px, smoothing) for r in c["raw"]
+            ],
+        }
+        for case, c in curves.items()
+    }
     oracle = None
     if oracle_placements:
         from fixrl.envs.oracle import oracle_floor
+
         oracle = {s: oracle_floor(s, oracle_placements, seed=0) for s in SETS}
     plot_fig8(curves, reach_px, oracle, report_dir / "fig8_learning_curves.png")
     plot_fig9(included, report_dir / "fig9_cdf.png")
@@ -435,13 +589,29 @@ def write_report(report_dir: Path, runs: dict[str, list[Path]], *,
         plot_per_object(per_object, list(included), report_dir / "per_object.png")
     boot = bootstrap_means(included, bootstrap) if bootstrap else None
     checks, used = findings(table, boot), budget(included)
-    summary = {"table": table, "steps_to_reach": speed, "reach_px": reach_px,
-               "oracle_floor": oracle, "findings": checks, "budget": used,
-               "per_object": per_object,
-               "runs": {c: [d.name for d in dirs] for c, dirs in included.items()},
-               "missing": missing}
+    summary = {
+        "table": table,
+        "steps_to_reach": speed,
+        "reach_px": reach_px,
+        "oracle_floor": oracle,
+        "findings": checks,
+        "budget": used,
+        "per_object": per_object,
+        "runs": {c: [d.name for d in dirs] for c, dirs in included.items()},
+        "missing": missing,
+    }
     (report_dir / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
     (report_dir / "report.md").write_text(
-        _markdown(table_md, speed, oracle, checks, used, included, missing, reach_px,
-                  per_object))
+        _markdown(
+            table_md,
+            speed,
+            oracle,
+            checks,
+            used,
+            included,
+            missing,
+            reach_px,
+            per_object,
+        )
+    )
     return summary

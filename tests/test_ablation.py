@@ -19,16 +19,24 @@ from ddpg_parts import Agent, build_env, make_gp_filter  # noqa: E402
 from fixrl.transforms.reward_median import RewardMedianFilter  # noqa: E402
 
 CASES = ("noisy", "filtered")
-REPORT_FILES = ("report.md", "report.json", "table_ii.csv", "table_ii.md",
-                "table_ii.json", "fig8_learning_curves.png", "fig9_cdf.png",
-                "per_object.png")
+REPORT_FILES = (
+    "report.md",
+    "report.json",
+    "table_ii.csv",
+    "table_ii.md",
+    "table_ii.json",
+    "fig8_learning_curves.png",
+    "fig9_cdf.png",
+    "per_object.png",
+)
 
 
 def tiny(sweep: Path, **overrides) -> ablation_noise.AblationConfig:
     return ablation_noise.build_config(
         ablation_noise.AblationConfig,
         {"preset": "tiny", "sweep_dir": str(sweep), "cases": CASES, **overrides},
-        ablation_noise.PRESETS)
+        ablation_noise.PRESETS,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +56,12 @@ def sweep(cache, tmp_path_factory):
 
 def _mtimes(root: Path) -> dict:
     """Modification times of every file in the run folders <case>_s<seed>."""
-    return {p: p.stat().st_mtime_ns for run in root.glob("*_s[0-9]*")
-            for p in run.rglob("*") if p.is_file()}
+    return {
+        p: p.stat().st_mtime_ns
+        for run in root.glob("*_s[0-9]*")
+        for p in run.rglob("*")
+        if p.is_file()
+    }
 
 
 def _table_rows(report: Path) -> list[dict]:
@@ -67,9 +79,17 @@ def test_tiny_sweep_writes_the_report(sweep):
         assert (report / name).stat().st_size > 0, name
     rows = _table_rows(report)
     assert [(r["set"], r["case"]) for r in rows] == [
-        (s, c) for s in ("train", "test") for c in CASES]
-    assert {"mean", "median", "std", "mean_sd_over_seeds", "seeds", "episodes",
-            "paper_mean"} <= set(rows[0])
+        (s, c) for s in ("train", "test") for c in CASES
+    ]
+    assert {
+        "mean",
+        "median",
+        "std",
+        "mean_sd_over_seeds",
+        "seeds",
+        "episodes",
+        "paper_mean",
+    } <= set(rows[0])
     assert all(float(r["mean"]) > 0 and r["seeds"] == "1" for r in rows)
     assert rows[0]["paper_mean"] == "14.11"  # the paper's r_w, training set
     text = (report / "report.md").read_text()
@@ -96,7 +116,8 @@ def test_rerun_launches_nothing(sweep):
     assert len(before) > 2 * len(CASES)
     again = ablation_noise.main(tiny(root))
     assert again["launched"] == [] and sorted(again["skipped"]) == sorted(
-        f"{c}_s0" for c in CASES)
+        f"{c}_s0" for c in CASES
+    )
     assert _mtimes(root) == before
 
 
@@ -121,7 +142,8 @@ def test_ray_sweep_gives_the_same_report_structure(sweep, tmp_path):
     assert remote["table"].keys() == local["table"].keys()
     ours, theirs = (_table_rows(r / "report") for r in (tmp_path / "ray", local_root))
     assert [(r["set"], r["case"]) for r in ours] == [
-        (r["set"], r["case"]) for r in theirs]
+        (r["set"], r["case"]) for r in theirs
+    ]
     for name in REPORT_FILES:
         assert (tmp_path / "ray" / "report" / name).stat().st_size > 0, name
 
@@ -151,20 +173,25 @@ def test_cli_passes_unknown_options_to_the_learner_and_checks_cases():
     cfg = ablation_noise.parse_args(["--preset", "tiny", "--batch-size", "8"])
     assert cfg.learner_args == "--video-episodes 0 --wandb false --batch-size 8"
     assert ablation_noise.learner_argv(cfg, "huber", 1, Path("x"))[-2:] == [
-        "--critic-loss", "smooth_l1"]
+        "--critic-loss",
+        "smooth_l1",
+    ]
     with pytest.raises(ValueError, match="median_reward"):
         ablation_noise.main(ablation_noise.parse_args(["--cases", "magic"]))
 
 
 def test_extra_cases_wire_the_learner(sweep):
     """paper_filter, trimmed, huber, median_reward set the filter, loss and reward."""
+
     def learner(case):
         argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
         return ddpg_filtered.parse_args(argv)
 
     cases = ("filtered", "paper_filter", "trimmed", "median_reward")
-    envs = {case: build_env(learner(case), object_set="train", seed=0, training=True)
-            for case in cases}
+    envs = {
+        case: build_env(learner(case), object_set="train", seed=0, training=True)
+        for case in cases
+    }
     filters = {case: make_gp_filter(learner(case)) for case in cases}
     assert filters["trimmed"].trim_iterations == 2
     assert filters["trimmed"].likelihood == "gaussian"
@@ -193,18 +220,25 @@ def _fake_runs(root: Path, errors: dict[str, list[list[float]]]) -> dict:
             ev.mkdir(parents=True)
             for object_set in ("train", "test"):
                 (ev / f"errors_{object_set}.csv").write_text(
-                    "fixation_error_px\n" + "\n".join(map(str, e)) + "\n")
+                    "fixation_error_px\n" + "\n".join(map(str, e)) + "\n"
+                )
             runs[case].append(ev.parent)
     return runs
 
 
 def test_bootstrap_intervals_bracket_the_ratios(tmp_path):
     """Constant errors give a point interval; seeds that differ give a wide one."""
-    runs = _fake_runs(tmp_path, {
-        "noisy": [[2.0, 4.0, 6.0, 4.0]] * 2, "filtered": [[2.0, 2.0, 2.0]] * 2,
-        "supervised": [[2.0, 2.0], [20.0, 20.0]]})
-    checks = ablation_report.findings(ablation_report.table_ii(runs),
-                                      ablation_report.bootstrap_means(runs, 500))
+    runs = _fake_runs(
+        tmp_path,
+        {
+            "noisy": [[2.0, 4.0, 6.0, 4.0]] * 2,
+            "filtered": [[2.0, 2.0, 2.0]] * 2,
+            "supervised": [[2.0, 2.0], [20.0, 20.0]],
+        },
+    )
+    checks = ablation_report.findings(
+        ablation_report.table_ii(runs), ablation_report.bootstrap_means(runs, 500)
+    )
     noisy, filtered, generalisation = checks
     lo, hi = noisy["ci"]["train: noisy/filtered"]
     assert 1.0 <= lo < 2.0 < hi <= 3.0 and noisy["passed"]

@@ -31,8 +31,10 @@ def synthetic_stream(n: int, *, seed: int = 0, impulse_rate: float = 0.03):
 
 
 def as_transitions(x, y) -> TensorDict:
-    nxt = TensorDict({keys.DETECTION_CHANGE_PX: y, keys.JOINT_STEP_NORM: x[:, None]},
-                     batch_size=[x.shape[0]])
+    nxt = TensorDict(
+        {keys.DETECTION_CHANGE_PX: y, keys.JOINT_STEP_NORM: x[:, None]},
+        batch_size=[x.shape[0]],
+    )
     return TensorDict({"next": nxt}, batch_size=[x.shape[0]])
 
 
@@ -51,8 +53,10 @@ def counting_filter(n_gp: int = N_GP, **kwargs) -> GPOutlierFilter:
 
 def decide(filt, x, y, chunk: int = 37) -> torch.Tensor:
     """Stream in uneven chunks, as a collector would; (n,) bool decisions."""
-    out = [filt(as_transitions(x[i:i + chunk], y[i:i + chunk]))["next", keys.INLIER]
-           for i in range(0, x.shape[0], chunk)]
+    out = [
+        filt(as_transitions(x[i : i + chunk], y[i : i + chunk]))["next", keys.INLIER]
+        for i in range(0, x.shape[0], chunk)
+    ]
     return torch.cat(out).squeeze(-1)
 
 
@@ -146,8 +150,10 @@ class TruthAsDetection(Transform):
         self.gen = torch.Generator().manual_seed(0)
 
     def _detect(self, td: TensorDictBase) -> TensorDictBase:
-        for src, dst in ((keys.PROJECTION_LEFT, keys.DETECTION_LEFT),
-                         (keys.PROJECTION_RIGHT, keys.DETECTION_RIGHT)):
+        for src, dst in (
+            (keys.PROJECTION_LEFT, keys.DETECTION_LEFT),
+            (keys.PROJECTION_RIGHT, keys.DETECTION_RIGHT),
+        ):
             uv = td.get(src)
             td.set(dst, uv + 0.5 * torch.randn(uv.shape, generator=self.gen))
         return td
@@ -167,8 +173,14 @@ class TruthAsDetection(Transform):
 def test_in_transformed_env_over_stereo_fixation():
     """In a TransformedEnv over StereoFixationEnv: specs hold, keys are right."""
     base = StereoFixationEnv(seed=0, image_size=32, max_steps=5)
-    env = TransformedEnv(base, Compose(TruthAsDetection(), DetectionChange(),
-                                       GPOutlierFilter(n_gp=12, iterations=20)))
+    env = TransformedEnv(
+        base,
+        Compose(
+            TruthAsDetection(),
+            DetectionChange(),
+            GPOutlierFilter(n_gp=12, iterations=20),
+        ),
+    )
     try:
         check_env_specs(env, seed=0)
         seen = int(env.transform[-1].n_seen)  # check_env_specs' own steps count
@@ -178,7 +190,7 @@ def test_in_transformed_env_over_stereo_fixation():
         torch.testing.assert_close(nxt[keys.DETECTION_CHANGE_PX][:, 0], change)
         step = (nxt[keys.JOINTS] - roll[keys.JOINTS]).norm(dim=-1, keepdim=True)
         torch.testing.assert_close(nxt[keys.JOINT_STEP_NORM], step)
-        assert nxt[keys.INLIER].shape == (20, 1) and nxt[keys.INLIER][:12 - seen].all()
+        assert nxt[keys.INLIER].shape == (20, 1) and nxt[keys.INLIER][: 12 - seen].all()
         assert bool(env.transform[-1].fitted)
     finally:
         env.close()

@@ -18,16 +18,22 @@ EPISODE = 4
 @pytest.fixture(scope="module")
 def env():
     base = StereoFixationEnv(seed=0, image_size=32, max_steps=EPISODE)
-    env = TransformedEnv(base, Compose(FixationReward.supervised(),
-                                       RewardMedianFilter(window=3), VergencePenalty()))
+    env = TransformedEnv(
+        base,
+        Compose(
+            FixationReward.supervised(), RewardMedianFilter(window=3), VergencePenalty()
+        ),
+    )
     yield env
     env.close()
 
 
 def _running_median(raw: torch.Tensor, window: int) -> torch.Tensor:
     """Median over the last ``window`` entries of one episode, (T, n) -> (T, n)."""
-    out = [raw[max(0, t - window + 1):t + 1].quantile(0.5, dim=0)
-           for t in range(raw.shape[0])]
+    out = [
+        raw[max(0, t - window + 1) : t + 1].quantile(0.5, dim=0)
+        for t in range(raw.shape[0])
+    ]
     return torch.stack(out)
 
 
@@ -44,8 +50,13 @@ def test_median_of_last_three_within_each_episode_and_terms_add_up(env):
     roll = env.rollout(3 * EPISODE, break_when_any_done=False)
     nxt = roll["next"]
     centre = torch.tensor([100.0, 100.0])
-    raw = torch.cat([fixation_reward(nxt[k], centre, 200 / 2**0.5)
-                     for k in (keys.PROJECTION_LEFT, keys.PROJECTION_RIGHT)], dim=-1)
+    raw = torch.cat(
+        [
+            fixation_reward(nxt[k], centre, 200 / 2**0.5)
+            for k in (keys.PROJECTION_LEFT, keys.PROJECTION_RIGHT)
+        ],
+        dim=-1,
+    )
     filtered = torch.cat([nxt[keys.REWARD_LEFT], nxt[keys.REWARD_RIGHT]], dim=-1)
     for start in range(0, 3 * EPISODE, EPISODE):
         episode = slice(start, start + EPISODE)
@@ -63,8 +74,12 @@ def test_one_step_impulse_is_removed():
     state = filt._reset(TensorDict(), TensorDict())
     seen = []
     for value in (0.8, 0.8, -1.0, 0.8, 0.8):
-        nxt = TensorDict({keys.REWARD_LEFT: torch.tensor([value]),
-                          keys.REWARD: torch.tensor([value])})
+        nxt = TensorDict(
+            {
+                keys.REWARD_LEFT: torch.tensor([value]),
+                keys.REWARD: torch.tensor([value]),
+            }
+        )
         nxt = filt._step(state, nxt)
         history = nxt[keys.REWARD_MEDIAN_HISTORY]
         state = TensorDict({keys.REWARD_MEDIAN_HISTORY: history})
@@ -76,8 +91,10 @@ def test_partial_reset_clears_only_the_flagged_rows():
     """With a "_reset" mask, only the flagged envs start a new (NaN) history."""
     filt = RewardMedianFilter(window=3)
     old = torch.ones(2, 2, 2)
-    prev = TensorDict({keys.REWARD_MEDIAN_HISTORY: old,
-                       "_reset": torch.tensor([[True], [False]])}, batch_size=[2])
+    prev = TensorDict(
+        {keys.REWARD_MEDIAN_HISTORY: old, "_reset": torch.tensor([[True], [False]])},
+        batch_size=[2],
+    )
     out = filt._reset(prev, TensorDict(batch_size=[2]))[keys.REWARD_MEDIAN_HISTORY]
     assert torch.isnan(out[0]).all()
     assert torch.equal(out[1], old[1])
