@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import importlib.util
 import json
 import shutil
 import sys
@@ -31,13 +32,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-
-import ddpg_filtered  # noqa: E402
-import ddpg_loop  # noqa: E402
-import ddpg_parts  # noqa: E402
-
 from fixrl.envs.simulator import StereoHeadSim  # noqa: E402
 from fixrl.models.actor_critic import (  # noqa: E402
     FixationActor,
@@ -45,10 +39,25 @@ from fixrl.models.actor_critic import (  # noqa: E402
     NetConfig,
 )
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder  # noqa: E402
+from fixrl.training.agent import Agent  # noqa: E402
+from fixrl.training.learner_config import LearnerConfig  # noqa: E402
 from fixrl.training.logs import Logs  # noqa: E402
+from fixrl.training.reward_env import TrainEnvMaker  # noqa: E402
 from fixrl.transforms.anomaly import kde_detect  # noqa: E402
 from fixrl.transforms.grayscale import to_gray  # noqa: E402
 from fixrl.transforms.reward import fixation_reward  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_recipe():
+    """recipes/ddpg_filtered.py as a module (its ``train`` is what is timed)."""
+    path = ROOT / "recipes" / "ddpg_filtered.py"
+    spec = importlib.util.spec_from_file_location("ddpg_filtered_recipe", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def autoencoders():
@@ -58,7 +67,7 @@ def autoencoders():
 def torchrl_pipeline(steps: int, warmup: int, collector: str) -> float:
     """Iterations/s of ddpg_filtered's own loop (collector, buffer, DDPGLoss)."""
     run = Path(tempfile.mkdtemp(prefix="bench_train_"))
-    cfg = ddpg_filtered.Config(
+    cfg = LearnerConfig(
         total_steps=warmup + steps,
         learning_starts=16,
         checkpoint_every=35 * 10**7,
@@ -69,9 +78,9 @@ def torchrl_pipeline(steps: int, warmup: int, collector: str) -> float:
         n_gp=max(20, warmup // 2),
         collector=collector,
     )
-    make_env = ddpg_parts.TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders())
+    make_env = TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders())
     env = make_env()
-    agent = ddpg_parts.Agent(cfg, env)
+    agent = Agent(cfg, env.action_spec)
     env.close()
     logs = Logs(run, wandb=False)
     marks = {}
@@ -85,7 +94,7 @@ def torchrl_pipeline(steps: int, warmup: int, collector: str) -> float:
         return out
 
     agent.update = timed_update
-    ddpg_loop.collect_and_learn(cfg, make_env, agent, logs, run, "bench")
+    load_recipe().train(cfg, make_env, agent, logs, run)
     elapsed = marks["end"] - marks["start"]
     logs.close()
     shutil.rmtree(run, ignore_errors=True)
@@ -97,7 +106,7 @@ def bare_loop(steps: int, warmup: int, batch: int = 16) -> float:
     sim = StereoHeadSim("train")
     rng = np.random.default_rng(0)
     aes = autoencoders()
-    defaults = ddpg_filtered.Config()
+    defaults = LearnerConfig()
     gamma = defaults.gamma
     net = NetConfig(batch_norm=defaults.batch_norm)
     critic = FixationCritic(0.1, net)

@@ -33,10 +33,11 @@ from tqdm.auto import tqdm  # noqa: E402
 
 from fixrl import keys  # noqa: E402
 from fixrl.envs import StereoFixationEnv  # noqa: E402
-from fixrl.transforms import AnomalyDetection, DownsampleGray  # noqa: E402
+from fixrl.pretrain import load_detector  # noqa: E402
+from fixrl.training.detection_stats import IMPULSE_PX, error_stats  # noqa: E402
+from fixrl.transforms import DownsampleGray  # noqa: E402
 from fixrl.transforms.anomaly import REFINE_BANDWIDTH, REFINE_STEPS  # noqa: E402
 
-IMPULSE_PX = 20.0  # an "impulse": a detection this far from the truth (Fig. 6)
 CAMS = (
     (keys.DETECTION_LEFT, keys.PROJECTION_LEFT, keys.IN_VIEW_LEFT),
     (keys.DETECTION_RIGHT, keys.PROJECTION_RIGHT, keys.IN_VIEW_RIGHT),
@@ -77,19 +78,6 @@ def explore(env: TransformedEnv, episodes: int, steps: int) -> dict[str, np.ndar
             record(td["next"], td[keys.ACTION].numpy(), episode, step)
             td = td["next"]
     return {k: np.asarray(v) for k, v in rows.items()}
-
-
-def error_stats(err: np.ndarray) -> dict:
-    """Median, mean, p90 and impulse rate of detection errors (px)."""
-    if err.size == 0:
-        return {"n": 0}
-    return {
-        "n": int(err.size),
-        "median_px": float(np.median(err)),
-        "mean_px": float(err.mean()),
-        "p90_px": float(np.percentile(err, 90)),
-        "impulse_rate": float((err > IMPULSE_PX).mean()),
-    }
 
 
 def summarise(stream: dict[str, np.ndarray], names: list[str]) -> dict:
@@ -173,7 +161,7 @@ def main() -> None:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     base = StereoFixationEnv(a.object_set, seed=a.seed, max_steps=a.steps)
-    detect = AnomalyDetection.from_pretrained(
+    detect = load_detector(
         base.sim.scene_hash(),
         a.cache,
         squared_norm=not a.unsquared_norm,

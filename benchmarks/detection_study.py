@@ -37,15 +37,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
-
-# the Fig. 6 study beside this file (benchmarks/ is on sys.path when run as a script):
-# the same impulse threshold and error statistics
-from detection_noise import IMPULSE_PX, error_stats  # noqa: E402
 from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from fixrl import keys
 from fixrl.envs import StereoHeadSim
+from fixrl.pretrain import load_detector
+from fixrl.training.detection_stats import IMPULSE_PX, error_stats
 from fixrl.transforms import AnomalyDetection, DownsampleColor, DownsampleGray
 
 NEAR_RAD = 0.05  # near fixation: oracle joints +- this, per joint
@@ -59,7 +57,7 @@ def make_detectors(
     out = {}
     for mode, center, floor in itertools.product(inputs, centers, floors):
         name = f"{mode}-{center}" + ("-floor" if floor == "on" else "")
-        out[name] = AnomalyDetection.from_pretrained(
+        out[name] = load_detector(
             scene,
             cache,
             detector_input=mode,

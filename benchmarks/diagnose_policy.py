@@ -23,31 +23,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
-from ddpg_filtered import Config  # noqa: E402
-from ddpg_parts import OBS_KEYS, Agent, build_env  # noqa: E402
-
 from fixrl import keys  # noqa: E402
+from fixrl.training.agent import OBS_KEYS, Agent
+from fixrl.training.learner_config import load_learner_config
+from fixrl.training.reward_env import build_env
 
 SEGMENT = (0.25, 0.5, 1.0)
-
-
-def load_config(path: Path) -> Config:
-    """A run's config.json; runs from before ``batch_norm``/``shared_trunk`` had
-    BatchNorm everywhere (or in the heads only) and two trunks."""
-    values = json.loads(path.read_text())
-    if "batch_norm" not in values:
-        values["batch_norm"] = "all" if values.pop("conv_batch_norm", True) else "head"
-    values.setdefault("shared_trunk", False)
-    known = Config.__dataclass_fields__
-    return Config(**{k: v for k, v in values.items() if k in known})
 
 
 def cosine(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -89,9 +76,9 @@ def action_gradient(agent: Agent, states, actions) -> torch.Tensor:
 
 
 def diagnose(checkpoint: Path, config: Path, episodes: int, seed: int) -> dict:
-    cfg = load_config(config)
+    cfg = load_learner_config(config)
     env = build_env(cfg, object_set="train", seed=seed, training=False)
-    agent = Agent(cfg, env)
+    agent = Agent(cfg, env.action_spec)
     agent.load_policy(checkpoint)
     agent.eval_mode()
     states, stars, errors, stalls = end_states(agent, env, episodes)

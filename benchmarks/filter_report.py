@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -32,31 +33,32 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from fixrl import keys  # noqa: E402
+from fixrl.training.detection_stats import IMPULSE_PX
 from fixrl.transforms.detection_change import (  # noqa: E402
     CAMERA_JOINTS,
     DetectionChange,
 )
 from fixrl.transforms.gp_filter import GPOutlierFilter  # noqa: E402
 
-IMPULSE_PX = 20.0
 SWEEP_PX = (5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 30.0)
 
 
 def generate(path: Path, episodes: int, seed: int) -> None:
     """Run the detection-noise exploration (its script, same format) into ``path``."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    import detection_noise  # noqa: PLC0415 - the sibling script, imported on demand
-
-    sys.argv = [
-        "detection_noise.py",
-        "--episodes",
-        str(episodes),
-        "--seed",
-        str(seed),
-        "--out",
-        str(path.parent),
-    ]
-    detection_noise.main()
+    script = Path(__file__).resolve().parent / "detection_noise.py"
+    subprocess.run(
+        [
+            sys.executable,
+            str(script),
+            "--episodes",
+            str(episodes),
+            "--seed",
+            str(seed),
+            "--out",
+            str(path.parent),
+        ],
+        check=True,
+    )
 
 
 def transitions(s: dict) -> tuple[TensorDict, np.ndarray, np.ndarray]:

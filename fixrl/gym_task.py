@@ -55,8 +55,8 @@ from torchrl.envs import Compose, Transform, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from fixrl import keys
+from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.envs.gym_env import fixation_spaces
-from fixrl.envs.simulator import FULL_IMAGE_SIZE
 from fixrl.envs.stereo_fixation import StereoFixationEnv
 from fixrl.pretrain import (
     GridSpec,
@@ -227,9 +227,9 @@ class StereoFixationTask(gymnasium.Env):
         *,
         reward: str = "supervised",
         vergence_penalty: bool = True,
-        max_steps: int = 35,
+        max_steps: int = EPISODE_STEPS,
         image_size: int = FULL_IMAGE_SIZE,
-        max_step_rad: float = 0.1,
+        max_step_rad: float = MAX_STEP_RAD,
         render_mode: str | None = None,
         detector_input: str = "gray",
         detector_center: str = "kde",

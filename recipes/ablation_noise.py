@@ -13,8 +13,8 @@ Each (case, seed) is one run of ``recipes/ddpg_filtered.py`` in its own folder
 ``<sweep_dir>/<case>_s<seed>``, launched as a subprocess (a crash fails that run
 only; its output goes to ``train.log`` there). Rerunning the same command skips the
 finished runs (evaluation present, same options) and resumes the unfinished ones
-from their checkpoint. The report (``ablation_report.py``) reads only the run
-folders, wherever the runs ran.
+from their checkpoint. The report (``fixrl.training.ablation_report``) reads only
+the run folders, wherever the runs ran.
 """
 
 from __future__ import annotations
@@ -28,13 +28,15 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import ddpg_filtered  # noqa: E402  (the learner whose options a run takes)
-from ablation_report import write_report  # noqa: E402
-
-from fixrl.training.config import add_dataclass_arguments, build_config  # noqa: E402
-from fixrl.training.sweep import Job, forwarded_env, run_local, run_ray  # noqa: E402
+from fixrl.training.ablation_report import write_report
+from fixrl.training.config import add_dataclass_arguments, build_config
+from fixrl.training.learner_config import (
+    EVAL_OPTIONS,
+    RUNTIME_OPTIONS,
+    LearnerConfig,
+    parse_learner_args,
+)
+from fixrl.training.sweep import Job, forwarded_env, run_local, run_ray
 
 LEARNER = Path(__file__).resolve().parent / "ddpg_filtered.py"
 # case -> learner options; the first three are the paper's r_w, r_wf and r_s
@@ -84,19 +86,6 @@ CASES = {
         "false",
     ),
 }
-# learner options that do not change what a run computes
-NOT_COMPARED = {
-    "progress",
-    "threads",
-    "device",
-    "resume",
-    "wandb",
-    "stop_after",
-    "eval_only",
-    "checkpoint",
-    "run_dir",
-}
-EVAL_ONLY = {"eval_episodes", "video_episodes"}  # changed: re-evaluate, not retrain
 
 
 @dataclass
@@ -197,13 +186,13 @@ def run_action(run_dir: Path, expected: dict) -> str:
         return "new"
     # an option the learner did not have yet when the run started had its default
     saved = {
-        **dataclasses.asdict(ddpg_filtered.Config()),
+        **json.loads(json.dumps(dataclasses.asdict(LearnerConfig()))),
         **json.loads(saved_file.read_text()),
     }
     changed = {
-        k for k in expected if k not in NOT_COMPARED and saved.get(k) != expected[k]
+        k for k in expected if k not in RUNTIME_OPTIONS and saved.get(k) != expected[k]
     }
-    if changed - EVAL_ONLY:
+    if changed - EVAL_OPTIONS:
         diff = ", ".join(
             f"{k}: {saved.get(k)!r} -> {expected[k]!r}" for k in sorted(changed)
         )
@@ -236,7 +225,7 @@ def plan(cfg: AblationConfig) -> list[Run]:
         for seed in cfg.seeds:
             run_dir = (Path(cfg.sweep_dir) / f"{case}_s{seed}").resolve()
             argv = learner_argv(cfg, case, seed, run_dir)
-            learner = ddpg_filtered.parse_args(argv)  # bad learner options fail here
+            learner = parse_learner_args(argv)  # bad learner options fail here
             expected = json.loads(json.dumps(dataclasses.asdict(learner)))
             action = run_action(run_dir, expected)
             runs.append(Run(case, seed, run_dir, tuple(argv), action))

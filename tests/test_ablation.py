@@ -2,21 +2,19 @@
 
 import csv
 import json
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_recipe
 
+from fixrl.training import ablation_report
+from fixrl.training.agent import Agent
+from fixrl.training.learner_config import parse_learner_args
+from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
+from fixrl.transforms.reward_median import RewardMedianFilter
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
-
-import ablation_noise  # noqa: E402
-import ablation_report  # noqa: E402
-import ddpg_filtered  # noqa: E402
-from ddpg_parts import Agent, build_env, make_gp_filter  # noqa: E402
-
-from fixrl.transforms.reward_median import RewardMedianFilter  # noqa: E402
+ablation_noise = load_recipe("ablation_noise")
 
 CASES = ("noisy", "filtered")
 REPORT_FILES = (
@@ -151,7 +149,7 @@ def test_ray_sweep_gives_the_same_report_structure(sweep, tmp_path):
 def test_run_action_new_resume_done(tmp_path):
     """A run folder is 'new' (no checkpoint), 'resume' (checkpoint) or 'done'."""
     argv = ablation_noise.learner_argv(tiny(tmp_path), "filtered", 0, tmp_path)
-    cfg = json.loads(json.dumps(ddpg_filtered.parse_args(argv).__dict__))
+    cfg = json.loads(json.dumps(parse_learner_args(argv).__dict__))
     assert ablation_noise.run_action(tmp_path, cfg) == "new"
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     (tmp_path / "fixation_error.csv").write_text("step,fixation_error_px\n1,3.0\n")
@@ -185,7 +183,7 @@ def test_extra_cases_wire_the_learner(sweep):
 
     def learner(case):
         argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
-        return ddpg_filtered.parse_args(argv)
+        return parse_learner_args(argv)
 
     cases = ("filtered", "paper_filter", "trimmed", "median_reward")
     envs = {
@@ -205,7 +203,7 @@ def test_extra_cases_wire_the_learner(sweep):
     assert [t.window for t in env.transform if isinstance(t, RewardMedianFilter)] == [3]
     assert not filters["median_reward"].enabled  # the noisy reward underneath
     assert env.rollout(3)["next", "reward"].shape == (3, 1)
-    assert Agent(learner("huber"), env).loss.loss_function == "smooth_l1"
+    assert Agent(learner("huber"), env.action_spec).loss.loss_function == "smooth_l1"
     for env in envs.values():
         env.close()
 

@@ -9,15 +9,15 @@ from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss
 
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
+from fixrl.models.inverting_gradients import (
+    InvertingGradients,
+    inverting_gradient_scale,
+)
 from fixrl.training.evaluation import (
     error_cdf,
     fixation_stats,
     per_object_stats,
     steps_to_reach,
-)
-from fixrl.training.inverting_gradients import (
-    InvertingGradients,
-    inverting_gradient_scale,
 )
 from fixrl.training.target_update import HardUpdateEvery
 

@@ -1,24 +1,36 @@
-"""End-to-end tests of recipes/ddpg_filtered.py on tiny instances (real env and AE)."""
+"""recipes/ddpg_filtered.py end to end on tiny instances (real env, AE and TorchRL),
+and the claims it makes: reproducible, exactly resumable, one update per step, no
+ground truth in the policy or the buffer, and a learner that learns."""
 
 import json
 import math
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
+from conftest import ROOT, load_recipe
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+from fixrl import keys
+from fixrl.training.agent import OBS_KEYS, Agent
+from fixrl.training.checkpoint import read_manifest
+from fixrl.training.evaluate import evaluate_policy
+from fixrl.training.evaluation import run_test_episodes
+from fixrl.training.learner_config import learner_config, parse_learner_args
+from fixrl.training.replay import STORED_KEYS, make_filtered_buffer
+from fixrl.training.reward_env import build_env
 
-import ddpg_filtered  # noqa: E402
-from ddpg_loop import buffer_size  # noqa: E402
+ddpg_filtered = load_recipe("ddpg_filtered")
 
 
-def tiny(run_dir: Path, **overrides) -> ddpg_filtered.Config:
-    return ddpg_filtered.build_config(
-        ddpg_filtered.Config,
-        {"preset": "tiny", "run_dir": str(run_dir), "progress": False, **overrides},
-        ddpg_filtered.PRESETS,
-    )
+def tiny(run_dir: Path, **overrides):
+    options = {"run_dir": str(run_dir), "progress": False, "wandb": False}
+    return learner_config("tiny", **{**options, **overrides})
 
 
 @pytest.fixture(scope="module")
@@ -33,16 +45,31 @@ def cache(tmp_path_factory):
 @pytest.fixture(scope="module")
 def full_run(cache, tmp_path_factory):
     run = tmp_path_factory.mktemp("runs") / "uninterrupted"
-    table = ddpg_filtered.main(tiny(run))
+    table = ddpg_filtered.main(tiny(run, wandb=True))
     return run, table
 
 
 def _manifest(run: Path) -> dict:
-    return json.loads((run / "checkpoint" / "manifest.json").read_text())
+    return read_manifest(run / "checkpoint")
 
 
 def _rows(run: Path) -> int:
     return len((run / "fixation_error.csv").read_text().splitlines()) - 1
+
+
+def _weights(run: Path) -> dict[str, torch.Tensor]:
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=False)
+    return dict(state["agent"]["loss"])
+
+
+def _same_weights(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def _stored(run: Path, cfg) -> TensorDict:
+    buffer = make_filtered_buffer(cfg.buffer_size, cfg.batch_size)
+    buffer.loads(run / "checkpoint" / "buffer")
+    return buffer[:]
 
 
 def test_tiny_run_writes_logs_checkpoint_and_table(full_run):
@@ -63,25 +90,52 @@ def test_tiny_run_writes_logs_checkpoint_and_table(full_run):
     assert (run / "evaluation" / "evaluation.gif").stat().st_size > 0
 
 
-def test_killed_run_resumes_to_the_same_end(full_run, tmp_path):
-    """Stopped half-way then resumed: same final step and buffer as uninterrupted."""
+def test_same_seed_same_run_other_seed_other_run(full_run, tmp_path):
+    """Sync collector: the same seed gives the same e_p log and the same weights
+    bit for bit; another seed gives other ones."""
+    run, _ = full_run
+    again, other = tmp_path / "again", tmp_path / "seed1"
+    ddpg_filtered.main(tiny(again, wandb=True, eval_episodes=1, video_episodes=0))
+    ddpg_filtered.main(tiny(other, seed=1, stop_after=175))
+    log = (run / "fixation_error.csv").read_text()
+    assert (again / "fixation_error.csv").read_text() == log
+    assert _same_weights(_weights(again), _weights(run))
+    first = log.splitlines()[: 175 + 1]
+    assert (other / "fixation_error.csv").read_text().splitlines() != first
+    assert not _same_weights(_weights(other), _weights(run))
+
+
+def test_killed_run_resumes_to_the_same_run(full_run, tmp_path):
+    """Stopped after a checkpoint (with steps logged past it, as a kill leaves
+    them) and resumed: the same e_p log, weights and buffer as the uninterrupted
+    run, every step logged once."""
     run, _ = full_run
     other = tmp_path / "interrupted"
-    assert ddpg_filtered.main(tiny(other, stop_after=175)) == {}
+    assert ddpg_filtered.main(tiny(other, wandb=True, stop_after=175)) == {}
     assert _manifest(other)["step"] == 175
     with open(other / "fixation_error.csv", "a") as f:  # steps a kill would lose
         f.writelines(f"{t},1.0\n" for t in range(176, 191))
-    ddpg_filtered.main(tiny(other, resume=True))
-    assert _manifest(other)["step"] == _manifest(run)["step"] == 350
-    assert _rows(other) == _rows(run)
-    rows = (other / "fixation_error.csv").read_text().split()
-    steps = [r.split(",")[0] for r in rows]
-    assert len(set(steps[1:])) == 350  # no step logged twice
-    sizes = [
-        json.loads((r / "evaluation" / "table.json").read_text()) for r in (run, other)
-    ]
-    assert sizes[0].keys() == sizes[1].keys()
-    assert buffer_size(other / "checkpoint") == buffer_size(run / "checkpoint")
+    ddpg_filtered.main(tiny(other, wandb=True, resume=True))
+    assert _manifest(other)["step"] == 350
+    log = (other / "fixation_error.csv").read_text()
+    assert log == (run / "fixation_error.csv").read_text()
+    assert _same_weights(_weights(other), _weights(run))
+    cfg = tiny(run)
+    mine, theirs = _stored(other, cfg), _stored(run, cfg)
+    assert set(mine.keys(True, True)) == set(theirs.keys(True, True))
+    assert (mine == theirs).all()
+
+
+def test_a_moved_run_folder_resumes(full_run, tmp_path):
+    """The run folder is not part of the fingerprint: a copy elsewhere resumes
+    (here at its last step: nothing left to train, it is evaluated again)."""
+    run, _ = full_run
+    moved = tmp_path / "elsewhere" / "moved"
+    shutil.copytree(run, moved)
+    table = ddpg_filtered.main(
+        tiny(moved, resume=True, eval_episodes=1, video_episodes=0)
+    )
+    assert table["train"]["n"] == 1
 
 
 def test_async_collector_learns_and_resumes(cache, tmp_path):
@@ -96,7 +150,7 @@ def test_async_collector_learns_and_resumes(cache, tmp_path):
     assert _manifest(run)["step"] == 350
     steps = [r.split(",")[0] for r in (run / "fixation_error.csv").read_text().split()]
     assert len(steps[1:]) == len(set(steps[1:])) == 350
-    assert 0 < buffer_size(run / "checkpoint") <= 350
+    assert 0 < _manifest(run)["buffer_size"] <= 350
     assert all(math.isfinite(table[s]["mean"]) for s in ("train", "test"))
 
 
@@ -115,16 +169,37 @@ def test_resume_with_other_options_fails_clearly(full_run):
 
 
 def test_bad_options_fail_clearly(tmp_path):
-    """A bad reward case or checkpoint period names the value and the fix."""
-    with pytest.raises(ValueError, match="reward must be"):
+    """A bad choice names the option, its value and the choices; a bad period the
+    fix; argparse refuses a value outside the choices."""
+    with pytest.raises(ValueError, match=r"reward must be one of .*'magic'"):
         ddpg_filtered.main(tiny(tmp_path, reward="magic"))
     with pytest.raises(ValueError, match="multiple of"):
         ddpg_filtered.main(tiny(tmp_path, checkpoint_every=100))
+    with pytest.raises(ValueError, match="n_gp=101 must be a multiple"):
+        ddpg_filtered.main(tiny(tmp_path, n_gp=101))
+    with pytest.raises(SystemExit):
+        parse_learner_args(["--detector-input", "hsv"])
 
 
-def test_eval_only_on_a_checkpoint(full_run, tmp_path):
-    """--eval-only --checkpoint evaluates a saved policy alone (Algorithm 2)."""
+def test_help_lists_the_choices():
+    """``--help`` shows each Literal option's choices (from the typed config)."""
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "ddpg_filtered.py"), "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "{filtered,noisy,supervised}" in out
+    assert "{gray,rgb}" in out
+
+
+def test_eval_only_on_a_checkpoint_and_any_object_set(full_run, tmp_path):
+    """--eval-only --checkpoint evaluates a saved policy alone (Algorithm 2), on the
+    built-in sets and an object-set file, each with its row and per-object table."""
     run, _ = full_run
+    objects = json.loads((ROOT / "assets" / "objects" / "test.json").read_text())
+    custom = tmp_path / "two_objects.json"
+    custom.write_text(json.dumps(objects[:2] if isinstance(objects, list) else objects))
     argv = [
         "--preset",
         "tiny",
@@ -135,46 +210,157 @@ def test_eval_only_on_a_checkpoint(full_run, tmp_path):
         str(tmp_path / "eval"),
         "--progress",
         "false",
+        "--eval-sets",
+        "train",
+        "test",
+        str(custom),
     ]
-    cfg = ddpg_filtered.parse_args(argv)
+    cfg = parse_learner_args(argv)
     assert cfg.eval_only is True and cfg.progress is False
     table = ddpg_filtered.main(cfg)
-    assert table["test"]["n"] == cfg.eval_episodes
-    assert (tmp_path / "eval" / "evaluation" / "table.md").is_file()
+    assert set(table) == {"train", "test", "two_objects"}
+    assert table["two_objects"]["n"] == cfg.eval_episodes
     per_object = json.loads(
         (tmp_path / "eval" / "evaluation" / "per_object.json").read_text()
     )
     assert sum(s["n"] for s in per_object["test"].values()) == cfg.eval_episodes
 
 
-def test_shared_trunk_is_stepped_by_the_critic_optimizer_only(cache, tmp_path):
-    """pi's optimizer holds its head; the shared trunk belongs to Q's optimizer."""
-    from ddpg_parts import Agent, build_env
+# -- the recipe's own agent -------------------------------------------------------
 
-    cfg = tiny(tmp_path)
-    assert cfg.shared_trunk and cfg.batch_norm == "none"
-    env = build_env(cfg, object_set="train", seed=0, training=False)
-    agent = Agent(cfg, env)
+
+@pytest.fixture(scope="module")
+def transitions(cache):
+    """A few real transitions of the tiny supervised env, as the buffer stores them."""
+    cfg = learner_config("tiny", reward="supervised")
+    env = build_env(cfg, object_set="train", seed=0, training=True)
+    rollout = env.rollout(40, break_when_any_done=False)
+    spec = env.action_spec
     env.close()
+    rollout.set(("next", keys.INLIER), torch.ones(*rollout.shape, 1, dtype=torch.bool))
+    return rollout.select(*STORED_KEYS, strict=False), spec
+
+
+def test_actor_loss_sends_no_gradient_into_the_critic(transitions):
+    """The shared trunk is Q's: pi's loss leaves every critic parameter untouched."""
+    batch, spec = transitions
+    agent = Agent(learner_config("tiny"), spec)
     assert agent.actor_net.trunk is agent.critic_net.trunk
+    agent.train_mode()
+    out = agent.loss(batch[:16].clone())
+    out["loss_actor"].backward()
+    critic = list(agent.critic_net.parameters())
+    assert all(p.grad is None or not p.grad.any() for p in critic)
+    head = [p.grad for p in agent.actor_net.head.parameters()]
+    assert any(g is not None and g.any() for g in head)
 
     def ids(opt):
         return {id(p) for g in opt.param_groups for p in g["params"]}
 
-    trunk = {id(p) for p in agent.critic_net.trunk.parameters()}
-    head = {id(p) for p in agent.actor_net.head.parameters()}
-    assert ids(agent.actor_opt) == head
-    assert trunk <= ids(agent.critic_opt)
+    # and the trunk is stepped by Q's optimizer only
+    assert ids(agent.actor_opt) == {id(p) for p in agent.actor_net.head.parameters()}
+    assert {id(p) for p in agent.critic_net.trunk.parameters()} <= ids(agent.critic_opt)
+
+
+def test_target_copies_every_k_updates(transitions):
+    """Q_T equals Q_phi right after every K-th update, and only then."""
+    batch, spec = transitions
+    agent = Agent(learner_config("tiny", target_update_every=3), spec)
+    loss = agent.loss
+
+    def synced() -> bool:
+        online = loss.value_network_params.flatten_keys()
+        target = loss.target_value_network_params.flatten_keys()
+        return all(torch.equal(online[k], target[k]) for k in online.keys())
+
+    seen = []
+    for i in range(7):
+        agent.update(batch[i : i + 16].clone())
+        seen.append(synced())
+    assert seen == [False, False, True, False, False, True, False]
+
+
+def test_no_truth_reaches_the_actor_or_the_buffer(cache):
+    """For every reward case, no key under ``truth`` is among pi's inputs or the
+    keys of a stored transition (the supervised reward reads it in the env only)."""
+    for reward in ("filtered", "noisy", "supervised"):
+        cfg = learner_config("tiny", reward=reward)
+        env = build_env(cfg, object_set="train", seed=0, training=True)
+        agent = Agent(cfg, env.action_spec)
+        rollout = env.rollout(5, agent.explore)
+        env.close()
+        rollout.set(("next", keys.INLIER), torch.ones(5, 1, dtype=torch.bool))
+        stored = rollout.select(*STORED_KEYS, strict=False)
+        assert (keys.TRUTH,) not in [(k[0],) for k in stored.keys(True, True)]
+        assert keys.TRUTH in rollout["next"].keys()  # it was there to be dropped
+        assert not any(
+            keys.TRUTH in (k if isinstance(k, tuple) else (k,))
+            for k in agent.actor.in_keys
+        )
+        assert set(agent.actor.in_keys) == set(OBS_KEYS)
+
+
+def test_one_update_per_env_step_and_it_learns(cache, tmp_path):
+    """A short supervised run on the tiny scene: exactly one DDPG update per env step
+    once the buffer holds learning_starts transitions, and a final e_p below the
+    do-nothing policy's on the same evaluation episodes."""
+    run = tmp_path / "learns"
+    cfg = tiny(
+        run,
+        reward="supervised",
+        total_steps=2800,
+        checkpoint_every=1400,
+        eval_episodes=30,
+        video_episodes=0,
+        learning_starts=200,
+    )
+    table = ddpg_filtered.main(cfg)
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=False)
+    # every transition is stored (no filter): updates start with the batch that
+    # brings the buffer to learning_starts, one per step from its first step on
+    first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))
+    assert state["agent"]["n_updates"] == cfg.total_steps - (first - 1) * 5
+
+    # do nothing: the same evaluation episodes with a zero action
+    still = TensorDictModule(torch.zeros_like, [keys.JOINTS], [keys.ACTION])
+    env = build_env(cfg, object_set="train", seed=cfg.seed + 10_000, training=False)
+    idle = run_test_episodes(
+        env, still, cfg.eval_episodes, cfg.episode_steps, progress=False
+    )
+    env.close()
+    assert table["train"]["mean"] < 0.8 * idle.mean(), (table, idle.mean())
 
 
 def test_diagnose_policy_on_a_checkpoint(full_run, tmp_path):
-    """benchmarks/diagnose_policy.py reads a run's checkpoint and config, finite."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import diagnose_policy
-
+    """benchmarks/diagnose_policy.py reads a run's checkpoint and config."""
     run, _ = full_run
-    d = diagnose_policy.diagnose(run / "checkpoint", run / "config.json", 3, seed=1)
-    assert len(d["e_p"]) == 3 and len(d["dq_segment"]) == 3
-    assert all(len(v) == len(diagnose_policy.SEGMENT) for v in d["dq_segment"])
-    assert all(math.isfinite(x) for x in d["cos_grad_eval"] + d["e_p"])
-    assert "end states" in diagnose_policy.summary(d)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "diagnose_policy.py"),
+            *("--checkpoint", str(run / "checkpoint"), "--episodes", "3"),
+            *("--out", str(tmp_path / "diagnosis.json")),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "end states" in out.stdout
+
+
+def test_parallel_and_serial_evaluation_agree(full_run):
+    """Algorithm 2 split among two worker processes gives the serial run's errors
+    and objects, episode by episode (each episode has its own seed)."""
+    run, _ = full_run
+    cfg = tiny(run, eval_episodes=5)
+    env = build_env(cfg, object_set="train", seed=0, training=False)
+    agent = Agent(cfg, env.action_spec)
+    env.close()
+    agent.load_policy(run / "checkpoint")
+    sets = ("train", "test")
+    serial = evaluate_policy(cfg, agent.actor, sets, workers=1)
+    parallel = evaluate_policy(cfg, agent.actor, sets, workers=2)
+    for s in sets:
+        assert np.array_equal(serial[s][0], parallel[s][0])
+        assert serial[s][1] == parallel[s][1]
+    assert not np.array_equal(serial["train"][0], serial["test"][0])

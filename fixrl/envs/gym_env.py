@@ -27,7 +27,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from fixrl.envs.simulator import FULL_IMAGE_SIZE, HeadConfig, StereoHeadSim
+from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
+from fixrl.envs.simulator import HeadConfig, StereoHeadSim
 
 GYM_ID = "fixrl/StereoFixation-v0"
 # a string entry point: fixrl.envs must not import the transforms (a layer above it)
@@ -72,9 +73,9 @@ class GymStereoFixationEnv(gymnasium.Env):
         self,
         object_set: str | Path = "train",
         *,
-        max_steps: int = 35,
+        max_steps: int = EPISODE_STEPS,
         image_size: int = FULL_IMAGE_SIZE,
-        max_step_rad: float = 0.1,
+        max_step_rad: float = MAX_STEP_RAD,
         empty_table: bool = False,
         render_mode: str | None = None,
     ):

@@ -23,9 +23,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.envs.objects import load_object_set  # noqa: E402
 from fixrl.envs.scene import HEAD_GROUP, OBJECT_GROUP  # noqa: E402
-from fixrl.envs.simulator import FULL_IMAGE_SIZE, HeadConfig, StereoHeadSim  # noqa: E402
+from fixrl.envs.simulator import HeadConfig, StereoHeadSim  # noqa: E402
 
 RED, GREEN = (255, 0, 0), (0, 255, 0)  # RGB
 UPSCALE = 2  # 200 px views are small on screen; crosses are drawn after upscaling

@@ -14,6 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.envs import geometry
 from fixrl.envs.objects import ObjectSpec, load_object_set
 from fixrl.envs.render import MultiCameraRenderer
@@ -27,7 +28,6 @@ from fixrl.envs.scene import (
 
 CAMERAS = ("left_camera", "right_camera")
 JOINT_NAMES = ("left_pan", "right_pan", "tilt")  # q = (J1, J2, J3), Fig. 2
-FULL_IMAGE_SIZE = 200  # the paper's 200 x 200 cameras
 
 
 def fixation_error(uv_left: np.ndarray, uv_right: np.ndarray) -> float:
@@ -46,11 +46,11 @@ def fixation_error(uv_left: np.ndarray, uv_right: np.ndarray) -> float:
 class HeadConfig:
     """Task parameters of the world; defaults are the paper's where it gives them."""
 
-    max_steps: int = 35
+    max_steps: int = EPISODE_STEPS
     """N_eps: iterations per episode (Table I)."""
     image_size: int = FULL_IMAGE_SIZE
     """Side of the square camera images in pixels (200 in the paper)."""
-    max_step_rad: float = 0.1
+    max_step_rad: float = MAX_STEP_RAD
     """Bound of each action component |Delta J_i| (rad); not given in the paper."""
     initial_joints: tuple[float, float, float] = (0.0, 0.0, 0.7854)
     """s_0: both pans straight ahead, tilt 45 deg down (Algorithm 1, line 6)."""

@@ -19,6 +19,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from fixrl import keys
+from fixrl.constants import EPISODE_STEPS, MAX_STEP_RAD
 from fixrl.envs.simulator import (
     FULL_IMAGE_SIZE,
     HeadConfig,
@@ -47,9 +48,9 @@ class StereoFixationEnv(EnvBase):
         object_set: str | Path = "train",
         *,
         seed: int | None = None,
-        max_steps: int = 35,
+        max_steps: int = EPISODE_STEPS,
         image_size: int = FULL_IMAGE_SIZE,
-        max_step_rad: float = 0.1,
+        max_step_rad: float = MAX_STEP_RAD,
         empty_table: bool = False,
         device: str | torch.device = "cpu",
     ):

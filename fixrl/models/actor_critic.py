@@ -16,20 +16,23 @@ BatchNorm stalled the greedy policy short of the object (docs/learner.md).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import torch
 from torch import nn
 
-from fixrl.training.inverting_gradients import InvertingGradients
+from fixrl.constants import GRAY_SIZE
+from fixrl.models.inverting_gradients import InvertingGradients
 
-BATCH_NORM_CHOICES = ("all", "head", "none")
+BatchNormPlacement = Literal["all", "head", "none"]
+BATCH_NORM_CHOICES: tuple[str, ...] = get_args(BatchNormPlacement)
 
 
 @dataclass(frozen=True)
 class NetConfig:
     """Widths of the actor and critic networks."""
 
-    image_size: int = 50
+    image_size: int = GRAY_SIZE
     """Side of the (grayscale) network input images."""
     in_channels: int = 2
     """Channels of the stacked stereo input: 2 for gray (left, right), 6 for RGB."""

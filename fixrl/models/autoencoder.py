@@ -15,12 +15,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from fixrl.constants import GRAY_SIZE
+
 
 @dataclass(frozen=True)
 class AutoencoderConfig:
     """Sizes of a ``TiedAutoencoder``; the defaults train in minutes on 2 CPU cores."""
 
-    image_size: int = 50
+    image_size: int = GRAY_SIZE
     """Side of the square input images (50 in the paper)."""
     conv_channels: int = 2
     """Channels of the convolutional layer (5 x 5 kernel, stride 2)."""

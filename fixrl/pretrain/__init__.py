@@ -1,6 +1,6 @@
 """Autoencoder pretraining on the empty table (SII-C1a): data, training, loading."""
 
-from fixrl.pretrain.background import load_background
+from fixrl.pretrain.background import load_background, load_detector
 from fixrl.pretrain.data import GridSpec, cache_dir, load_or_build_database
 from fixrl.pretrain.train import PretrainConfig, load_autoencoders, pretrain
 
@@ -10,6 +10,7 @@ __all__ = [
     "cache_dir",
     "load_autoencoders",
     "load_background",
+    "load_detector",
     "load_or_build_database",
     "pretrain",
 ]

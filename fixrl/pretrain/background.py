@@ -14,6 +14,7 @@ import torch
 
 from fixrl.pretrain.data import CAMERAS, GridSpec, load_or_build_database
 from fixrl.pretrain.train import background_errors, checkpoint_dir, load_autoencoders
+from fixrl.transforms.anomaly import AnomalyDetection
 from fixrl.transforms.background import FILE, BackgroundErrors
 
 
@@ -36,3 +37,22 @@ def load_background(
     background = background_errors(models, data, spec)
     background.save(folder)
     return background
+
+
+def load_detector(
+    scene_hash: str,
+    cache: str | os.PathLike | None = None,
+    *,
+    detector_input: str = "gray",
+    floor: bool = False,
+    **kwargs,
+) -> AnomalyDetection:
+    """An ``AnomalyDetection`` on a scene's cached autoencoders (``python -m
+    fixrl.pretrain``, with ``--detector-input rgb`` for colour ones) and, with
+    ``floor``, their ``BackgroundErrors``; ``kwargs`` go to ``AnomalyDetection``."""
+    models = load_autoencoders(scene_hash, cache, detector_input=detector_input)
+    if floor:
+        kwargs["background"] = load_background(
+            scene_hash, cache, detector_input=detector_input
+        )
+    return AnomalyDetection(models, **kwargs)

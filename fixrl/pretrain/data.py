@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.envs import HeadConfig, StereoHeadSim
-from fixrl.envs.simulator import FULL_IMAGE_SIZE
 from fixrl.transforms.grayscale import (
     CHANNELS,
     GRAY_SIZE,

@@ -1,7 +1,8 @@
 """Dataclass configs as command lines: each field's docstring becomes its ``--help``.
 
 A small stand-in for tyro (not among fixrl's dependencies): fields of type bool,
-int, float, str, Optional[...] and tuples of those are supported.
+int, float, str, ``Literal[...]`` (its values become the option's choices),
+Optional[...] and tuples of those are supported.
 """
 
 from __future__ import annotations
@@ -61,13 +62,31 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             "default": argparse.SUPPRESS,
             "help": f"{docs.get(field.name, '')} (default: {field.default!r})",
         }
-        if typing.get_origin(tp) is tuple:
+        if typing.get_origin(tp) is typing.Literal:
+            kwargs.update(choices=typing.get_args(tp), type=str)
+        elif typing.get_origin(tp) is tuple:
             kwargs.update(nargs="+", type=_base_type(typing.get_args(tp)[0]))
         elif tp is bool:
             kwargs.update(type=_parse_bool, metavar="BOOL", nargs="?", const=True)
         else:
             kwargs.update(type=tp)
         parser.add_argument(flag, **kwargs)
+
+
+def check_choices(cfg) -> None:
+    """Raise a ``ValueError`` naming the field, the value and the choices for every
+    ``Literal`` field of a dataclass instance that holds another value (a config
+    built in Python skips argparse's ``choices``)."""
+    hints = typing.get_type_hints(type(cfg))
+    for field in dataclasses.fields(cfg):
+        tp = _base_type(hints[field.name])
+        value = getattr(cfg, field.name)
+        if typing.get_origin(tp) is typing.Literal and value not in typing.get_args(tp):
+            flag = "--" + field.name.replace("_", "-")
+            raise ValueError(
+                f"{field.name} must be one of {typing.get_args(tp)}, got {value!r} "
+                f"({flag})"
+            )
 
 
 def build_config(cls: type, overrides: dict, presets: dict[str, dict] | None = None):

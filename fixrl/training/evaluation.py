@@ -25,20 +25,34 @@ def run_test_episodes(
     desc: str = "eval",
     progress: bool = True,
     objects: list[str] | None = None,
+    seeds: Sequence[int] | None = None,
 ) -> np.ndarray:
     """Algorithm 2: ``n_episodes`` episodes of ``max_steps`` = N_eps greedy steps,
     each from s_0 with a new random object; returns e_p(t_eps) (eq. 11) per episode.
 
-    If ``objects`` is a list, the name of each episode's object is appended to it."""
+    If ``objects`` is a list, the name of each episode's object is appended to it.
+    ``seeds``: the env is seeded with ``seeds[i]`` before episode i, so that an
+    episode does not depend on those before it (``episode_seeds``: the same episodes
+    in one process or split among several)."""
+    if seeds is not None and len(seeds) != n_episodes:
+        raise ValueError(f"{len(seeds)} seeds for {n_episodes} episodes")
     errors = np.empty(n_episodes)
     sim = getattr(getattr(env, "base_env", env), "sim", None)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for i in tqdm(range(n_episodes), desc=desc, disable=not progress, leave=False):
+            if seeds is not None:
+                env.set_seed(int(seeds[i]), static_seed=True)
             rollout = env.rollout(max_steps, policy, break_when_any_done=True)
             errors[i] = float(rollout[-1].get(("next", *keys.FIXATION_ERROR_PX)))
             if objects is not None and sim is not None:
                 objects.append(sim.objects[sim.object_index].name)
     return errors
+
+
+def episode_seeds(seed: int, n_episodes: int) -> list[int]:
+    """One independent env seed per evaluation episode, from a set's seed."""
+    children = np.random.SeedSequence(seed).spawn(n_episodes)
+    return [int(c.generate_state(1, np.uint32)[0]) for c in children]
 
 
 def per_object_stats(errors: Sequence[float], objects: Sequence[str]) -> dict:

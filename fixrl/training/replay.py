@@ -21,6 +21,22 @@ from torchrl.envs.transforms import Transform
 from fixrl import keys
 
 BATCH_SIZE = 16  # N_b, Table I
+STORED_KEYS = (
+    keys.GRAY_LEFT,
+    keys.GRAY_RIGHT,
+    keys.JOINTS,
+    keys.ACTION,
+    ("next", keys.GRAY_LEFT),
+    ("next", keys.GRAY_RIGHT),
+    ("next", keys.JOINTS),
+    ("next", keys.REWARD),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+    ("next", keys.INLIER),
+)
+"""What a transition keeps in T_buf: the observation pi and Q read, the action, the
+next observation, the reward and the filter's decision (pixels and truth stay out)."""
 STORAGES = ("lazy_tensor", "memmap")
 
 

@@ -25,6 +25,7 @@ when they share a config. See docs/reward.md.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal, get_args
 
 import torch
 from tensordict import TensorDictBase
@@ -32,7 +33,7 @@ from torch import nn
 from torchrl.data import Composite, Unbounded
 
 from fixrl import keys
-from fixrl.envs.simulator import FULL_IMAGE_SIZE
+from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.models.stacked import StackedAutoencoders
 from fixrl.transforms._observation import ObservationTransform
 from fixrl.transforms.background import BackgroundErrors
@@ -44,7 +45,9 @@ __all__ = ["AnomalyDetection", "channel_error", "kde_detect"]
 REFINE_STEPS = 3  # mean-shift steps after the argmax (0: eq. 6 literally)
 REFINE_BANDWIDTH = 3.0  # their kernel sd, gray-map pixels
 STACKED_MAX_BATCH = 16  # per-camera batch up to which the stacked forward is used
-CENTERS = ("kde", "blob")  # P_O: refined KDE argmax (eq. 6), or the blob's centroid
+# P_O: refined KDE argmax (eq. 6), or the blob's centroid
+DetectorCenter = Literal["kde", "blob"]
+CENTERS: tuple[str, ...] = get_args(DetectorCenter)
 
 
 class AnomalyDetection(ObservationTransform):
@@ -152,28 +155,6 @@ class AnomalyDetection(ObservationTransform):
         self._stacked = (
             StackedAutoencoders(list(self.autoencoders)) if stacked and same else None
         )
-
-    @classmethod
-    def from_pretrained(
-        cls,
-        scene_hash: str,
-        cache: str | None = None,
-        *,
-        detector_input: str = "gray",
-        floor: bool = False,
-        **kwargs,
-    ) -> AnomalyDetection:
-        """Load the cached autoencoders of a scene (``python -m fixrl.pretrain``, with
-        ``--detector-input rgb`` for colour ones) and, with ``floor``, their
-        ``BackgroundErrors``."""
-        from fixrl.pretrain import load_autoencoders, load_background  # no cycle
-
-        models = load_autoencoders(scene_hash, cache, detector_input=detector_input)
-        if floor:
-            kwargs["background"] = load_background(
-                scene_hash, cache, detector_input=detector_input
-            )
-        return cls(models, **kwargs)
 
     def train(self, mode: bool = True) -> AnomalyDetection:
         # the autoencoders are frozen background models: keep them in eval mode

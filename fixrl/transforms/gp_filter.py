@@ -63,6 +63,10 @@ class GPOutlierFilter(Transform):
         n_grid: points of the cached grid.
         n_hyper: hyperparameters learnt on a subset of this many training points,
             the posterior conditioned on all (see ``fit_detection_change_gp``).
+        auto_fit: fit f as soon as the N_gp-th transition is recorded (inside
+            the call that records it). ``False``: the caller fits when ``fit_due``
+            (a training loop that shows line 16); a batch that runs past N_gp before
+            the fit is then an error, so N_gp must fall on a batch boundary.
     """
 
     def __init__(
@@ -79,6 +83,7 @@ class GPOutlierFilter(Transform):
         lr: float = 0.1,
         n_grid: int = 512,
         n_hyper: int | None = 256,
+        auto_fit: bool = True,
         detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
         joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
         inlier_key: NestedKey = keys.INLIER,
@@ -101,6 +106,7 @@ class GPOutlierFilter(Transform):
         self.n_gp, self.threshold_px, self.n_cameras = n_gp, threshold_px, n_cameras
         self.refit_every, self.trim_iterations = refit_every, trim_iterations
         self.likelihood, self.enabled = likelihood, enabled
+        self.auto_fit = auto_fit
         self.fit_kwargs = dict(
             iterations=iterations,
             lr=lr,
@@ -137,6 +143,11 @@ class GPOutlierFilter(Transform):
     def residual(self, change: torch.Tensor, joint_step: torch.Tensor) -> torch.Tensor:
         """|Delta Det - f(||Delta q||_2)|, (m, n_cameras) px."""
         return (change - self.predict(joint_step)).abs()
+
+    @property
+    def fit_due(self) -> bool:
+        """N_gp transitions are recorded and f is not fitted yet (line 16 is due)."""
+        return not bool(self.fitted) and int(self.n_seen) >= self.n_gp
 
     def fit(self) -> None:
         """Alg. 1, line 16: train f on the finite transitions of the window."""
@@ -184,9 +195,15 @@ class GPOutlierFilter(Transform):
         if n_before > 0:
             self._record(x[:n_before], y[:n_before])
             self.n_seen.add_(n_before)
-            if int(self.n_seen) == self.n_gp:
+            if int(self.n_seen) == self.n_gp and self.auto_fit:
                 self.fit()
         start = n_before
+        if start < m and not bool(self.fitted):
+            raise RuntimeError(
+                f"{m - start} transition(s) arrived after the N_gp-th "
+                f"(n_gp={self.n_gp}) before the GP was fitted: call fit() when "
+                "fit_due, with n_gp a multiple of the collected batch size"
+            )
         while start < m:
             # split at the refit boundaries so a refit happens exactly on schedule
             end = m

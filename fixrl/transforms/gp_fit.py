@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import gpytorch
 import torch
@@ -26,7 +27,8 @@ import torch
 # gpytorch switches from Cholesky to CG/Lanczos above 800 points by default; N_gp =
 # 1000 is small enough for an exact Cholesky, which is faster and deterministic here.
 MAX_CHOLESKY_SIZE = 4096
-LIKELIHOODS = ("gaussian", "student_t")
+GPLikelihood = Literal["gaussian", "student_t"]
+LIKELIHOODS: tuple[str, ...] = get_args(GPLikelihood)
 STUDENT_T_DF = 4.0  # nu: heavy tails that still give a finite variance
 ROBUST_ITERATIONS = 10  # reweighting steps; the weights settle in a handful here
 

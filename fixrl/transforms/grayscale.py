@@ -11,6 +11,7 @@ images it was trained on.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal, get_args
 
 import cv2
 import numpy as np
@@ -18,12 +19,13 @@ import torch
 from torchrl.data import Bounded, Composite
 
 from fixrl import keys
+from fixrl.constants import GRAY_SIZE
 from fixrl.transforms._observation import ObservationTransform
 
-GRAY_SIZE = 50  # the paper's 50 x 50 grayscale images (SII-C1a)
 # what the anomaly detector reads: the paper's gray images, or colour (beyond the
 # paper: an object whose luminance matches the table's is invisible in gray)
-DETECTOR_INPUTS = ("gray", "rgb")
+DetectorInput = Literal["gray", "rgb"]
+DETECTOR_INPUTS: tuple[str, ...] = get_args(DetectorInput)
 CHANNELS = {"gray": 1, "rgb": 3}
 
 

@@ -18,7 +18,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import Transform
 
 from fixrl import keys
-from fixrl.envs.simulator import FULL_IMAGE_SIZE
+from fixrl.constants import FULL_IMAGE_SIZE
 
 
 def fixation_reward(

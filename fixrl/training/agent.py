@@ -1,0 +1,141 @@
+"""The DDPG agent of the fixation learner (SII-A3), assembled from TorchRL parts.
+
+pi_theta (``FixationActor``, inverting gradients at its output) and Q_phi
+(``FixationCritic``) as TensorDict modules, ``AdditiveGaussianModule`` exploration
+(Algorithm 1, line 9), ``DDPGLoss`` with a target network for Q only (eq. 3, eq. 4),
+``HardUpdateEvery`` (Q_T <- Q_phi every K updates) and the two optimizers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.data import TensorSpec
+from torchrl.modules import AdditiveGaussianModule, ValueOperator
+from torchrl.objectives import DDPGLoss
+
+from fixrl import keys
+from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
+from fixrl.training.checkpoint import load_checkpoint
+from fixrl.training.learner_config import LearnerConfig
+from fixrl.training.target_update import HardUpdateEvery
+
+OBS_KEYS = (keys.GRAY_LEFT, keys.GRAY_RIGHT, keys.JOINTS)
+"""What pi and Q read: the two 50 x 50 gray images and the joints (Fig. 3)."""
+
+
+class Agent:
+    """pi_theta, Q_phi (+ target Q_T), exploration, DDPGLoss, updater, optimizers."""
+
+    def __init__(self, cfg: LearnerConfig, action_spec: TensorSpec):
+        self.cfg = cfg
+        device = torch.device(cfg.device)
+        net = NetConfig(batch_norm=cfg.batch_norm)
+        # channels-last conv weights: oneDNN's preferred layout (updates ~4 % faster)
+        layout = dict(memory_format=torch.channels_last)
+        self.critic_net = FixationCritic(cfg.max_step_rad, net).to(device, **layout)
+        # shared trunk: pi reads Q's convolutional features, gradient stopped
+        trunk = self.critic_net.trunk if cfg.shared_trunk else None
+        self.actor_net = FixationActor(cfg.max_step_rad, net, trunk=trunk).to(
+            device, **layout
+        )
+        self.actor = TensorDictModule(
+            self.actor_net, in_keys=list(OBS_KEYS), out_keys=[keys.ACTION]
+        )
+        self.critic = ValueOperator(self.critic_net, in_keys=[*OBS_KEYS, keys.ACTION])
+        # constant zero-mean Gaussian noise (Algorithm 1, line 9), clamped to the spec
+        self.noise = AdditiveGaussianModule(
+            action_spec,
+            sigma_init=1.0,
+            sigma_end=1.0,
+            mean=0.0,
+            std=cfg.exploration_std,
+            action_key=keys.ACTION,
+            safe=True,
+            device=device,
+        )
+        self.explore = TensorDictSequential(self.actor, self.noise)
+        # target network for Q only (SII-A3): delay_value=True, delay_actor=False
+        self.loss = DDPGLoss(
+            self.actor,
+            self.critic,
+            delay_actor=False,
+            delay_value=True,
+            loss_function=cfg.critic_loss,
+        )
+        self.loss.make_value_estimator(gamma=cfg.gamma)
+        self.updater = HardUpdateEvery(self.loss, every=cfg.target_update_every)
+        # fused Adam: one kernel per step instead of a dozen per parameter (the
+        # for-each Adam cost 0.7 ms per step at these sizes, fused 0.2 ms)
+        self.critic_opt = torch.optim.Adam(
+            self.loss.value_network_params.values(True, True),
+            lr=cfg.critic_lr,
+            fused=True,
+        )
+        # a shared trunk is trained by Q's loss and stepped by Q's optimizer only
+        critic_ids = {id(p) for p in self.loss.value_network_params.values(True, True)}
+        actor_params = [
+            p
+            for p in self.loss.actor_network_params.values(True, True)
+            if id(p) not in critic_ids
+        ]
+        opt = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD}.get(
+            cfg.actor_optimizer
+        )
+        if opt is None:
+            raise ValueError(
+                f"actor_optimizer must be 'adam' or 'sgd', got {cfg.actor_optimizer!r}"
+            )
+        extra = {"fused": True} if opt is torch.optim.Adam else {}
+        self.actor_opt = opt(actor_params, lr=cfg.actor_lr, **extra)
+        self.n_updates = 0
+        self.eval_mode()
+
+    def eval_mode(self) -> None:
+        """BatchNorm in inference mode for single-frame collection (NOTES-torchrl)."""
+        self.actor_net.eval()
+        self.critic_net.eval()
+
+    def train_mode(self) -> None:
+        self.actor_net.train()
+        self.critic_net.train()
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """One DDPG iteration: eq. 3 targets, the L2 critic loss, eq. 4's actor step."""
+        out = self.loss(batch.to(self.cfg.device))
+        self.critic_opt.zero_grad(set_to_none=True)
+        self.actor_opt.zero_grad(set_to_none=True)
+        # the actor loss reads a detached critic and the target is detached: one
+        # backward pass gives each network exactly its own gradient
+        (out["loss_value"] + out["loss_actor"]).backward()
+        self.critic_opt.step()
+        self.actor_opt.step()
+        self.updater.step()
+        self.n_updates += 1
+        return {
+            "loss_value": out["loss_value"].item(),
+            "loss_actor": out["loss_actor"].item(),
+            "q_value": out["pred_value"].mean().item(),
+        }
+
+    def state_dict(self) -> dict:
+        return {
+            "loss": self.loss.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "updater": self.updater.state_dict(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.updater.load_state_dict(state["updater"])
+        self.n_updates = state["n_updates"]
+
+    def load_policy(self, checkpoint: Path) -> None:
+        self.load_state_dict(load_checkpoint(checkpoint, buffer=None)["agent"])

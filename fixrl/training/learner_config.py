@@ -1,0 +1,292 @@
+"""The fixation learner's options (``recipes/ddpg_filtered.py``), typed, in one place.
+
+``LearnerConfig`` is the single source of truth of the learner's choices: its
+``Literal`` fields become the ``--help`` choices, ``validate`` checks the rest,
+``PRESETS`` are named sets of defaults, and ``RUNTIME_OPTIONS`` / ``EVAL_OPTIONS``
+say which options may change across a resume (the fingerprint ignores them) and
+which ones the sweep (``recipes/ablation_noise.py``) re-evaluates instead of
+retraining.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import random
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
+from fixrl.models.actor_critic import BatchNormPlacement
+from fixrl.training.config import add_dataclass_arguments, build_config, check_choices
+from fixrl.transforms.anomaly import DetectorCenter
+from fixrl.transforms.gp_fit import GPLikelihood
+from fixrl.transforms.grayscale import DetectorInput
+
+RewardCase = Literal["filtered", "noisy", "supervised"]
+"""The paper's three reward cases (SIII-C): r_wf, r_w and r_s."""
+
+
+@dataclass
+class LearnerConfig:
+    """Options of the fixation learner; defaults: the paper's (Table I) or noted."""
+
+    reward: RewardCase = "filtered"
+    """Reward case: 'filtered' (weak reward + GP filter), 'noisy' (weak, unfiltered) or
+    'supervised' (eqs. 9-10 from the true projection)."""
+    total_steps: int = 150_000
+    """N_tot: training iterations = env steps, one DDPG update each (Table I)."""
+    episode_steps: int = EPISODE_STEPS
+    """N_eps: steps per episode (Table I)."""
+    batch_size: int = 16
+    """N_b: transitions per DDPG update (Table I)."""
+    exploration_std: float = 0.02
+    """Std of the constant zero-mean Gaussian exploration noise, in radians per joint
+    step; the paper's epsilon = 0.02 has no unit (see docs/learner.md)."""
+    max_step_rad: float = MAX_STEP_RAD
+    """Bound of each action component |Delta J_i| (rad)."""
+    gamma: float = 0.5
+    """Discount factor (not given in the paper; 0.5 learnt faster than 0.9 in the
+    quick supervised comparison of docs/learner.md)."""
+    target_update_every: int = 100
+    """K: the target Q_T copies Q_phi every K updates (not given in the paper)."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of Q_phi."""
+    actor_lr: float = 1e-4
+    """Learning rate of pi_theta (hand-tuned in the paper)."""
+    actor_optimizer: Literal["adam", "sgd"] = "adam"
+    """Optimizer of pi_theta: 'adam' or 'sgd'."""
+    buffer_size: int = 100_000
+    """Capacity of the circular transition buffer T_buf."""
+    learning_starts: int = 500
+    """Updates start once the buffer holds this many transitions."""
+    frames_per_batch: int = 5
+    """Env steps collected between two rounds of updates (as many updates as steps)."""
+    n_gp: int = 1000
+    """N_gp: transitions seen before the GP filter is fitted (Algorithm 1, line 16)."""
+    detector_input: DetectorInput = "rgb"
+    """What the anomaly detector reads: 'rgb' (50 x 50 colour, beyond the paper: sees
+    objects whose luminance matches the table's) or 'gray' (50 x 50 gray, the paper's
+    SII-C1a); docs/reward.md. The policy reads gray images either way."""
+    detector_center: DetectorCenter = "blob"
+    """The detection P_O: 'blob' (the error-weighted centroid of the blob around the
+    KDE argmax: the object's centre also where its surface is not, e.g. a torus) or
+    'kde' (the refined argmax of eqs. 5-6)."""
+    detector_floor: bool = True
+    """Beyond the paper: detect on the error above the empty scene's own error at
+    the camera's pose (``BackgroundErrors``), which removes the table edges, legs and
+    floor squares the autoencoder never reconstructs well. False: the paper's E."""
+    filter_threshold_px: float = 10.0
+    """th: removal threshold on |Delta Det - f(||Delta q||)| in 200x200 pixels."""
+    filter_per_camera: bool = True
+    """Regress each camera's Delta Det on the norm of *its own* joints' step (pan, tilt)
+    instead of the whole ||Delta q||: the other camera's pan does not move it (beyond
+    the paper; docs/filter.md). False: the paper's literal input."""
+    vergence_penalty: bool = True
+    """Add the vergence penalty term (SIII-C, first trick)."""
+    image_size: int = FULL_IMAGE_SIZE
+    """Camera image side (200 in the paper; small for tests)."""
+    eval_episodes: int = 2000
+    """Algorithm 2's N_tot test episodes, on each object set."""
+    eval_sets: tuple[str, ...] = ("train", "test")
+    """Object sets of Algorithm 2: 'train', 'test' or paths of object-set JSON files
+    (``fixrl.envs.objects``); each gets its Table II row and per-object table."""
+    video_episodes: int = 3
+    """Evaluation episodes rendered into evaluation.gif (0: none)."""
+    eval_workers: int = 0
+    """Processes that run Algorithm 2's episodes (0: one per CPU core; 1: in this
+    process). Each episode has its own seed: the errors do not depend on it."""
+    checkpoint_every: int = 10_500
+    """Steps between checkpoints (a multiple of episode_steps and frames_per_batch)."""
+    log_every: int = 175
+    """Steps between metric log lines."""
+    seed: int = 0
+    """Seed of Python, NumPy, torch and the envs."""
+    device: str = "cpu"
+    """Torch device of the learner ('cpu' or 'cuda')."""
+    threads: int = 1
+    """torch intra-op threads (1: two threads collapse when the other core is busy)."""
+    batch_norm: BatchNormPlacement = "none"
+    """BatchNorm (SIII-B) in the actor and critic: 'all' (after each convolution and
+    the heads' first layer: the paper's), 'head' (the heads' first layer only) or
+    'none' (default: at N_b = 16 its train/eval mismatch moved the greedy policy's
+    fixed point by ~8 px, docs/learner.md)."""
+    shared_trunk: bool = True
+    """Beyond the paper: pi reads Q's convolutional trunk (its features with the
+    gradient stopped) instead of training its own from dQ/da alone (docs/learner.md);
+    False: two trunks, as in Fig. 3."""
+    collector: Literal["async", "sync"] = "async"
+    """'async': TorchRL's AsyncCollector steps the env and its reward transforms in a
+    worker process while this one learns (on 2 cores the env's cost hides behind the
+    updates); 'sync': one process, env step then updates, bitwise reproducible."""
+    run_dir: str = ""
+    """Run folder; default runs/ddpg_<reward>_s<seed>."""
+    resume: bool = False
+    """Continue the run in run_dir from its last checkpoint, to the same final step."""
+    eval_only: bool = False
+    """Only evaluate the policy of --checkpoint (Algorithm 2)."""
+    checkpoint: str = ""
+    """Checkpoint folder for --eval-only."""
+    wandb: bool = True
+    """Write offline wandb logs into the run folder."""
+    progress: bool = True
+    """Show tqdm progress bars."""
+    ae_grid: int = 100
+    """Pretraining grid side per camera when autoencoders must be trained first."""
+    ae_epochs: int = 0
+    """Autoencoder epochs when they must be trained first (0: pretraining default)."""
+    stop_after: int = 0
+    """Stop after the checkpoint at this step, as if killed (tests resume; 0: off)."""
+    filter_trim: int = 0
+    """Beyond the paper: GP fit -> drop flagged -> refit, this many times (0: off)."""
+    gp_likelihood: GPLikelihood = "student_t"
+    """GP fit likelihood: 'student_t' (robust to the impulses in the N_gp training
+    transitions; beyond the paper, see docs/filter.md) or 'gaussian' (the paper)."""
+    critic_loss: Literal["l2", "l1", "smooth_l1"] = "l2"
+    """Critic loss of DDPGLoss: 'l2' (the paper), 'l1' or 'smooth_l1' (Huber)."""
+    reward_median_window: int = 0
+    """Beyond the paper: median of each camera's reward term over the last k steps of
+    the episode (after ref. [11]; 0: off, else k >= 2)."""
+
+
+PRESETS = {
+    "quick": {
+        "total_steps": 12_250,
+        "eval_episodes": 100,
+        "checkpoint_every": 3500,
+        "video_episodes": 2,
+    },
+    "tiny": {
+        "total_steps": 350,
+        "eval_episodes": 4,
+        "checkpoint_every": 175,
+        "image_size": 48,
+        "learning_starts": 32,
+        "n_gp": 100,
+        "video_episodes": 1,
+        "log_every": 35,
+        "buffer_size": 2000,
+        "ae_grid": 8,
+        "ae_epochs": 2,
+        "collector": "sync",  # bitwise reproducible, also across a resume
+        "eval_workers": 1,  # a few episodes: not worth spawning processes
+    },
+}
+
+
+RUNTIME_OPTIONS = frozenset(
+    {
+        "resume",
+        "eval_only",
+        "checkpoint",
+        "run_dir",
+        "progress",
+        "device",
+        "threads",
+        "wandb",
+        "stop_after",
+        "collector",
+        "eval_workers",
+    }
+)
+"""Options that say how a run is executed, not what it learns: they may change across
+a resume (a resumed run in a moved folder is the same run)."""
+
+EVAL_OPTIONS = frozenset({"eval_episodes", "video_episodes", "eval_sets"})
+"""Options of Algorithm 2 only: changing them re-evaluates a run, never retrains it."""
+
+
+def fingerprint(cfg: LearnerConfig) -> str:
+    """Hash of the options that must not change across a resume."""
+    volatile = RUNTIME_OPTIONS | EVAL_OPTIONS
+    stable = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in volatile}
+    return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def validate(cfg: LearnerConfig) -> None:
+    """A ``ValueError`` that names the option, its value and the fix, for any option
+    outside its choices or range."""
+    check_choices(cfg)
+    period = int(np.lcm(cfg.episode_steps, cfg.frames_per_batch))
+    if cfg.checkpoint_every % period:
+        raise ValueError(
+            f"checkpoint_every={cfg.checkpoint_every} must be a multiple of "
+            f"{period} (episode_steps and frames_per_batch) so that checkpoints "
+            "fall on episode boundaries"
+        )
+    if cfg.n_gp % cfg.frames_per_batch:
+        raise ValueError(
+            f"n_gp={cfg.n_gp} must be a multiple of frames_per_batch="
+            f"{cfg.frames_per_batch}: the GP is fitted between two collected batches"
+        )
+    if cfg.batch_size < 2:
+        raise ValueError(f"batch_size must be >= 2 (batch norm), got {cfg.batch_size}")
+    if (
+        cfg.reward_median_window == 1
+        or cfg.reward_median_window < 0
+        or cfg.filter_trim < 0
+    ):
+        raise ValueError(
+            f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
+            f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}"
+        )
+    if cfg.eval_only and not cfg.checkpoint:
+        raise ValueError(
+            "--eval-only needs --checkpoint PATH (a run's checkpoint folder)"
+        )
+
+
+def run_dir_of(cfg: LearnerConfig) -> Path:
+    """The run folder: ``cfg.run_dir``, or runs/ddpg_<reward>_s<seed>."""
+    return Path(cfg.run_dir or f"runs/ddpg_{cfg.reward}_s{cfg.seed}")
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, NumPy and torch (each env seeds its own generator)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def parse_learner_args(
+    argv: list[str] | None = None, description: str | None = None
+) -> LearnerConfig:
+    """A ``LearnerConfig`` from a command line: ``--preset`` then ``--field`` values."""
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=argparse.SUPPRESS,
+        help="a set of defaults: 'quick' (~10 min demo), 'tiny' (tests)",
+    )
+    add_dataclass_arguments(parser, LearnerConfig)
+    return build_config(LearnerConfig, vars(parser.parse_args(argv)), PRESETS)
+
+
+def learner_config(preset: str | None = None, **overrides) -> LearnerConfig:
+    """A ``LearnerConfig`` from Python: a preset's values, then ``overrides``."""
+    values = dict(overrides)
+    if preset is not None:
+        values["preset"] = preset
+    return build_config(LearnerConfig, values, PRESETS)
+
+
+def load_learner_config(path: str | Path) -> LearnerConfig:
+    """The ``LearnerConfig`` of a run folder's ``config.json``. Options unknown to
+    this release are ignored and missing ones take their defaults, except that runs
+    from before ``batch_norm``/``shared_trunk`` had BatchNorm everywhere (or in the
+    heads only) and two trunks."""
+    values = json.loads(Path(path).read_text())
+    if "batch_norm" not in values:
+        values["batch_norm"] = "all" if values.pop("conv_batch_norm", True) else "head"
+    values.setdefault("shared_trunk", False)
+    known = {f.name for f in dataclasses.fields(LearnerConfig)}
+    return build_config(LearnerConfig, {k: v for k, v in values.items() if k in known})
