@@ -111,7 +111,7 @@ def load_or_pretrain_autoencoders(
     progress: bool = False,
 ) -> tuple[nn.Module, nn.Module]:
     """The scene's pretrained (left, right) autoencoders; pretrained first if none
-    match (SII-C1a), as ``recipes/ddpg_parts.py`` does. A file lock in the cache
+    match (SII-C1a), as ``fixrl.training.reward_env`` does. A file lock in the cache
     makes concurrent envs (vector workers) pretrain once and the others wait."""
     folder = cache_dir(cache)
     folder.mkdir(parents=True, exist_ok=True)

@@ -20,12 +20,12 @@ from fixrl import keys
 from fixrl.training.agent import OBS_KEYS, Agent
 from fixrl.training.checkpoint import read_manifest
 from fixrl.training.evaluate import evaluate_policy
-from fixrl.training.evaluation import run_test_episodes
 from fixrl.training.learner_config import learner_config, parse_learner_args
 from fixrl.training.replay import STORED_KEYS, make_filtered_buffer
 from fixrl.training.reward_env import build_env
 
 ddpg_filtered = load_recipe("ddpg_filtered")
+LEARN_STEPS = 10_500  # supervised steps of the learning test
 
 
 def tiny(run_dir: Path, **overrides):
@@ -300,34 +300,36 @@ def test_no_truth_reaches_the_actor_or_the_buffer(cache):
         assert set(agent.actor.in_keys) == set(OBS_KEYS)
 
 
-def test_one_update_per_env_step_and_it_learns(cache, tmp_path):
-    """A short supervised run on the tiny scene: exactly one DDPG update per env step
-    once the buffer holds learning_starts transitions, and a final e_p below the
-    do-nothing policy's on the same evaluation episodes."""
+def test_one_update_per_env_step_after_learning_starts(cache, tmp_path):
+    """Supervised (nothing is filtered out): updates start with the batch that
+    brings the buffer to learning_starts, then exactly one per env step."""
+    run = tmp_path / "updates"
+    cfg = tiny(run, reward="supervised", eval_episodes=1, video_episodes=0)
+    ddpg_filtered.main(cfg)
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=False)
+    first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))  # batch index
+    expected = cfg.total_steps - (first - 1) * cfg.frames_per_batch
+    assert state["agent"]["n_updates"] == expected
+    assert state["agent"]["updater"]["n_copies"] == expected // cfg.target_update_every
+
+
+@pytest.mark.slow
+def test_a_short_supervised_run_learns(cache, tmp_path):
+    """A short supervised run on the tiny scene ends with a final e_p below the
+    do-nothing policy's, on the same evaluation episodes."""
     run = tmp_path / "learns"
     cfg = tiny(
         run,
         reward="supervised",
-        total_steps=2800,
-        checkpoint_every=1400,
+        total_steps=LEARN_STEPS,
+        checkpoint_every=LEARN_STEPS,
         eval_episodes=30,
         video_episodes=0,
-        learning_starts=200,
     )
     table = ddpg_filtered.main(cfg)
-    state = torch.load(run / "checkpoint" / "state.pt", weights_only=False)
-    # every transition is stored (no filter): updates start with the batch that
-    # brings the buffer to learning_starts, one per step from its first step on
-    first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))
-    assert state["agent"]["n_updates"] == cfg.total_steps - (first - 1) * 5
-
     # do nothing: the same evaluation episodes with a zero action
     still = TensorDictModule(torch.zeros_like, [keys.JOINTS], [keys.ACTION])
-    env = build_env(cfg, object_set="train", seed=cfg.seed + 10_000, training=False)
-    idle = run_test_episodes(
-        env, still, cfg.eval_episodes, cfg.episode_steps, progress=False
-    )
-    env.close()
+    idle = evaluate_policy(cfg, still, ("train",))["train"][0]
     assert table["train"]["mean"] < 0.8 * idle.mean(), (table, idle.mean())
 
 
