@@ -329,8 +329,9 @@ def test_a_short_supervised_run_learns(cache, tmp_path):
     table = ddpg_filtered.main(cfg)
     # do nothing: the same evaluation episodes with a zero action
     still = TensorDictModule(torch.zeros_like, [keys.JOINTS], [keys.ACTION])
-    idle = evaluate_policy(cfg, still, ("train",))["train"][0]
-    assert table["train"]["mean"] < 0.8 * idle.mean(), (table, idle.mean())
+    idle = evaluate_policy(cfg, still, ("train", "test"))
+    for s in ("train", "test"):  # here: 23.8 / 31.9 px against 47.5 / 45.2
+        assert table[s]["mean"] < 0.8 * idle[s][0].mean(), (s, table, idle[s][0])
 
 
 def test_diagnose_policy_on_a_checkpoint(full_run, tmp_path):

@@ -1,0 +1,85 @@
+"""Algorithm 2's time, serial against parallel workers, measured side by side.
+
+    python benchmarks/bench_eval.py [--episodes 100] [--workers 2] [--repeats 3]
+        [--checkpoint runs/x/checkpoint] [--out docs/results/bench_eval.json]
+
+Runs ``evaluate_policy`` (the recipe's evaluation) on the train and test sets with
+the default 200 x 200 configuration, once in this process and once split among
+``--workers`` processes, alternating, ``--repeats`` times; reports the medians,
+their ratio, the extrapolation to 2 x 2000 episodes, and whether the errors of the
+two agree episode by episode (they must: each episode has its own seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fixrl.training.agent import Agent
+from fixrl.training.evaluate import evaluate_policy
+from fixrl.training.learner_config import learner_config
+from fixrl.training.reward_env import build_env
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=100, help="per object set")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--checkpoint", default="", help="a run's policy (default: init)")
+    p.add_argument("--out", default="docs/results/bench_eval.json")
+    a = p.parse_args()
+    if a.episodes < 1 or a.workers < 2 or a.repeats < 1:
+        raise SystemExit(
+            f"need --episodes >= 1, --workers >= 2, --repeats >= 1; got "
+            f"{a.episodes}, {a.workers}, {a.repeats}"
+        )
+    torch.set_num_threads(1)
+    cfg = learner_config(eval_episodes=a.episodes, progress=False)
+    env = build_env(cfg, object_set="train", seed=0, training=False)
+    agent = Agent(cfg, env.action_spec)
+    env.close()
+    if a.checkpoint:
+        agent.load_policy(Path(a.checkpoint))
+    agent.eval_mode()
+    sets = ("train", "test")
+    times: dict[str, list[float]] = {"serial": [], "parallel": []}
+    same = True
+    for _ in range(a.repeats):
+        out = {}
+        for mode, workers in (("serial", 1), ("parallel", a.workers)):
+            t = time.perf_counter()
+            out[mode] = evaluate_policy(cfg, agent.actor, sets, workers=workers)
+            times[mode].append(time.perf_counter() - t)
+        same &= all(
+            np.array_equal(out["serial"][s][0], out["parallel"][s][0]) for s in sets
+        )
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    steps = 2 * a.episodes * cfg.episode_steps
+    result = {
+        "episodes_per_set": a.episodes,
+        "workers": a.workers,
+        "repeats": a.repeats,
+        "seconds": times,
+        "median_seconds": med,
+        "speedup": med["serial"] / med["parallel"],
+        "ms_per_step_serial": 1000 * med["serial"] / steps,
+        "minutes_for_2x2000": {k: v * 2000 / a.episodes / 60 for k, v in med.items()},
+        "same_errors": bool(same),
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores",
+        "checkpoint": a.checkpoint or "(untrained policy)",
+    }
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
