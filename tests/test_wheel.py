@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 import zipfile
@@ -64,15 +65,18 @@ def test_installed_wheel_finds_assets(wheel, tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
     code = (
-        "import json, sys; sys.path.insert(0, sys.argv[1]); import fixrl.assets as a;"
+        "import json; import fixrl.assets as a;"
         " p = a.asset_path('objects/test.json');"
         " print(json.dumps([str(a.assets_dir()), len(json.loads(p.read_text())"
         "['objects'])]))"
     )
-    # -I: isolated mode, neither the cwd nor PYTHONPATH can reach the checkout
+    # -S: no site-packages (so no editable install of the checkout); the unpacked
+    # wheel is the working directory, the first entry of sys.path for -c
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     run = subprocess.run(
-        [sys.executable, "-I", "-c", code, str(site)],
-        cwd=tmp_path,
+        [sys.executable, "-S", "-c", code],
+        cwd=site,
+        env=env,
         check=True,
         capture_output=True,
         text=True,
