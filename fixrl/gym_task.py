@@ -41,8 +41,6 @@ for the weak reward, the detections, Delta Det, ||Delta q||, ``inlier`` and
 
 from __future__ import annotations
 
-import fcntl
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +48,6 @@ import gymnasium
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torch import nn
 from torchrl.envs import Compose, Transform, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
@@ -58,14 +55,8 @@ from fixrl import keys
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.envs.gym_env import fixation_spaces
 from fixrl.envs.stereo_fixation import StereoFixationEnv
-from fixrl.pretrain import (
-    GridSpec,
-    PretrainConfig,
-    load_autoencoders,
-    load_background,
-    pretrain,
-)
-from fixrl.pretrain.data import GRID, cache_dir
+from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
+from fixrl.pretrain.data import GRID
 from fixrl.transforms import (
     AnomalyDetection,
     DetectionChange,
@@ -98,41 +89,6 @@ INFO_KEYS = {
     "joint_step_norm": keys.JOINT_STEP_NORM,
     "inlier": keys.INLIER,
 }
-
-
-def load_or_pretrain_autoencoders(
-    scene_hash: str,
-    image_size: int,
-    *,
-    detector_input: str = "gray",
-    cache: str | Path | None = None,
-    ae_grid: int = GRID,
-    ae_epochs: int | None = None,
-    progress: bool = False,
-) -> tuple[nn.Module, nn.Module]:
-    """The scene's pretrained (left, right) autoencoders; pretrained first if none
-    match (SII-C1a), as ``fixrl.training.reward_env`` does. A file lock in the cache
-    makes concurrent envs (vector workers) pretrain once and the others wait."""
-    folder = cache_dir(cache)
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / "pretrain.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
-        try:
-            return load_autoencoders(scene_hash, cache, detector_input=detector_input)
-        except FileNotFoundError as missing:
-            warnings.warn(
-                f"{missing}\n-> pretraining them now ({ae_grid} x {ae_grid} grid)",
-                stacklevel=3,
-            )
-        grid = GridSpec(
-            n_pan=ae_grid,
-            n_tilt=ae_grid,
-            image_size=image_size,
-            detector_input=detector_input,
-        )
-        epochs = {"epochs": ae_epochs} if ae_epochs else {}
-        pretrain(PretrainConfig(grid=grid, cache=cache, progress=progress, **epochs))
-        return load_autoencoders(scene_hash, cache, detector_input=detector_input)
 
 
 def detector_transforms(

@@ -19,7 +19,6 @@ the run folders, wherever the runs ran.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import shlex
@@ -29,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fixrl.training.ablation_report import write_report
-from fixrl.training.config import add_dataclass_arguments, build_config
+from fixrl.training.config import build_config, dataclass_parser
 from fixrl.training.learner_config import (
     EVAL_OPTIONS,
     RUNTIME_OPTIONS,
@@ -39,6 +38,15 @@ from fixrl.training.learner_config import (
 from fixrl.training.sweep import Job, forwarded_env, run_local, run_ray
 
 LEARNER = Path(__file__).resolve().parent / "ddpg_filtered.py"
+# the paper's detector (SII-C1a): gray input, refined KDE argmax, no background floor
+PAPER_DETECTOR = (
+    "--detector-input",
+    "gray",
+    "--detector-center",
+    "kde",
+    "--detector-floor",
+    "false",
+)
 # case -> learner options; the first three are the paper's r_w, r_wf and r_s
 CASES = {
     "noisy": ("--reward", "noisy"),
@@ -65,26 +73,8 @@ CASES = {
     "median_reward": ("--reward", "noisy", "--reward-median-window", "3"),
     # the paper's gray detector (SII-C1a) with the refined KDE argmax, beside the
     # colour default
-    "filtered_gray": (
-        "--reward",
-        "filtered",
-        "--detector-input",
-        "gray",
-        "--detector-center",
-        "kde",
-        "--detector-floor",
-        "false",
-    ),
-    "noisy_gray": (
-        "--reward",
-        "noisy",
-        "--detector-input",
-        "gray",
-        "--detector-center",
-        "kde",
-        "--detector-floor",
-        "false",
-    ),
+    "filtered_gray": ("--reward", "filtered", *PAPER_DETECTOR),
+    "noisy_gray": ("--reward", "noisy", *PAPER_DETECTOR),
 }
 
 
@@ -325,16 +315,12 @@ def main(cfg: AblationConfig) -> dict:
 
 
 def parse_args(argv: list[str] | None = None) -> AblationConfig:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    parser = dataclass_parser(
+        AblationConfig,
+        PRESETS,
+        description=__doc__,
+        preset_help="'quick' (the learner's quick preset), 'tiny' (tests)",
     )
-    parser.add_argument(
-        "--preset",
-        choices=sorted(PRESETS),
-        default=argparse.SUPPRESS,
-        help="'quick' (the learner's quick preset), 'tiny' (tests)",
-    )
-    add_dataclass_arguments(parser, AblationConfig)
     known, rest = parser.parse_known_args(argv)
     values = vars(known)
     if rest:  # the learner's own options, e.g. --batch-size 32, after the preset's

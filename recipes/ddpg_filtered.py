@@ -180,7 +180,9 @@ def train(
 
         # checkpoint (and this run's Fig. 8) every checkpoint_every steps
         if state.step % cfg.checkpoint_every == 0 or state.step >= cfg.total_steps:
-            state.save(env_rng=env.base_env.episode_rng_state if env else None)
+            state.save(
+                env_rng=env.base_env.episode_rng_state if env is not None else None
+            )
             logs.learning_curve(cfg.episode_steps, title=run_dir.name)
             if cfg.stop_after and state.step >= cfg.stop_after:
                 break

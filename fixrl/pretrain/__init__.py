@@ -2,7 +2,12 @@
 
 from fixrl.pretrain.background import load_background, load_detector
 from fixrl.pretrain.data import GridSpec, cache_dir, load_or_build_database
-from fixrl.pretrain.train import PretrainConfig, load_autoencoders, pretrain
+from fixrl.pretrain.train import (
+    PretrainConfig,
+    load_autoencoders,
+    load_or_pretrain_autoencoders,
+    pretrain,
+)
 
 __all__ = [
     "GridSpec",
@@ -12,5 +17,6 @@ __all__ = [
     "load_background",
     "load_detector",
     "load_or_build_database",
+    "load_or_pretrain_autoencoders",
     "pretrain",
 ]

@@ -8,10 +8,12 @@ refuses missing, stale or wrong-input ones with the command that makes them.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
 import os
 import time
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -20,7 +22,13 @@ import torch
 from tqdm.auto import tqdm
 
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
-from fixrl.pretrain.data import CAMERAS, GridSpec, cache_dir, load_or_build_database
+from fixrl.pretrain.data import (
+    CAMERAS,
+    GRID,
+    GridSpec,
+    cache_dir,
+    load_or_build_database,
+)
 from fixrl.transforms.anomaly import channel_error
 from fixrl.transforms.background import BackgroundErrors
 from fixrl.transforms.grayscale import CHANNELS, check_detector_input
@@ -282,3 +290,39 @@ def load_autoencoders(
         model.load_state_dict(ckpt["state_dict"])
         models.append(model.eval())
     return models[0], models[1]
+
+
+def load_or_pretrain_autoencoders(
+    scene_hash: str,
+    image_size: int,
+    *,
+    detector_input: str = "gray",
+    cache: str | Path | None = None,
+    ae_grid: int = GRID,
+    ae_epochs: int | None = None,
+    progress: bool = False,
+) -> tuple[TiedAutoencoder, TiedAutoencoder]:
+    """The scene's pretrained (left, right) autoencoders; pretrained first if none
+    match (SII-C1a), for the learner and the gymnasium task alike. A file lock in
+    the cache makes concurrent envs (vector workers, async collectors) pretrain
+    once and the others wait."""
+    folder = cache_dir(cache)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "pretrain.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        try:
+            return load_autoencoders(scene_hash, cache, detector_input=detector_input)
+        except FileNotFoundError as missing:
+            warnings.warn(
+                f"{missing}\n-> pretraining them now ({ae_grid} x {ae_grid} grid)",
+                stacklevel=3,
+            )
+        grid = GridSpec(
+            n_pan=ae_grid,
+            n_tilt=ae_grid,
+            image_size=image_size,
+            detector_input=detector_input,
+        )
+        epochs = {"epochs": ae_epochs} if ae_epochs else {}
+        pretrain(PretrainConfig(grid=grid, cache=cache, progress=progress, **epochs))
+        return load_autoencoders(scene_hash, cache, detector_input=detector_input)

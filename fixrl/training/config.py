@@ -73,6 +73,20 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         parser.add_argument(flag, **kwargs)
 
 
+def dataclass_parser(
+    cls: type, presets: dict[str, dict], *, description: str | None, preset_help: str
+) -> argparse.ArgumentParser:
+    """A parser with ``--preset`` (one of ``presets``) and one option per field."""
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--preset", choices=sorted(presets), default=argparse.SUPPRESS, help=preset_help
+    )
+    add_dataclass_arguments(parser, cls)
+    return parser
+
+
 def check_choices(cfg) -> None:
     """Raise a ``ValueError`` naming the field, the value and the choices for every
     ``Literal`` field of a dataclass instance that holds another value (a config

@@ -10,7 +10,6 @@ retraining.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
@@ -24,7 +23,7 @@ import torch
 
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
-from fixrl.training.config import add_dataclass_arguments, build_config, check_choices
+from fixrl.training.config import build_config, check_choices, dataclass_parser
 from fixrl.transforms.anomaly import DetectorCenter
 from fixrl.transforms.gp_fit import GPLikelihood
 from fixrl.transforms.grayscale import DetectorInput
@@ -258,16 +257,12 @@ def parse_learner_args(
     argv: list[str] | None = None, description: str | None = None
 ) -> LearnerConfig:
     """A ``LearnerConfig`` from a command line: ``--preset`` then ``--field`` values."""
-    parser = argparse.ArgumentParser(
-        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    parser = dataclass_parser(
+        LearnerConfig,
+        PRESETS,
+        description=description,
+        preset_help="a set of defaults: 'quick' (~10 min demo), 'tiny' (tests)",
     )
-    parser.add_argument(
-        "--preset",
-        choices=sorted(PRESETS),
-        default=argparse.SUPPRESS,
-        help="a set of defaults: 'quick' (~10 min demo), 'tiny' (tests)",
-    )
-    add_dataclass_arguments(parser, LearnerConfig)
     return build_config(LearnerConfig, vars(parser.parse_args(argv)), PRESETS)
 
 

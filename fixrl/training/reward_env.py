@@ -23,13 +23,7 @@ from torchrl.envs import (
 
 from fixrl import keys
 from fixrl.envs import StereoFixationEnv
-from fixrl.pretrain import (
-    GridSpec,
-    PretrainConfig,
-    load_autoencoders,
-    load_background,
-    pretrain,
-)
+from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
 from fixrl.training.learner_config import LearnerConfig
 from fixrl.transforms import (
     AnomalyDetection,
@@ -151,20 +145,14 @@ class TrainEnvMaker:
 
 def _autoencoders(cfg: LearnerConfig, base: StereoFixationEnv):
     """The pretrained per-camera autoencoders; trains them first if none match."""
-    scene, mode = base.sim.scene_hash(), cfg.detector_input
-    try:
-        return load_autoencoders(scene, detector_input=mode)
-    except FileNotFoundError as missing:
-        print(f"{missing}\n-> pretraining them now (SII-C1a)")
-    grid = GridSpec(
-        n_pan=cfg.ae_grid,
-        n_tilt=cfg.ae_grid,
-        image_size=cfg.image_size,
-        detector_input=mode,
+    return load_or_pretrain_autoencoders(
+        base.sim.scene_hash(),
+        cfg.image_size,
+        detector_input=cfg.detector_input,
+        ae_grid=cfg.ae_grid,
+        ae_epochs=cfg.ae_epochs or None,
+        progress=cfg.progress,
     )
-    extra = {"epochs": cfg.ae_epochs} if cfg.ae_epochs else {}
-    pretrain(PretrainConfig(grid=grid, progress=cfg.progress, **extra))
-    return load_autoencoders(scene, detector_input=mode)
 
 
 def autoencoders_of(env: TransformedEnv):
