@@ -75,8 +75,13 @@ def torchrl_pipeline(steps: int, warmup: int, collector: str) -> float:
         progress=False,
         run_dir=str(run),
         log_every=10**9,
-        n_gp=max(20, warmup // 2),
+        n_gp=max(20, warmup // 2 // 5 * 5),  # a multiple of frames_per_batch
         collector=collector,
+        # the random gray autoencoders above: the paper's detector, not the colour
+        # default (which needs pretrained colour ones and their background floor)
+        detector_input="gray",
+        detector_center="kde",
+        detector_floor=False,
     )
     make_env = TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders())
     env = make_env()
