@@ -1,20 +1,29 @@
-"""Training iterations/s: the TorchRL recipe vs a bare PyTorch loop doing the same work.
+"""Training iterations/s: the recipe (TorchRL) vs a bare PyTorch loop of the same work.
 
-One iteration = one env step at 200 x 200 (two renders) + the reward stack (gray,
-autoencoder, detection, eqs. 7-8, vergence, Delta Det, GP filter in the TorchRL
-pipeline) + one DDPG update at N_b = 16. Three loops run side by side, alternating:
+One iteration = one env step at 200 x 200 (two renders, the truth projections) + the
+default reward stack (colour autoencoders, background floor, KDE + blob detection,
+eqs. 7-8, the vergence term, Delta Det) + Algorithm 1's filter decision and uint8
+storage + one DDPG update at N_b = 16, with an episode reset every N_eps = 35 steps.
+The filtered case with the defaults of ``LearnerConfig`` (and its pretrained
+autoencoders, trained first if none are cached). Loops, side by side, alternating:
 
-- ``torchrl_async``: ddpg_filtered's own loop with its default ``AsyncCollector``
-  (env + reward transforms in a worker process, updates here): the recipe's speed;
-- ``torchrl_sync``: the same loop with the single-process ``Collector``;
-- ``bare``: one process calling the simulator, the same gray/detection/reward
-  functions and the same networks directly, with a tensor ring buffer and a
-  hand-written DDPG update (same fused Adam).
+- ``recipe_async``: ``recipes/ddpg_filtered.py``'s own ``train`` with its default
+  ``AsyncCollector`` (env + reward transforms in a worker, updates here);
+- ``recipe_sync``: the same loop with the single-process ``Collector``;
+- ``bare``: one process, no TorchRL and no tensordict: ``StereoHeadSim``, the same
+  detector methods (``AnomalyDetection.error_maps`` / ``locate``), reward functions
+  and GP decision (``GPOutlierFilter.decide``), tensor ring buffers of uint8 images,
+  the same networks and a hand-written update of the same losses and fused Adam;
+- ``baseline_async`` / ``baseline_sync`` (with ``--baseline-root DIR``): the recipe
+  of another checkout (e.g. ``git worktree add /tmp/base <commit>``), run in a
+  subprocess that imports that checkout's ``fixrl``.
 
-``ratio`` = torchrl_sync / bare, both serial: TorchRL's assembly cost.
-Medians over ``--repeats``.
+``ratio`` = recipe_sync / bare, both serial (TorchRL's assembly cost: >= 1 means no
+cost); ``speedup`` = recipe_async / baseline_async. Medians over ``--repeats``.
+Timing starts at the 100th update, after the GP fit (N_gp = learning_starts here).
 
-    python benchmarks/bench_train.py [--steps 1500] [--repeats 3]
+    python benchmarks/bench_train.py [--steps 1500] [--repeats 3] \
+        [--baseline-root /tmp/base] [--out docs/results/bench_train.json]
 """
 
 from __future__ import annotations
@@ -23,7 +32,9 @@ import argparse
 import copy
 import importlib.util
 import json
+import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -32,174 +43,254 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fixrl.envs.simulator import StereoHeadSim  # noqa: E402
-from fixrl.models.actor_critic import (  # noqa: E402
-    FixationActor,
-    FixationCritic,
-    NetConfig,
-)
-from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder  # noqa: E402
-from fixrl.training.agent import Agent  # noqa: E402
-from fixrl.training.learner_config import LearnerConfig  # noqa: E402
-from fixrl.training.logs import Logs  # noqa: E402
-from fixrl.training.reward_env import TrainEnvMaker  # noqa: E402
-from fixrl.transforms.anomaly import kde_detect  # noqa: E402
-from fixrl.transforms.grayscale import to_gray  # noqa: E402
-from fixrl.transforms.reward import fixation_reward  # noqa: E402
-
 ROOT = Path(__file__).resolve().parents[1]
+WARMUP_UPDATES = 100
 
 
-def load_recipe():
-    """recipes/ddpg_filtered.py as a module (its ``train`` is what is timed)."""
-    path = ROOT / "recipes" / "ddpg_filtered.py"
-    spec = importlib.util.spec_from_file_location("ddpg_filtered_recipe", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+def bench_config(root: str, collector: str, steps: int, run_dir: str):
+    """The default filtered learner, shortened: GP fitted when updates begin."""
+    from fixrl.training.learner_config import learner_config
 
-
-def autoencoders():
-    return [TiedAutoencoder(AutoencoderConfig()).eval() for _ in range(2)]
-
-
-def torchrl_pipeline(steps: int, warmup: int, collector: str) -> float:
-    """Iterations/s of ddpg_filtered's own loop (collector, buffer, DDPGLoss)."""
-    run = Path(tempfile.mkdtemp(prefix="bench_train_"))
-    cfg = LearnerConfig(
-        total_steps=warmup + steps,
-        learning_starts=16,
+    return learner_config(
+        total_steps=500 + WARMUP_UPDATES + steps,
+        learning_starts=500,
+        n_gp=500,
         checkpoint_every=35 * 10**7,
+        log_every=10**9,
         wandb=False,
         progress=False,
-        run_dir=str(run),
-        log_every=10**9,
-        n_gp=max(20, warmup // 2 // 5 * 5),  # a multiple of frames_per_batch
         collector=collector,
-        # the random gray autoencoders above: the paper's detector, not the colour
-        # default (which needs pretrained colour ones and their background floor)
-        detector_input="gray",
-        detector_center="kde",
-        detector_floor=False,
+        run_dir=run_dir,
     )
-    make_env = TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders())
-    env = make_env()
+
+
+def recipe_rate(root: str, collector: str, steps: int) -> float:
+    """Iterations/s of ``root``'s recipe loop (``train``), from the 100th update."""
+    from fixrl.training.agent import Agent
+    from fixrl.training.logs import Logs
+    from fixrl.training.reward_env import TrainEnvMaker, autoencoders_of, build_env
+
+    path = Path(root) / "recipes" / "ddpg_filtered.py"
+    spec = importlib.util.spec_from_file_location("bench_recipe", path)
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    run = Path(tempfile.mkdtemp(prefix="bench_train_"))
+    cfg = bench_config(root, collector, steps, str(run))
+    torch.set_num_threads(cfg.threads)
+    env = build_env(cfg, object_set="train", seed=0, training=True)
+    make_env = TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders_of(env))
     agent = Agent(cfg, env.action_spec)
     env.close()
     logs = Logs(run, wandb=False)
     marks = {}
-    original = agent.update
+    update = agent.update
 
     def timed_update(batch):
-        if agent.n_updates == warmup:
+        if agent.n_updates == WARMUP_UPDATES:
             marks["start"] = time.perf_counter()
-        out = original(batch)
+        out = update(batch)
         marks["end"] = time.perf_counter()
         return out
 
     agent.update = timed_update
-    load_recipe().train(cfg, make_env, agent, logs, run)
-    elapsed = marks["end"] - marks["start"]
+    recipe.train(cfg, make_env, agent, logs, run)
     logs.close()
     shutil.rmtree(run, ignore_errors=True)
-    return (agent.n_updates - warmup) / elapsed
+    return (agent.n_updates - WARMUP_UPDATES) / (marks["end"] - marks["start"])
 
 
-def bare_loop(steps: int, warmup: int, batch: int = 16) -> float:
-    """The same work without TorchRL: simulator calls, tensors, a plain update."""
-    sim = StereoHeadSim("train")
+def recipe_rate_in(root: str, collector: str, steps: int) -> float:
+    """``recipe_rate`` in a fresh process that imports ``root``'s own ``fixrl``."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(root)]
+    cmd += ["--collector", collector, "--steps", str(steps)]
+    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def bare_loop(steps: int) -> float:
+    """The same work as ``recipe_sync`` without TorchRL or tensordict."""
+    from fixrl.envs.simulator import StereoHeadSim
+    from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
+    from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
+    from fixrl.training.reward_env import make_gp_filter
+    from fixrl.transforms import AnomalyDetection
+    from fixrl.transforms.detection_change import CAMERA_JOINTS
+    from fixrl.transforms.grayscale import to_small_batch
+    from fixrl.transforms.reward import fixation_reward
+
+    cfg = bench_config(str(ROOT), "sync", steps, "")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(0)
+    sim = StereoHeadSim("train")  # the default HeadConfig: 200 x 200, 0.1 rad
     rng = np.random.default_rng(0)
-    aes = autoencoders()
-    defaults = LearnerConfig()
-    gamma = defaults.gamma
-    net = NetConfig(batch_norm=defaults.batch_norm)
-    critic = FixationCritic(0.1, net)
-    actor = FixationActor(
-        0.1, net, trunk=critic.trunk if defaults.shared_trunk else None
+    scene = sim.scene_hash()
+    aes = load_or_pretrain_autoencoders(
+        scene, cfg.image_size, detector_input=cfg.detector_input, progress=False
     )
-    target = copy.deepcopy(critic)
-    opt_q = torch.optim.Adam(critic.parameters(), 1e-3, fused=True)
-    opt_pi = torch.optim.Adam(actor.head.parameters(), 1e-4, fused=True)
-    n = warmup + steps
-    obs_l, obs_r = torch.zeros(n + 1, 1, 50, 50), torch.zeros(n + 1, 1, 50, 50)
-    joints, acts, rews = torch.zeros(n + 1, 3), torch.zeros(n, 3), torch.zeros(n, 1)
-    centre = torch.tensor([100.0, 100.0])
+    floor = load_background(scene, detector_input=cfg.detector_input)
+    detector = AnomalyDetection(aes, center=cfg.detector_center, background=floor)
+    gp = make_gp_filter(cfg)
+    net = NetConfig(batch_norm=cfg.batch_norm)
+    layout = dict(memory_format=torch.channels_last)
+    critic = FixationCritic(cfg.max_step_rad, net).to(**layout)
+    actor = FixationActor(cfg.max_step_rad, net, trunk=critic.trunk).to(**layout)
+    target_head = copy.deepcopy(critic.head)  # Q_T's head on the online trunk
+    opt_q = torch.optim.Adam(critic.parameters(), cfg.critic_lr, fused=True)
+    opt_pi = torch.optim.Adam(actor.head.parameters(), cfg.actor_lr, fused=True)
+    # T_buf: uint8 images, as the recipe's QuantizeGray stores them
+    cap, n_total = cfg.buffer_size, cfg.total_steps
+    size = max(cap, n_total)
+    g = cfg.image_size // 4
+    buf = {
+        "img": torch.zeros(size, 2, 1, g, g, dtype=torch.uint8),
+        "next_img": torch.zeros(size, 2, 1, g, g, dtype=torch.uint8),
+        "q": torch.zeros(size, 3),
+        "next_q": torch.zeros(size, 3),
+        "a": torch.zeros(size, 3),
+        "r": torch.zeros(size, 1),
+        "term": torch.zeros(size, 1),
+    }
+    n_stored, centre, d_max = 0, torch.tensor([100.0, 100.0]), 200 / 2**0.5
+    cams = [list(j) for j in CAMERA_JOINTS]
 
-    def observe(i):
+    def observe():
         left, right = sim.render()
-        obs_l[i, 0] = torch.from_numpy(to_gray(left)).float() / 255
-        obs_r[i, 0] = torch.from_numpy(to_gray(right)).float() / 255
-        joints[i] = torch.as_tensor(sim.joints, dtype=torch.float32)
+        sim.projections_px()  # the env's truth keys, every step
+        pixels = np.stack([left, right])
+        gray = torch.from_numpy(to_small_batch(pixels, g, "gray"))
+        colour = torch.from_numpy(to_small_batch(pixels, g, cfg.detector_input))
+        q = torch.as_tensor(sim.joints, dtype=torch.float32)
+        error = detector.error_maps(list(colour.float().div_(255)), q)
+        return gray, q, detector.locate(error)
 
-    sim.place_object(rng)
-    observe(0)
-    start = None
-    for t in range(n):
-        if t == warmup:
-            start = time.perf_counter()
+    def reset():
+        sim.place_object(rng)
+        sim.set_joints(np.asarray(sim.config.initial_joints, dtype=float))
+        return observe()
+
+    def update(idx):
+        img, nimg = buf["img"][idx].float() / 255, buf["next_img"][idx].float() / 255
+        q, nq, a = buf["q"][idx], buf["next_q"][idx], buf["a"][idx]
+        with torch.no_grad():  # eq. 3
+            f2 = critic.trunk(nimg[:, 0], nimg[:, 1])
+            a2 = actor.act(f2, nq)
+            y = buf["r"][idx] + cfg.gamma * (1 - buf["term"][idx]) * target_head(
+                critic.head_input(f2, nq, a2)
+            )
+        f = critic.trunk(img[:, 0], img[:, 1])
+        loss_q = (critic.value(f, q, a) - y).pow(2).mean()
+        pi = actor.act(f.detach(), q)
+        frozen = {n: p.detach() for n, p in critic.head.named_parameters()}
+        q_pi = torch.func.functional_call(
+            critic.head, frozen, (critic.head_input(f.detach(), q, pi),)
+        )
+        loss_pi = -q_pi.mean()  # eq. 4
+        opt_q.zero_grad(set_to_none=True)
+        opt_pi.zero_grad(set_to_none=True)
+        (loss_q + loss_pi).backward()
+        opt_q.step()
+        opt_pi.step()
+
+    gray, q, det = reset()
+    t_ep, n_updates, start, round_ = 0, 0, None, []
+    for _ in range(cfg.total_steps):
         actor.eval()
         with torch.no_grad():
-            a = actor(obs_l[t : t + 1], obs_r[t : t + 1], joints[t : t + 1])[0]
-        a = (a + 0.02 * torch.randn(3)).clamp(-0.1, 0.1)
+            a = actor(*(gray[None].float() / 255).unbind(1), q[None])[0]
+        a = (a + cfg.exploration_std * torch.randn(3)).clamp(
+            -cfg.max_step_rad, cfg.max_step_rad
+        )
         sim.apply_action(a.double().numpy())
-        observe(t + 1)
-        with torch.no_grad():
-            reward = 0.0
-            for ae, img in zip(aes, (obs_l, obs_r), strict=True):
-                err = (img[t + 1] - ae(img[t + 1 : t + 2])[0]).abs()[0]
-                reward += fixation_reward(kde_detect(err) * 4, centre, 141.42)
-        acts[t], rews[t] = a, reward
-        if t + 1 < batch:
+        t_ep += 1
+        gray2, q2, det2 = observe()
+        r = fixation_reward(det2, centre, d_max).sum(0)
+        vergence = q2[0] - q2[1]
+        r = r - 0.5 * float(not 0.0 <= vergence <= np.radians(20.0))
+        change = torch.linalg.vector_norm(det2 - det, dim=-1)
+        step = torch.stack([torch.linalg.vector_norm((q2 - q)[j]) for j in cams])
+        round_.append((gray, q, a, r, gray2, q2, change, step))
+        if t_ep == cfg.episode_steps:
+            (gray, q, det), t_ep = reset(), 0
+        else:
+            gray, q, det = gray2, q2, det2
+        if len(round_) < cfg.frames_per_batch:
             continue
-        actor.train()
+        # line 3, then lines 11-13 and 16: keep the inliers, fit the GP when due
+        changes = torch.stack([x[6] for x in round_])
+        keep = gp.decide(torch.stack([x[7] for x in round_]), changes)
+        for x, k in zip(round_, keep.tolist(), strict=True):
+            if k:
+                i = n_stored % cap
+                buf["img"][i], buf["q"][i], buf["a"][i], buf["r"][i] = x[0], *x[1:4]
+                buf["next_img"][i], buf["next_q"][i] = x[4], x[5]
+                n_stored += 1
+        if gp.fit_due:
+            gp.fit()
+        n, round_ = len(keep), []
+        if n_stored < cfg.learning_starts:
+            continue
         critic.train()
-        target.train()
-        idx = torch.randint(0, t + 1, (batch,))
-        s = (obs_l[idx], obs_r[idx], joints[idx])
-        s2 = (obs_l[idx + 1], obs_r[idx + 1], joints[idx + 1])
-        with torch.no_grad():
-            y = rews[idx] + gamma * target(*s2, actor(*s2))  # eq. 3
-        loss_q = 0.5 * (critic(*s, acts[idx]) - y).pow(2).mean()
-        opt_q.zero_grad()
-        loss_q.backward()
-        opt_q.step()
-        loss_pi = -critic(*s, actor(*s)).mean()  # eq. 4
-        opt_pi.zero_grad()
-        loss_pi.backward()
-        opt_pi.step()
-        if t % 100 == 0:
-            target.load_state_dict(critic.state_dict())
+        actor.train()
+        idx = torch.randint(0, min(n_stored, cap), (n, cfg.batch_size))
+        for i in idx:  # lines 14-15: one update per env step
+            if n_updates == WARMUP_UPDATES:
+                start = time.perf_counter()
+            update(i)
+            n_updates += 1
+            if n_updates % cfg.target_update_every == 0:
+                target_head.load_state_dict(critic.head.state_dict())
+    elapsed = time.perf_counter() - start
     sim.close()
-    return steps / (time.perf_counter() - start)
+    return (n_updates - WARMUP_UPDATES) / elapsed
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1500)
-    parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--baseline-root", help="another checkout whose recipe is the baseline"
+    )
+    parser.add_argument("--out", help="write the JSON result here too")
+    parser.add_argument("--child", help=argparse.SUPPRESS)
+    parser.add_argument("--collector", default="async", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    runs = {"torchrl_async": [], "torchrl_sync": [], "bare": []}
-    for _ in range(args.repeats):
-        runs["torchrl_async"].append(torchrl_pipeline(args.steps, args.warmup, "async"))
-        runs["torchrl_sync"].append(torchrl_pipeline(args.steps, args.warmup, "sync"))
-        runs["bare"].append(bare_loop(args.steps, args.warmup))
-    med = {k: float(np.median(v)) for k, v in runs.items()}
-    out = {
-        "torchrl_async_iter_per_s": med["torchrl_async"],
-        "torchrl_sync_iter_per_s": med["torchrl_sync"],
-        "bare_iter_per_s": med["bare"],
-        "ratio": med["torchrl_sync"] / med["bare"],
-        "async_speedup": med["torchrl_async"] / med["torchrl_sync"],
-        "runs": runs,
-        "steps": args.steps,
-        "threads": args.threads,
-        "minutes_for_150k": 150_000 / med["torchrl_async"] / 60,
+    if args.child:  # one recipe_rate in this process (see recipe_rate_in)
+        print(recipe_rate(args.child, args.collector, args.steps))
+        return
+    if args.baseline_root and not (Path(args.baseline_root) / "recipes").is_dir():
+        parser.error(f"--baseline-root {args.baseline_root} has no recipes/ folder")
+    loops = {
+        "recipe_async": lambda: recipe_rate_in(str(ROOT), "async", args.steps),
+        "recipe_sync": lambda: recipe_rate_in(str(ROOT), "sync", args.steps),
+        "bare": lambda: bare_loop(args.steps),
     }
-    print(json.dumps(out))
+    if args.baseline_root:
+        base = args.baseline_root
+        loops["baseline_async"] = lambda: recipe_rate_in(base, "async", args.steps)
+        loops["baseline_sync"] = lambda: recipe_rate_in(base, "sync", args.steps)
+    runs = {name: [] for name in loops}
+    for _ in range(args.repeats):
+        for name, loop in loops.items():
+            runs[name].append(loop())
+            print(name, f"{runs[name][-1]:.1f} it/s", file=sys.stderr)
+    med = {k: float(np.median(v)) for k, v in runs.items()}
+    out = {f"{k}_iter_per_s": v for k, v in med.items()}
+    out["ratio_sync_vs_bare"] = med["recipe_sync"] / med["bare"]
+    if args.baseline_root:
+        out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
+        out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]
+    out.update(
+        runs=runs,
+        steps=args.steps,
+        repeats=args.repeats,
+        minutes_for_150k=150_000 / med["recipe_async"] / 60,
+        machine=f"{os.cpu_count()} CPU cores, torch {torch.__version__}",
+    )
+    print(json.dumps(out, indent=2))
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
 
 
 if __name__ == "__main__":

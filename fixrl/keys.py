@@ -19,6 +19,9 @@ PROJECTION_RIGHT = (TRUTH, "projection_right")
 IN_VIEW_LEFT = (TRUTH, "in_view_left")  # the projection lies inside the image
 IN_VIEW_RIGHT = (TRUTH, "in_view_right")
 FIXATION_ERROR_PX = (TRUTH, "fixation_error_px")  # e_p, eq. 11
+# bool (n_cameras,): the step's detection is an impulse of ImpulseNoise (beyond the
+# paper: the controlled impulse study), for the filter's precision and recall
+IMPULSE = (TRUTH, "impulse")
 
 GRAY_LEFT = "gray_left"  # float (1, 50, 50) grayscale image in [0, 1]
 GRAY_RIGHT = "gray_right"

@@ -75,7 +75,50 @@ CASES = {
     # colour default
     "filtered_gray": ("--reward", "filtered", *PAPER_DETECTOR),
     "noisy_gray": ("--reward", "noisy", *PAPER_DETECTOR),
+    # the paper's own configuration: its detector, Algorithm 1's literal filter
+    # (one Gaussian GP, RBF kernel, on the whole ||Delta q||), BatchNorm, two trunks
+    "paper": (
+        "--reward",
+        "filtered",
+        *PAPER_DETECTOR,
+        "--filter-per-camera",
+        "false",
+        "--gp-likelihood",
+        "gaussian",
+        "--batch-norm",
+        "all",
+        "--shared-trunk",
+        "false",
+    ),
 }
+IMPULSE_RATES = (0.0, 0.03, 0.1, 0.3)
+"""The controlled impulse study's rates (0.03: the paper's SII-C3 figure)."""
+PERSISTENT_RUN = 5
+"""Steps a persistent impulse holds its wrong position."""
+
+
+def impulse_case(reward: str, rate: float, run_length: int = 1) -> tuple[str, ...]:
+    """Learner options of the controlled study: the exact detection with impulses at
+    ``rate`` (isolated, or held ``run_length`` steps), ``reward`` noisy or filtered."""
+    return (
+        "--reward",
+        reward,
+        "--detection",
+        "exact",
+        "--impulse-rate",
+        str(rate),
+        "--impulse-run-length",
+        str(run_length),
+    )
+
+
+# impulse<percent>[_run<L>]_<reward>, e.g. impulse3_noisy, impulse10_run5_filtered
+for _rate in IMPULSE_RATES:
+    for _run in (1, PERSISTENT_RUN) if _rate else (1,):
+        for _reward in ("noisy", "filtered"):
+            _run_tag = "" if _run == 1 else f"_run{_run}"
+            _name = f"impulse{round(_rate * 100)}{_run_tag}_{_reward}"
+            CASES[_name] = impulse_case(_reward, _rate, _run)
 
 
 @dataclass
@@ -89,7 +132,11 @@ class AblationConfig:
     (per-camera Gaussian GP refit after dropping flagged rows, twice), huber (filtered +
     smooth-L1 critic loss), median_reward (noisy + a median of each camera's reward
     over the last 3 steps, after [11]), filtered_gray / noisy_gray (the paper's gray
-    detector, KDE argmax, no background floor, instead of the default detector)."""
+    detector, KDE argmax, no background floor, instead of the default detector),
+    paper (the paper's own configuration: that detector, the literal filter,
+    BatchNorm, two trunks), and the controlled impulse study impulse<pct>[_run5]_
+    <noisy|filtered> (the exact detection with isolated or 5-step impulses at 0, 3,
+    10 or 30 % of the steps, ``fixrl.transforms.impulse_noise``)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""
     sweep_dir: str = "runs/ablation_noise"

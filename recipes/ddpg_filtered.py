@@ -247,6 +247,9 @@ def batch_metrics(
             metrics[name] = float(np.mean([u[name] for u in updates]))
     if gp_filter is not None:
         metrics["gp_fitted"] = float(bool(gp_filter.fitted))
+        if int(gp_filter.n_impulses):  # known impulses (--impulse-rate): the score
+            precision, recall = gp_filter.precision_recall()
+            metrics["filter_precision"], metrics["filter_recall"] = precision, recall
     return metrics
 
 

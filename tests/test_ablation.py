@@ -216,6 +216,7 @@ def _fake_runs(root: Path, errors: dict[str, list[list[float]]]) -> dict:
         for i, e in enumerate(seeds):
             ev = root / f"{case}_s{i}" / "evaluation"
             ev.mkdir(parents=True)
+            (ev.parent / "config.json").write_text(json.dumps({"total_steps": 350}))
             for object_set in ("train", "test"):
                 (ev / f"errors_{object_set}.csv").write_text(
                     "fixation_error_px\n" + "\n".join(map(str, e)) + "\n"
@@ -252,3 +253,25 @@ def test_bootstrap_intervals_bracket_the_ratios(tmp_path):
     assert verdict(1.6, 2.0, (1.5, float("inf"))) == "inside"
     assert verdict(0.9, 1.6, (1.5, float("inf"))) == "straddles"
     assert verdict(0.9, 1.2, (1.5, float("inf"))) == "outside"
+
+
+def test_report_states_the_true_seeds_and_episodes_of_each_case(tmp_path):
+    """Unequal seeds and episode counts: each case's own counts, not the minimum
+    over cases or the first seed's."""
+    runs = _fake_runs(
+        tmp_path,
+        {"noisy": [[2.0] * 4, [3.0] * 2], "filtered": [[2.0] * 3]},
+    )
+    table = ablation_report.table_ii(runs)
+    assert table["train"]["noisy"]["seeds"] == 2
+    assert table["train"]["noisy"]["episodes_per_seed"] == [4, 2]
+    assert table["test"]["filtered"]["episodes_per_seed"] == [3]
+    used = ablation_report.budget(runs)
+    assert used["seeds"] == {"noisy": 2, "filtered": 1} and used["reduced"]
+    lines = [ablation_report.budget_line(c, e) for c, e in used["cases"].items()]
+    assert lines == [
+        "noisy: 2 seeds, 350 steps, 4 + 2 episodes per set",
+        "filtered: 1 seed, 350 steps, 3 episodes per set",
+    ]
+    markdown = ablation_report.write_table(table, tmp_path)
+    assert "| seeds × episodes | 2 × (4, 2) | 1 × 3 | 2 × (4, 2) | 1 × 3 |" in markdown

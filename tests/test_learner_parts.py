@@ -13,6 +13,7 @@ from fixrl.models.inverting_gradients import (
     InvertingGradients,
     inverting_gradient_scale,
 )
+from fixrl.training.ddpg_loss import TrunkSharingDDPGLoss
 from fixrl.training.evaluation import (
     error_cdf,
     fixation_stats,
@@ -139,6 +140,80 @@ def test_per_object_statistics_split_by_name():
     assert stats["a"]["mean"] == pytest.approx(2.0)
     assert stats["b"]["median"] == pytest.approx(20.0)
     assert stats["a"]["n"] == stats["b"]["n"] == 2
+
+
+def _transitions(n: int = 8, size: int = 16) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    return TensorDict(
+        {
+            "gray_left": torch.rand(n, 1, size, size, generator=g),
+            "gray_right": torch.rand(n, 1, size, size, generator=g),
+            "joints": torch.rand(n, 3, generator=g),
+            "action": torch.rand(n, 3, generator=g) * 0.2 - 0.1,
+            ("next", "gray_left"): torch.rand(n, 1, size, size, generator=g),
+            ("next", "gray_right"): torch.rand(n, 1, size, size, generator=g),
+            ("next", "joints"): torch.rand(n, 3, generator=g),
+            ("next", "reward"): torch.rand(n, 1, generator=g),
+            ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+            # one terminal transition: eq. 3 must not bootstrap through it
+            ("next", "terminated"): torch.arange(n).reshape(n, 1) == 0,
+        },
+        batch_size=[n],
+    )
+
+
+def _losses_and_grads(loss_class, shared: bool, batch_norm: str):
+    torch.manual_seed(0)
+    keys_in = ["gray_left", "gray_right", "joints"]
+    net = NetConfig(image_size=16, channels=(4, 4), hidden=16, batch_norm=batch_norm)
+    critic_net = FixationCritic(0.1, net)
+    actor_net = FixationActor(0.1, net, trunk=critic_net.trunk if shared else None)
+    actor = TensorDictModule(actor_net, in_keys=keys_in, out_keys=["action"])
+    critic = ValueOperator(critic_net, in_keys=[*keys_in, "action"])
+    loss = loss_class(actor, critic, delay_actor=False, delay_value=True)
+    loss.make_value_estimator(gamma=0.5)
+    with torch.no_grad():  # a target that differs from Q_phi
+        for p in loss.target_value_network_params.values(True, True):
+            if p.is_floating_point():
+                p.add_(0.01 * torch.randn_like(p))
+    out = loss(_transitions())
+    grads = {}
+    for name in ("loss_value", "loss_actor"):
+        for p in (*critic_net.parameters(), *actor_net.parameters()):
+            p.grad = None
+        out[name].backward(retain_graph=True)
+        grads[name] = [
+            torch.zeros_like(p) if p.grad is None else p.grad.clone()
+            for p in (*critic_net.parameters(), *actor_net.head.parameters())
+        ]
+    return out, grads
+
+
+@pytest.mark.parametrize(("shared", "batch_norm"), [(True, "none"), (False, "all")])
+def test_trunk_sharing_loss_equals_ddpg_loss(shared, batch_norm):
+    """One trunk pass gives DDPGLoss's losses, targets and the gradient of each loss
+    on every parameter (the critic's untouched by the actor loss)."""
+    ref, ref_grads = _losses_and_grads(DDPGLoss, shared, batch_norm)
+    out, grads = _losses_and_grads(TrunkSharingDDPGLoss, shared, batch_norm)
+    for key in ("loss_value", "loss_actor", "pred_value", "target_value"):
+        torch.testing.assert_close(out[key], ref[key], rtol=1e-5, atol=1e-6)
+    for name in grads:
+        for g, g_ref in zip(grads[name], ref_grads[name], strict=True):
+            torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-6)
+    n_critic = len(list(_critic_params(shared, batch_norm)))
+    assert all(not g.any() for g in grads["loss_actor"][:n_critic])
+
+
+def _critic_params(shared, batch_norm):
+    net = NetConfig(image_size=16, channels=(4, 4), hidden=16, batch_norm=batch_norm)
+    return FixationCritic(0.1, net).parameters()
+
+
+def test_trunk_sharing_loss_refuses_other_networks():
+    actor = TensorDictModule(torch.nn.Linear(3, 3), in_keys=["joints"], out_keys=["a"])
+    critic = ValueOperator(torch.nn.Linear(6, 1), in_keys=["joints", "a"])
+    with pytest.raises(TypeError, match="lacks"):
+        TrunkSharingDDPGLoss(actor, critic)
 
 
 def test_shared_trunk_gets_only_the_critic_gradient():

@@ -126,11 +126,17 @@ class FixationActor(nn.Module):
     def forward(self, left: torch.Tensor, right: torch.Tensor, joints: torch.Tensor):
         batch = joints.shape[:-1]
         features = self.trunk(left, right).reshape(-1, self.trunk.out_features)
+        return self.act(features, joints.reshape(-1, joints.shape[-1])).reshape(
+            *batch, -1
+        )
+
+    def act(self, features: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        """(B, F) trunk features, (B, 3) joints -> (B, 3) actions: the layers after
+        the trunk (a shared trunk's features enter with their gradient stopped)."""
         if self.shared_trunk:
             features = features.detach()
-        h = torch.cat([features, joints.reshape(-1, joints.shape[-1])], dim=-1)
-        action = self.bound * self.head(h)
-        return self.invert(action).reshape(*batch, -1)
+        action = self.bound * self.head(torch.cat([features, joints], dim=-1))
+        return self.invert(action)
 
 
 class FixationCritic(nn.Module):
@@ -151,13 +157,18 @@ class FixationCritic(nn.Module):
     def forward(self, left, right, joints, action):
         batch = joints.shape[:-1]
         features = self.trunk(left, right).reshape(-1, self.trunk.out_features)
-        # actions are rescaled to [-1, 1] so that they weigh like the other inputs
-        h = torch.cat(
-            [
-                features,
-                joints.reshape(-1, joints.shape[-1]),
-                action.reshape(-1, action.shape[-1]) / self.bound,
-            ],
-            dim=-1,
+        value = self.value(
+            features,
+            joints.reshape(-1, joints.shape[-1]),
+            action.reshape(-1, action.shape[-1]),
         )
-        return self.head(h).reshape(*batch, 1)
+        return value.reshape(*batch, 1)
+
+    def head_input(self, features, joints, action) -> torch.Tensor:
+        """(B, F), (B, 3), (B, 3) -> the head's (B, F + 6) input; actions rescaled
+        to [-1, 1] so that they weigh like the other inputs."""
+        return torch.cat([features, joints, action / self.bound], dim=-1)
+
+    def value(self, features, joints, action) -> torch.Tensor:
+        """(B, F) trunk features, (B, 3) joints, (B, 3) actions -> (B, 1) Q."""
+        return self.head(self.head_input(features, joints, action))

@@ -80,7 +80,9 @@ def table_ii(runs: dict[str, list[Path]]) -> dict:
             rows = [fixation_stats(load_errors(d, object_set)) for d in dirs]
             entry = {s: float(np.mean([r[s] for r in rows])) for s in STATS}
             entry["mean_sd"] = float(np.std([r["mean"] for r in rows]))
-            entry["seeds"], entry["episodes"] = len(rows), int(rows[0]["n"])
+            entry["seeds"] = len(rows)
+            entry["episodes_per_seed"] = [int(r["n"]) for r in rows]
+            entry["episodes"] = int(sum(entry["episodes_per_seed"]))
             table[object_set][case] = entry
     return table
 
@@ -346,23 +348,47 @@ def findings(table: dict, boot: dict | None = None) -> list[dict]:
 
 
 def budget(runs: dict[str, list[Path]]) -> dict:
-    """Steps, evaluation episodes and seeds the runs used, against the paper's."""
-    configs = [
-        json.loads((d / "config.json").read_text())
-        for dirs in runs.values()
-        for d in dirs
+    """Per case, the seeds, training steps and evaluation episodes (per set, per seed)
+    its runs actually used, read from their folders, against the paper's budget."""
+    cases = {}
+    for case, dirs in runs.items():
+        configs = [json.loads((d / "config.json").read_text()) for d in dirs]
+        cases[case] = {
+            "seeds": len(dirs),
+            "total_steps": sorted({c["total_steps"] for c in configs}),
+            "episodes_per_seed": {
+                s: [len(load_errors(d, s)) for d in dirs] for s in SETS
+            },
+        }
+    episodes = [
+        n for c in cases.values() for s in SETS for n in c["episodes_per_seed"][s]
     ]
     used = {
-        "total_steps": sorted({c["total_steps"] for c in configs}),
-        "eval_episodes": sorted({c["eval_episodes"] for c in configs}),
-        "seeds": min(len(d) for d in runs.values()),
+        "total_steps": sorted({n for c in cases.values() for n in c["total_steps"]}),
+        "eval_episodes": sorted(set(episodes)),
+        "seeds": {case: c["seeds"] for case, c in cases.items()},
+        "cases": cases,
     }
     reduced = (
         min(used["total_steps"]) < PAPER_BUDGET["total_steps"]
-        or min(used["eval_episodes"]) < PAPER_BUDGET["eval_episodes"]
-        or used["seeds"] < PAPER_BUDGET["seeds"]
+        or min(episodes) < PAPER_BUDGET["eval_episodes"]
+        or min(used["seeds"].values()) < PAPER_BUDGET["seeds"]
     )
     return {**used, "paper": PAPER_BUDGET, "reduced": reduced}
+
+
+def budget_line(case: str, entry: dict) -> str:
+    """'noisy: 2 seeds, 150000 steps, 2000 + 500 episodes per set' from ``budget``."""
+    steps = "/".join(map(str, entry["total_steps"]))
+    per_set = entry["episodes_per_seed"]
+    if per_set["train"] == per_set["test"]:
+        episodes = " + ".join(map(str, per_set["train"])) + " episodes per set"
+    else:
+        episodes = "; ".join(
+            f"{s} " + " + ".join(map(str, per_set[s])) + " episodes" for s in SETS
+        )
+    seeds = entry["seeds"]
+    return f"{case}: {seeds} seed{'s' * (seeds != 1)}, {steps} steps, {episodes}"
 
 
 def _label(case: str) -> str:
@@ -413,14 +439,20 @@ def write_table(table: dict, out: Path) -> str:
         lines.append(f"| {stat}(e_p) | " + " | ".join(cells) + " |")
     lines.append(
         "| seeds × episodes | "
-        + " | ".join(
-            f"{table[s][c]['seeds']} × {table[s][c]['episodes']}" for s, c in cols
-        )
+        + " | ".join(_seeds_by_episodes(table[s][c]) for s, c in cols)
         + " |"
     )
     markdown = "\n".join(lines) + "\n"
     (out / "table_ii.md").write_text(markdown)
     return markdown
+
+
+def _seeds_by_episodes(entry: dict) -> str:
+    """'3 × 2000', or '2 × (2000, 500)' when the seeds' episode counts differ."""
+    per_seed = entry["episodes_per_seed"]
+    if len(set(per_seed)) == 1:
+        return f"{entry['seeds']} × {per_seed[0]}"
+    return f"{entry['seeds']} × ({', '.join(map(str, per_seed))})"
 
 
 def _verdict(passed: bool | None) -> str:
@@ -439,12 +471,14 @@ def _markdown(
     per_object: dict | None = None,
 ) -> str:
     lines = ["# Reward-noise ablation (SIII-C, SIII-D: Fig. 8, Table II, Fig. 9)", ""]
-    steps, episodes = used["total_steps"], used["eval_episodes"]
     lines.append(
-        f"Budget: {', '.join(map(str, steps))} training steps per run, "
-        f"{', '.join(map(str, episodes))} evaluation episodes per object set, "
-        f"{used['seeds']} seed(s) per case (the paper: 150000, 2000, 3)."
+        "Budget actually used, per case (the paper: 3 seeds, 150000 steps, 2000 "
+        "episodes per set):"
     )
+    lines += [""] + [
+        f"- {budget_line(case, entry)}" for case, entry in used["cases"].items()
+    ]
+    lines.append("")
     if used["reduced"]:
         lines.append(
             "**Reduced budget**: these numbers are not the paper's protocol; "

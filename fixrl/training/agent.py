@@ -2,7 +2,8 @@
 
 pi_theta (``FixationActor``, inverting gradients at its output) and Q_phi
 (``FixationCritic``) as TensorDict modules, ``AdditiveGaussianModule`` exploration
-(Algorithm 1, line 9), ``DDPGLoss`` with a target network for Q only (eq. 3, eq. 4),
+(Algorithm 1, line 9), ``DDPGLoss`` with a target network for Q only (eq. 3, eq. 4; as
+``TrunkSharingDDPGLoss``, which runs Q's trunk once per update on s),
 ``HardUpdateEvery`` (Q_T <- Q_phi every K updates) and the two optimizers.
 """
 
@@ -15,11 +16,11 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import TensorSpec
 from torchrl.modules import AdditiveGaussianModule, ValueOperator
-from torchrl.objectives import DDPGLoss
 
 from fixrl import keys
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
 from fixrl.training.checkpoint import load_checkpoint
+from fixrl.training.ddpg_loss import TrunkSharingDDPGLoss
 from fixrl.training.learner_config import LearnerConfig
 from fixrl.training.target_update import HardUpdateEvery
 
@@ -58,8 +59,9 @@ class Agent:
             device=device,
         )
         self.explore = TensorDictSequential(self.actor, self.noise)
-        # target network for Q only (SII-A3): delay_value=True, delay_actor=False
-        self.loss = DDPGLoss(
+        # target network for Q only (SII-A3): delay_value=True, delay_actor=False;
+        # DDPGLoss's losses with one trunk pass over s instead of three
+        self.loss = TrunkSharingDDPGLoss(
             self.actor,
             self.critic,
             delay_actor=False,

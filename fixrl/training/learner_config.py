@@ -89,6 +89,15 @@ class LearnerConfig:
     the paper; docs/filter.md). False: the paper's literal input."""
     vergence_penalty: bool = True
     """Add the vergence penalty term (SIII-C, first trick)."""
+    detection: Literal["autoencoder", "exact"] = "autoencoder"
+    """Beyond the paper, for the controlled impulse study: the weak reward's P_O from
+    the 'autoencoder' detector (SII-C1, --detector-input) or 'exact' (the true
+    projection, corrupted only by --impulse-rate; no autoencoder is needed)."""
+    impulse_rate: float = 0.0
+    """Beyond the paper: per camera, the share of steps whose detection
+    ``ImpulseNoise`` replaces by a random point of the image (0: none)."""
+    impulse_run_length: int = 1
+    """Steps an impulse holds its wrong position (1: isolated impulses)."""
     image_size: int = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
     eval_episodes: int = 2000
@@ -234,6 +243,18 @@ def validate(cfg: LearnerConfig) -> None:
         raise ValueError(
             f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
             f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}"
+        )
+    if not 0.0 <= cfg.impulse_rate < 1.0 or cfg.impulse_run_length < 1:
+        raise ValueError(
+            f"impulse_rate must be in [0, 1) and impulse_run_length >= 1, got "
+            f"{cfg.impulse_rate} and {cfg.impulse_run_length}"
+        )
+    weak = cfg.reward in ("filtered", "noisy")
+    if (cfg.detection == "exact" or cfg.impulse_rate > 0) and not weak:
+        raise ValueError(
+            f"--detection {cfg.detection} / --impulse-rate {cfg.impulse_rate} "
+            f"change the weak reward's detection; --reward {cfg.reward} has none: "
+            "use --reward filtered or noisy"
         )
     if cfg.eval_only and not cfg.checkpoint:
         raise ValueError(

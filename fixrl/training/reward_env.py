@@ -34,6 +34,7 @@ from fixrl.transforms import (
 )
 from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter
+from fixrl.transforms.impulse_noise import ImpulseNoise
 from fixrl.transforms.reward_median import RewardMedianFilter
 
 
@@ -66,7 +67,8 @@ def build_env(
     transforms: list[Transform] = [InitTracker(), DownsampleGray()]
     weak = cfg.reward in ("filtered", "noisy")
     colour = cfg.detector_input == "rgb"
-    if detect if detect is not None else (training and weak):
+    exact = cfg.detection == "exact"
+    if detect if detect is not None else (training and weak and not exact):
         if colour:  # the colour detector's own 3-channel images
             transforms.append(DownsampleColor())
         aes = autoencoders or _autoencoders(cfg, base)
@@ -78,6 +80,21 @@ def build_env(
         transforms.append(
             AnomalyDetection(aes, center=cfg.detector_center, background=floor)
         )
+    if training and weak and (exact or cfg.impulse_rate > 0):
+        # beyond the paper: impulses at a known rate on the exact (or detected) P_O
+        source = (
+            (keys.PROJECTION_LEFT, keys.PROJECTION_RIGHT)
+            if exact
+            else (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)
+        )
+        transforms.append(
+            ImpulseNoise(
+                rate=cfg.impulse_rate,
+                run_length=cfg.impulse_run_length,
+                in_keys=source,
+                seed=seed,
+            )
+        )
     if training:
         transforms.append(FixationReward() if weak else FixationReward.supervised())
         if cfg.reward_median_window:  # beyond the paper (ablation case median_reward)
@@ -88,7 +105,7 @@ def build_env(
             per_camera = CAMERA_JOINTS if cfg.filter_per_camera else None
             transforms.append(DetectionChange(camera_joints=per_camera))
         dropped = [keys.PIXELS_LEFT, keys.PIXELS_RIGHT]
-        if colour and weak:
+        if colour and weak and not exact:
             dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
         transforms += [RewardSum(), ExcludeTransform(*dropped)]
     return TransformedEnv(base, Compose(*transforms))

@@ -189,7 +189,7 @@ class AnomalyDetection(ObservationTransform):
         return position * (self.frame_size / error.shape[-1]), peak
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        errors = {}
+        images = {}
         for c, in_key in enumerate(self.in_keys):
             gray = next_tensordict.get(in_key, None)
             if gray is None:
@@ -200,26 +200,17 @@ class AnomalyDetection(ObservationTransform):
                     "for colour autoencoders) before AnomalyDetection"
                 )
             self._check_channels(in_key, gray)
-            errors[c] = gray
-        if not errors:
+            images[c] = gray
+        if not images:
             return next_tensordict
-        grays = list(errors.values())
-        if (
-            self._stacked is not None
-            and len(errors) == len(self.autoencoders)
-            and grays[0][..., 0, 0, 0].numel() <= STACKED_MAX_BATCH
-            and all(g.shape == grays[0].shape for g in grays)
-        ):
-            gray = torch.stack(grays)
-            with torch.no_grad():
-                error = channel_error(gray, self._stacked(gray))
-        else:
-            error = torch.stack([self.error_map(g, c) for c, g in errors.items()])
-        if self.background is not None:
-            error = self._above_floor(next_tensordict, error, list(errors))
+        error = self.error_maps(
+            list(images.values()),
+            next_tensordict.get(self.joints_key, None),
+            cameras=list(images),
+        )
         # one KDE call for all cameras (half the per-call overhead at batch 1)
         positions, peaks = self._locate(error)
-        for i, c in enumerate(errors):
+        for i, c in enumerate(images):
             next_tensordict.set(self.out_keys[c], positions[i])
             if self.error_map_keys:
                 next_tensordict.set(self.error_map_keys[c], error[i])
@@ -227,9 +218,38 @@ class AnomalyDetection(ObservationTransform):
                 next_tensordict.set(self.peak_keys[c], peaks[i])
         return next_tensordict
 
-    def _above_floor(self, td, error: torch.Tensor, cameras: list[int]):
+    @torch.no_grad()
+    def error_maps(
+        self,
+        images: list[torch.Tensor],
+        joints: torch.Tensor | None = None,
+        *,
+        cameras: list[int] | None = None,
+    ) -> torch.Tensor:
+        """Camera c's (..., K, S, S) image -> its (..., S, S) error map, stacked
+        (C, ..., S, S): |I - A_psi(I)| over the K channels (Fig. 4), in one batched
+        call of all autoencoders when it applies, then above the background floor
+        at the joints q (..., 3) when the detector has one. ``cameras``: the camera
+        of each image (default: 0, 1, ...)."""
+        cameras = list(range(len(images))) if cameras is None else cameras
+        if (
+            self._stacked is not None
+            and len(images) == len(self.autoencoders)
+            and images[0][..., 0, 0, 0].numel() <= STACKED_MAX_BATCH
+            and all(g.shape == images[0].shape for g in images)
+        ):
+            stack = torch.stack(images)
+            error = channel_error(stack, self._stacked(stack))
+        else:
+            error = torch.stack(
+                [self.error_map(g, c) for c, g in zip(cameras, images, strict=True)]
+            )
+        if self.background is not None:
+            error = self._above_floor(joints, error, cameras)
+        return error
+
+    def _above_floor(self, q, error: torch.Tensor, cameras: list[int]):
         """max(E - floor, 0) per camera, the floor at the camera's (pan, tilt)."""
-        q = td.get(self.joints_key, None)
         if q is None:
             raise KeyError(
                 f"{self.joints_key!r} not found: the background floor needs the joints"

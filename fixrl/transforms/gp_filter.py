@@ -63,6 +63,8 @@ class GPOutlierFilter(Transform):
         n_grid: points of the cached grid.
         n_hyper: hyperparameters learnt on a subset of this many training points,
             the posterior conditioned on all (see ``fit_detection_change_gp``).
+        impulse_key: where known impulses are flagged (``ImpulseNoise``); when
+            present, the decisions are scored (``precision_recall``). None: never.
         auto_fit: fit f as soon as the N_gp-th transition is recorded (inside
             the call that records it). ``False``: the caller fits when ``fit_due``
             (a training loop that shows line 16); a batch that runs past N_gp before
@@ -87,6 +89,7 @@ class GPOutlierFilter(Transform):
         detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
         joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
         inlier_key: NestedKey = keys.INLIER,
+        impulse_key: NestedKey | None = keys.IMPULSE,
     ):
         if n_gp < MIN_FIT_POINTS:
             raise ValueError(f"n_gp must be >= {MIN_FIT_POINTS}, got {n_gp}")
@@ -117,12 +120,16 @@ class GPOutlierFilter(Transform):
         self.detection_change_key = detection_change_key
         self.joint_step_key = joint_step_key
         self.inlier_key = inlier_key
+        self.impulse_key = impulse_key
         scalar = dict(dtype=torch.long)
         self.register_buffer("train_x", torch.full((n_gp, n_cameras), float("nan")))
         self.register_buffer("train_y", torch.full((n_gp, n_cameras), float("nan")))
         self.register_buffer("n_seen", torch.zeros((), **scalar))
         self.register_buffer("n_flagged", torch.zeros((), **scalar))
         self.register_buffer("n_fits", torch.zeros((), **scalar))
+        # scored against known impulses (ImpulseNoise), among the judged transitions
+        self.register_buffer("n_impulses", torch.zeros((), **scalar))
+        self.register_buffer("n_caught", torch.zeros((), **scalar))
         self.register_buffer("last_fit_at", torch.zeros((), **scalar))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))
         self.register_buffer("grid_mean", torch.zeros(n_grid, n_cameras))
@@ -143,6 +150,16 @@ class GPOutlierFilter(Transform):
     def residual(self, change: torch.Tensor, joint_step: torch.Tensor) -> torch.Tensor:
         """|Delta Det - f(||Delta q||_2)|, (m, n_cameras) px."""
         return (change - self.predict(joint_step)).abs()
+
+    def precision_recall(self) -> tuple[float, float]:
+        """Of the judged transitions: the share of flagged ones that were impulses,
+        and of impulses that were flagged (NaN when there are none)."""
+        flagged, impulses = int(self.n_flagged), int(self.n_impulses)
+        caught = int(self.n_caught)
+        return (
+            caught / flagged if flagged else float("nan"),
+            caught / impulses if impulses else float("nan"),
+        )
 
     @property
     def fit_due(self) -> bool:
@@ -186,8 +203,14 @@ class GPOutlierFilter(Transform):
         self.train_x[pos] = x.to(self.train_x)
         self.train_y[pos] = y.to(self.train_y)
 
-    def _decide(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """Algorithm 1, line 3, for a flat batch of transitions in time order."""
+    def decide(
+        self, x: torch.Tensor, y: torch.Tensor, impulse: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Algorithm 1, line 3, for a flat batch of transitions in time order: x the
+        (m, n_cameras) joint-step norms, y the (m, n_cameras) Delta Det (px) -> (m,)
+        keep. Records the first N_gp transitions (kept) for the fit of line 16.
+        ``impulse`` (m,): which transitions are known impulses, to score the
+        decisions (``n_impulses``, ``n_caught``; ``precision_recall``)."""
         m = x.shape[0]
         keep = torch.ones(m, dtype=torch.bool, device=x.device)
         # before the fit: keep and record up to the N_gp-th transition, then fit
@@ -210,14 +233,18 @@ class GPOutlierFilter(Transform):
             if self.refit_every is not None:
                 due = int(self.last_fit_at) + self.refit_every - int(self.n_seen)
                 end = min(m, start + max(due, 1))
-            keep[start:end] = self._judge(x[start:end], y[start:end])
+            truth = None if impulse is None else impulse[start:end]
+            keep[start:end] = self._judge(x[start:end], y[start:end], truth)
             start = end
         return keep
 
-    def _judge(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    def _judge(self, x: torch.Tensor, y: torch.Tensor, impulse=None) -> torch.Tensor:
         """cond after the fit; records the rows, refits when ``refit_every`` is due."""
         inlier = (self.residual(y, x) < self.threshold_px).all(-1)
         self.n_flagged.add_((~inlier).sum())
+        if impulse is not None:
+            self.n_impulses.add_(impulse.sum())
+            self.n_caught.add_((impulse & ~inlier).sum())
         if self.refit_every is not None:
             self._record(x, y)
         self.n_seen.add_(x.shape[0])
@@ -245,8 +272,17 @@ class GPOutlierFilter(Transform):
         batch = change.shape[:-1]
         # (*batch, 1) = the paper's ||Delta q||_2; (*batch, n_cameras) = per camera
         step = step.reshape(-1, step.shape[-1]).float().expand(-1, self.n_cameras)
+        impulse = (
+            None
+            if self.impulse_key is None
+            else next_tensordict.get(self.impulse_key, None)
+        )
+        if impulse is not None:  # the transition's reward read an impulse
+            impulse = impulse.reshape(-1, impulse.shape[-1]).any(-1)
         with torch.no_grad():
-            keep = self._decide(step, change.reshape(-1, self.n_cameras).float())
+            keep = self.decide(
+                step, change.reshape(-1, self.n_cameras).float(), impulse
+            )
         next_tensordict.set(self.inlier_key, keep.reshape(*batch, 1))
         return next_tensordict
 
