@@ -64,8 +64,9 @@ def bench_config(root: str, collector: str, steps: int, run_dir: str):
     )
 
 
-def recipe_rate(root: str, collector: str, steps: int) -> float:
-    """Iterations/s of ``root``'s recipe loop (``train``), from the 100th update."""
+def recipe_rate(root: str, collector: str, steps: int) -> tuple[float, float]:
+    """Iterations/s of ``root``'s recipe loop (``train``) from the 100th update, and
+    the mean time of one update (ms) inside it."""
     from fixrl.training.agent import Agent
     from fixrl.training.logs import Logs
     from fixrl.training.reward_env import TrainEnvMaker, autoencoders_of, build_env
@@ -82,34 +83,40 @@ def recipe_rate(root: str, collector: str, steps: int) -> float:
     agent = Agent(cfg, env.action_spec)
     env.close()
     logs = Logs(run, wandb=False)
-    marks = {}
+    marks = {"in_updates": 0.0}
     update = agent.update
 
     def timed_update(batch):
+        begin = time.perf_counter()
         if agent.n_updates == WARMUP_UPDATES:
-            marks["start"] = time.perf_counter()
+            marks["start"] = begin
         out = update(batch)
         marks["end"] = time.perf_counter()
+        if agent.n_updates > WARMUP_UPDATES:
+            marks["in_updates"] += marks["end"] - begin
         return out
 
     agent.update = timed_update
     recipe.train(cfg, make_env, agent, logs, run)
     logs.close()
     shutil.rmtree(run, ignore_errors=True)
-    return (agent.n_updates - WARMUP_UPDATES) / (marks["end"] - marks["start"])
+    timed = agent.n_updates - WARMUP_UPDATES
+    return timed / (marks["end"] - marks["start"]), 1e3 * marks["in_updates"] / timed
 
 
-def recipe_rate_in(root: str, collector: str, steps: int) -> float:
+def recipe_rate_in(root: str, collector: str, steps: int) -> tuple[float, float]:
     """``recipe_rate`` in a fresh process that imports ``root``'s own ``fixrl``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(root)]
     cmd += ["--collector", collector, "--steps", str(steps)]
     out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
-    return float(out.stdout.strip().splitlines()[-1])
+    rate, update_ms = json.loads(out.stdout.strip().splitlines()[-1])
+    return rate, update_ms
 
 
-def bare_loop(steps: int) -> float:
-    """The same work as ``recipe_sync`` without TorchRL or tensordict."""
+def bare_loop(steps: int) -> tuple[float, float]:
+    """The same work as ``recipe_sync`` without TorchRL or tensordict: iterations/s
+    and the mean update time (ms)."""
     from fixrl.envs.simulator import StereoHeadSim
     from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
     from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
@@ -193,7 +200,7 @@ def bare_loop(steps: int) -> float:
         opt_pi.step()
 
     gray, q, det = reset()
-    t_ep, n_updates, start, round_ = 0, 0, None, []
+    t_ep, n_updates, start, round_, in_updates = 0, 0, None, [], 0.0
     for _ in range(cfg.total_steps):
         actor.eval()
         with torch.no_grad():
@@ -234,15 +241,19 @@ def bare_loop(steps: int) -> float:
         actor.train()
         idx = torch.randint(0, min(n_stored, cap), (n, cfg.batch_size))
         for i in idx:  # lines 14-15: one update per env step
+            begin = time.perf_counter()
             if n_updates == WARMUP_UPDATES:
-                start = time.perf_counter()
+                start = begin
             update(i)
             n_updates += 1
+            if n_updates > WARMUP_UPDATES:
+                in_updates += time.perf_counter() - begin
             if n_updates % cfg.target_update_every == 0:
                 target_head.load_state_dict(critic.head.state_dict())
     elapsed = time.perf_counter() - start
     sim.close()
-    return (n_updates - WARMUP_UPDATES) / elapsed
+    timed = n_updates - WARMUP_UPDATES
+    return timed / elapsed, 1e3 * in_updates / timed
 
 
 def main() -> None:
@@ -257,30 +268,35 @@ def main() -> None:
     parser.add_argument("--collector", default="async", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:  # one recipe_rate in this process (see recipe_rate_in)
-        print(recipe_rate(args.child, args.collector, args.steps))
+        print(json.dumps(recipe_rate(args.child, args.collector, args.steps)))
         return
     if args.baseline_root and not (Path(args.baseline_root) / "recipes").is_dir():
         parser.error(f"--baseline-root {args.baseline_root} has no recipes/ folder")
-    loops = {
-        "recipe_async": lambda: recipe_rate_in(str(ROOT), "async", args.steps),
-        "recipe_sync": lambda: recipe_rate_in(str(ROOT), "sync", args.steps),
-        "bare": lambda: bare_loop(args.steps),
-    }
+    # serial loops first, then the asynchronous ones, baseline beside each
+    loops = {"recipe_sync": lambda: recipe_rate_in(str(ROOT), "sync", args.steps)}
     if args.baseline_root:
         base = args.baseline_root
-        loops["baseline_async"] = lambda: recipe_rate_in(base, "async", args.steps)
         loops["baseline_sync"] = lambda: recipe_rate_in(base, "sync", args.steps)
+    loops["bare"] = lambda: bare_loop(args.steps)
+    loops["recipe_async"] = lambda: recipe_rate_in(str(ROOT), "async", args.steps)
+    if args.baseline_root:
+        loops["baseline_async"] = lambda: recipe_rate_in(base, "async", args.steps)
     runs = {name: [] for name in loops}
+    update_ms = {name: [] for name in loops}
     for _ in range(args.repeats):
         for name, loop in loops.items():
-            runs[name].append(loop())
-            print(name, f"{runs[name][-1]:.1f} it/s", file=sys.stderr)
+            rate, ms = loop()
+            runs[name].append(rate)
+            update_ms[name].append(ms)
+            print(f"{name} {rate:.1f} it/s, update {ms:.1f} ms", file=sys.stderr)
     med = {k: float(np.median(v)) for k, v in runs.items()}
     out = {f"{k}_iter_per_s": v for k, v in med.items()}
+    out["update_ms"] = {k: float(np.median(v)) for k, v in update_ms.items()}
     out["ratio_sync_vs_bare"] = med["recipe_sync"] / med["bare"]
     if args.baseline_root:
         out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
         out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]
+        out["baseline_root"] = args.baseline_root
     out.update(
         runs=runs,
         steps=args.steps,
