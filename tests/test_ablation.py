@@ -9,7 +9,7 @@ from conftest import load_recipe
 
 from fixrl.training import ablation_report
 from fixrl.training.agent import Agent
-from fixrl.training.learner_config import parse_learner_args
+from fixrl.training.learner_config import parse_learner_args, validate
 from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.reward_median import RewardMedianFilter
@@ -206,6 +206,36 @@ def test_extra_cases_wire_the_learner(sweep):
     assert Agent(learner("huber"), env.action_spec).loss.loss_function == "smooth_l1"
     for env in envs.values():
         env.close()
+
+
+def test_paper_and_impulse_cases_wire_the_learner():
+    """'paper' is the paper's configuration; an impulse case replaces the detector by
+    the exact projection with ImpulseNoise at the case's rate and run length."""
+
+    def learner(case):
+        argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
+        return parse_learner_args(argv)
+
+    paper = learner("paper")
+    assert (paper.detector_input, paper.detector_center) == ("gray", "kde")
+    assert not paper.detector_floor and not paper.filter_per_camera
+    assert paper.gp_likelihood == "gaussian" and paper.batch_norm == "all"
+    assert not paper.shared_trunk and paper.reward == "filtered"
+    cfg = learner("impulse10_run5_noisy")
+    assert (cfg.reward, cfg.detection) == ("noisy", "exact")
+    assert (cfg.impulse_rate, cfg.impulse_run_length) == (0.1, 5)
+    env = build_env(cfg, object_set="train", seed=0, training=True)
+    kinds = [type(t).__name__ for t in env.transform]
+    assert "AnomalyDetection" not in kinds and "ImpulseNoise" in kinds
+    noise = next(t for t in env.transform if type(t).__name__ == "ImpulseNoise")
+    assert (noise.rate, noise.run_length) == (0.1, 5)
+    assert env.rollout(3)["next", "reward"].shape == (3, 1)
+    env.close()
+    assert "impulse0_run5_noisy" not in ablation_noise.CASES  # rate 0: one case
+    with pytest.raises(ValueError, match="has none"):
+        validate(
+            parse_learner_args(["--reward", "supervised", "--impulse-rate", "0.1"])
+        )
 
 
 def _fake_runs(root: Path, errors: dict[str, list[list[float]]]) -> dict:
