@@ -305,3 +305,19 @@ def test_report_states_the_true_seeds_and_episodes_of_each_case(tmp_path):
     ]
     markdown = ablation_report.write_table(table, tmp_path)
     assert "| seeds × episodes | 2 × (4, 2) | 1 × 3 | 2 × (4, 2) | 1 × 3 |" in markdown
+
+
+def test_learning_curve_reads_the_gzip_copy(tmp_path):
+    """docs/results/ keeps fixation_error.csv gzipped; the report reads it the same."""
+    import gzip
+
+    text = "step,fixation_error_px\n1,2.0\n2,3.0\n2,4.0\n"  # step 2 logged twice
+    (tmp_path / "fixation_error.csv").write_text(text)
+    plain = ablation_report.load_curve(tmp_path)
+    (tmp_path / "fixation_error.csv").unlink()
+    with gzip.open(tmp_path / "fixation_error.csv.gz", "wt") as f:
+        f.write(text)
+    packed = ablation_report.load_curve(tmp_path)
+    for a, b in zip(plain, packed, strict=True):
+        assert a.tolist() == b.tolist()
+    assert packed[1].tolist() == [2.0, 4.0]  # the last of a step logged twice

@@ -48,19 +48,25 @@ MAX_PLOT_POINTS = 2000
 BOOTSTRAP_REPLICATES, CI_LEVEL = 2000, 0.95
 
 
+def curve_file(run_dir: Path) -> Path:
+    """The run's per-step e_p file: ``fixation_error.csv``, or the gzip copy
+    ``fixation_error.csv.gz`` kept in ``docs/results/`` (NumPy reads either)."""
+    plain = run_dir / "fixation_error.csv"
+    packed = plain.with_name(plain.name + ".gz")
+    return packed if packed.exists() and not plain.exists() else plain
+
+
 def finished(run_dir: Path) -> bool:
     ev = run_dir / "evaluation"
     return (
         all((ev / f).exists() for f in ("errors_train.csv", "errors_test.csv"))
-        and (run_dir / "fixation_error.csv").exists()
+        and curve_file(run_dir).exists()
     )
 
 
 def load_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """e_p per training step; a step logged twice (killed, resumed) keeps its last."""
-    data = np.loadtxt(
-        run_dir / "fixation_error.csv", delimiter=",", skiprows=1, ndmin=2
-    )
+    data = np.loadtxt(curve_file(run_dir), delimiter=",", skiprows=1, ndmin=2)
     steps, first = np.unique(data[::-1, 0], return_index=True)
     return steps.astype(int), data[::-1, 1][first]
 
