@@ -47,7 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 WARMUP_UPDATES = 100
 
 
-def bench_config(root: str, collector: str, steps: int, run_dir: str):
+def bench_config(collector: str, steps: int, run_dir: str):
     """The default filtered learner, shortened: GP fitted when updates begin."""
     from fixrl.training.learner_config import learner_config
 
@@ -76,7 +76,7 @@ def recipe_rate(root: str, collector: str, steps: int) -> tuple[float, float]:
     recipe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(recipe)
     run = Path(tempfile.mkdtemp(prefix="bench_train_"))
-    cfg = bench_config(root, collector, steps, str(run))
+    cfg = bench_config(collector, steps, str(run))
     torch.set_num_threads(cfg.threads)
     env = build_env(cfg, object_set="train", seed=0, training=True)
     make_env = TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders_of(env))
@@ -126,7 +126,7 @@ def bare_loop(steps: int) -> tuple[float, float]:
     from fixrl.transforms.grayscale import to_small_batch
     from fixrl.transforms.reward import fixation_reward
 
-    cfg = bench_config(str(ROOT), "sync", steps, "")
+    cfg = bench_config("sync", steps, "")
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(0)
     sim = StereoHeadSim("train")  # the default HeadConfig: 200 x 200, 0.1 rad
@@ -146,17 +146,15 @@ def bare_loop(steps: int) -> tuple[float, float]:
     opt_q = torch.optim.Adam(critic.parameters(), cfg.critic_lr, fused=True)
     opt_pi = torch.optim.Adam(actor.head.parameters(), cfg.actor_lr, fused=True)
     # T_buf: uint8 images, as the recipe's QuantizeGray stores them
-    cap, n_total = cfg.buffer_size, cfg.total_steps
-    size = max(cap, n_total)
-    g = cfg.image_size // 4
+    cap, g = cfg.buffer_size, cfg.image_size // 4
     buf = {
-        "img": torch.zeros(size, 2, 1, g, g, dtype=torch.uint8),
-        "next_img": torch.zeros(size, 2, 1, g, g, dtype=torch.uint8),
-        "q": torch.zeros(size, 3),
-        "next_q": torch.zeros(size, 3),
-        "a": torch.zeros(size, 3),
-        "r": torch.zeros(size, 1),
-        "term": torch.zeros(size, 1),
+        "img": torch.zeros(cap, 2, 1, g, g, dtype=torch.uint8),
+        "next_img": torch.zeros(cap, 2, 1, g, g, dtype=torch.uint8),
+        "q": torch.zeros(cap, 3),
+        "next_q": torch.zeros(cap, 3),
+        "a": torch.zeros(cap, 3),
+        "r": torch.zeros(cap, 1),
+        "term": torch.zeros(cap, 1),
     }
     n_stored, centre, d_max = 0, torch.tensor([100.0, 100.0]), 200 / 2**0.5
     cams = [list(j) for j in CAMERA_JOINTS]

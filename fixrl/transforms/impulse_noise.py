@@ -78,8 +78,13 @@ class ImpulseNoise(Transform):
         self._wrong: torch.Tensor | None = None  # each camera's held position
 
     def _exact(self, td: TensorDictBase) -> torch.Tensor:
-        """(*batch, C, 2) exact positions."""
-        return torch.stack([td.get(k).to(torch.float32) for k in self.in_keys], -2)
+        """(*batch, C, 2) exact positions; (re)makes the run state for their shape."""
+        exact = torch.stack([td.get(k).to(torch.float32) for k in self.in_keys], -2)
+        batch = exact.shape[:-1]
+        if self._left is None or self._left.shape != batch:
+            self._left = torch.zeros(batch, dtype=torch.long)
+            self._wrong = torch.zeros(*batch, 2)
+        return exact
 
     def _write(self, td: TensorDictBase, positions, impulse) -> TensorDictBase:
         for c, key in enumerate(self.out_keys):
@@ -91,26 +96,19 @@ class ImpulseNoise(Transform):
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
         exact = self._exact(tensordict_reset)
-        batch = exact.shape[:-1]
-        if self._left is None or self._left.shape != batch:
-            self._left = torch.zeros(batch, dtype=torch.long)
-            self._wrong = torch.zeros(*batch, 2)
         done = tensordict.get("_reset", None) if tensordict is not None else None
         if done is None:
             self._left.zero_()
         else:  # partial reset of a batched env: clear the reset rows only
-            self._left[done.reshape(done.shape[: len(batch) - 1]).bool()] = 0
-        return self._write(tensordict_reset, exact, torch.zeros(batch, dtype=bool))
+            self._left[done.reshape(self._left.shape[:-1]).bool()] = 0
+        clean = torch.zeros(self._left.shape, dtype=torch.bool)
+        return self._write(tensordict_reset, exact, clean)
 
     def _step(
         self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
     ) -> TensorDictBase:
         exact = self._exact(next_tensordict)
-        batch = exact.shape[:-1]
-        if self._left is None or self._left.shape != batch:
-            self._left = torch.zeros(batch, dtype=torch.long)
-            self._wrong = torch.zeros(*batch, 2)
-        g = self.generator
+        batch, g = self._left.shape, self.generator
         clean = self._left == 0
         start = clean & (torch.rand(batch, generator=g) < self.start_probability)
         if start.any():
