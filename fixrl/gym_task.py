@@ -138,9 +138,11 @@ def reward_transforms(
         transforms.append(VergencePenalty())
     if reward == "weak" and gp_filter:
         per_camera = CAMERA_JOINTS if filter_per_camera else None
+        gp_options = dict(gp_options or {})
+        two_step = bool(gp_options.get("two_step", False))
         transforms += [
-            DetectionChange(camera_joints=per_camera),
-            GPOutlierFilter(**(gp_options or {})),
+            DetectionChange(camera_joints=per_camera, two_step=two_step),
+            GPOutlierFilter(**gp_options),
         ]
     return transforms
 

@@ -44,6 +44,13 @@ REWARD_VERGENCE = "reward_vergence"  # vergence penalty (SIII-C, first trick)
 DETECTION_CHANGE_PX = "detection_change_px"  # Delta Det per camera, SII-C3
 JOINT_STEP_NORM = "joint_step_norm"  # ||Delta q||_2 of the executed move
 INLIER = "inlier"  # GP outlier filter decision (Algorithm 1, line 3)
+# beyond the paper, DetectionChange(two_step=True): the detections (n_cameras, 2) and
+# joints of the step before, carried one step, and Delta Det / ||Delta q||_2 over two
+# steps (t-1 -> t+1), with which the filter blames an isolated impulse on one transition
+DETECTION_BEFORE = "detection_before"
+JOINTS_BEFORE = "joints_before"
+DETECTION_CHANGE_2_PX = "detection_change_2_px"
+JOINT_STEP_NORM_2 = "joint_step_norm_2"
 # the last k-1 raw reward terms of the episode, (n_terms, k-1), NaN-padded: the state
 # of RewardMedianFilter (beyond the paper, its ref. [11])
 REWARD_MEDIAN_HISTORY = "reward_median_history"

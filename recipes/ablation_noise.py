@@ -29,6 +29,7 @@ from pathlib import Path
 
 from fixrl.training.ablation_report import write_report
 from fixrl.training.config import build_config, dataclass_parser
+from fixrl.training.impulse_report import write_impulse_report
 from fixrl.training.learner_config import (
     EVAL_OPTIONS,
     RUNTIME_OPTIONS,
@@ -97,9 +98,20 @@ PERSISTENT_RUN = 5
 """Steps a persistent impulse holds its wrong position."""
 
 
-def impulse_case(reward: str, rate: float, run_length: int = 1) -> tuple[str, ...]:
+IMPULSE_RULES = {
+    "noisy": ("noisy", False),
+    "filtered": ("filtered", False),
+    "twostep": ("filtered", True),
+}
+"""The study's rules: reward case and the filter's two-step test (beyond the paper)."""
+
+
+def impulse_case(
+    reward: str, rate: float, run_length: int = 1, two_step: bool = False
+) -> tuple[str, ...]:
     """Learner options of the controlled study: the exact detection with impulses at
-    ``rate`` (isolated, or held ``run_length`` steps), ``reward`` noisy or filtered."""
+    ``rate`` (isolated, or held ``run_length`` steps), ``reward`` noisy or filtered,
+    the filter's two-step test on or off."""
     return (
         "--reward",
         reward,
@@ -109,16 +121,34 @@ def impulse_case(reward: str, rate: float, run_length: int = 1) -> tuple[str, ..
         str(rate),
         "--impulse-run-length",
         str(run_length),
+        "--filter-two-step",
+        str(two_step).lower(),
     )
 
 
-# impulse<percent>[_run<L>]_<reward>, e.g. impulse3_noisy, impulse10_run5_filtered
+def impulse_name(rule: str, rate: float, run_length: int = 1) -> str:
+    """impulse<percent>[_run<L>]_<rule>, e.g. impulse3_noisy, impulse10_run5_twostep."""
+    run_tag = "" if run_length == 1 else f"_run{run_length}"
+    return f"impulse{round(rate * 100)}{run_tag}_{rule}"
+
+
 for _rate in IMPULSE_RATES:
     for _run in (1, PERSISTENT_RUN) if _rate else (1,):
-        for _reward in ("noisy", "filtered"):
-            _run_tag = "" if _run == 1 else f"_run{_run}"
-            _name = f"impulse{round(_rate * 100)}{_run_tag}_{_reward}"
-            CASES[_name] = impulse_case(_reward, _rate, _run)
+        for _rule, (_reward, _two_step) in IMPULSE_RULES.items():
+            CASES[impulse_name(_rule, _rate, _run)] = impulse_case(
+                _reward, _rate, _run, _two_step
+            )
+IMPULSE_STUDY = (
+    *(impulse_name(rule, 0.03) for rule in IMPULSE_RULES),
+    impulse_name("noisy", 0.0),
+    impulse_name("filtered", 0.0),
+    *(impulse_name(rule, rate) for rate in (0.1, 0.3) for rule in IMPULSE_RULES),
+    impulse_name("noisy", 0.1, PERSISTENT_RUN),
+    impulse_name("filtered", 0.1, PERSISTENT_RUN),
+)
+"""The cases of ``--preset impulse``, the paper's 3 % first: isolated impulses at every
+rate for the three rules (the two-step test is the paper's at rate 0, so not run), and
+persistent ones at 10 %, where the two-step test cannot help."""
 
 
 @dataclass
@@ -135,8 +165,9 @@ class AblationConfig:
     detector, KDE argmax, no background floor, instead of the default detector),
     paper (the paper's own configuration: that detector, the literal filter,
     BatchNorm, two trunks), and the controlled impulse study impulse<pct>[_run5]_
-    <noisy|filtered> (the exact detection with isolated or 5-step impulses at 0, 3,
-    10 or 30 % of the steps, ``fixrl.transforms.impulse_noise``)."""
+    <noisy|filtered|twostep> (the exact detection with isolated or 5-step impulses
+    at 0, 3, 10 or 30 % of the steps, ``fixrl.transforms.impulse_noise``; twostep:
+    filtered with the filter's two-step test)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""
     sweep_dir: str = "runs/ablation_noise"
@@ -171,6 +202,16 @@ class AblationConfig:
 
 PRESETS = {
     "quick": {"learner_preset": "quick"},
+    # the controlled impulse study at about a third of N_tot (issue 15: "a budget that
+    # fits"); 52,500 = 5 checkpoints of 10,500 steps
+    "impulse": {
+        "cases": IMPULSE_STUDY,
+        "seeds": (0,),
+        "total_steps": 52_500,
+        "eval_episodes": 500,
+        "oracle_placements": 0,
+        "learner_args": "--video-episodes 0",
+    },
     "tiny": {
         "cases": ("noisy", "filtered"),
         "seeds": (0,),
@@ -349,8 +390,10 @@ def main(cfg: AblationConfig) -> dict:
         reach_px=cfg.reach_px,
         oracle_placements=cfg.oracle_placements,
     )
+    study = write_impulse_report(report_dir, [r.run_dir for r in runs])
     print(
         f"[ablation] report: {report_dir / 'report.md'}"
+        + (f" and {report_dir / 'impulse_study.md'}" if study else "")
         + (f"; failed: {', '.join(failed)} (see their train.log)" if failed else "")
     )
     return {
@@ -366,7 +409,8 @@ def parse_args(argv: list[str] | None = None) -> AblationConfig:
         AblationConfig,
         PRESETS,
         description=__doc__,
-        preset_help="'quick' (the learner's quick preset), 'tiny' (tests)",
+        preset_help="'quick' (the learner's quick preset), 'impulse' (the controlled "
+        "impulse study, 52,500 steps, 1 seed), 'tiny' (tests)",
     )
     known, rest = parser.parse_known_args(argv)
     values = vars(known)

@@ -321,3 +321,18 @@ def test_learning_curve_reads_the_gzip_copy(tmp_path):
     for a, b in zip(plain, packed, strict=True):
         assert a.tolist() == b.tolist()
     assert packed[1].tolist() == [2.0, 4.0]  # the last of a step logged twice
+
+
+def test_help_prints_with_percent_signs_in_the_option_texts():
+    """argparse %-formats help texts; the options' docstrings say '30 %'."""
+    import subprocess
+    import sys
+
+    recipe = Path(ablation_noise.__file__)
+    out = subprocess.run(
+        [sys.executable, str(recipe), "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "30 % of the steps" in out and "{impulse,quick,tiny}" in out

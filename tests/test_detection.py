@@ -172,3 +172,14 @@ def test_end_to_end_tiny_autoencoder_detects_better_than_chance(tmp_path):
     hit_rate = float(np.mean(np.array(errors) < 25))
     assert len(errors) >= 30 and hit_rate > 4 * chance
     env.close()
+
+
+def test_spearman_is_the_rank_correlation_with_mean_ranks_for_ties():
+    from fixrl.training.detection_stats import spearman
+
+    assert spearman([1, 2, 3, 4], [10, 20, 30, 400]) == pytest.approx(1.0)
+    assert spearman([1, 2, 3, 4], [4, 3, 2, 1]) == pytest.approx(-1.0)
+    # ties share their mean rank: ranks (0.5, 0.5, 2, 3) against (0, 1, 2, 3)
+    assert spearman([5, 5, 7, 9], [1, 2, 3, 4]) == pytest.approx(0.9486833, abs=1e-6)
+    with pytest.raises(ValueError, match="length >= 3"):
+        spearman([1, 2], [1, 2])

@@ -60,7 +60,10 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         kwargs: dict = {
             "dest": field.name,
             "default": argparse.SUPPRESS,
-            "help": f"{docs.get(field.name, '')} (default: {field.default!r})",
+            # argparse %-formats help texts: a literal "30 %" must be escaped
+            "help": f"{docs.get(field.name, '')} (default: {field.default!r})".replace(
+                "%", "%%"
+            ),
         }
         if typing.get_origin(tp) is typing.Literal:
             kwargs.update(choices=typing.get_args(tp), type=str)

@@ -23,3 +23,27 @@ def error_stats(err: np.ndarray) -> dict:
         "p90_px": float(np.percentile(err, 90)),
         "impulse_rate": float((err > IMPULSE_PX).mean()),
     }
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation of two equal-length samples (ties: mean ranks)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.shape != y.shape or x.ndim != 1 or x.size < 3:
+        raise ValueError(
+            f"spearman needs two 1-D samples of one length >= 3, got {x.shape} "
+            f"and {y.shape}"
+        )
+
+    def ranks(v: np.ndarray) -> np.ndarray:
+        order = np.argsort(v, kind="stable")
+        r = np.empty(v.size)
+        r[order] = np.arange(v.size, dtype=float)
+        for value in np.unique(v):  # ties share their mean rank
+            tied = v == value
+            r[tied] = r[tied].mean()
+        return r
+
+    rx, ry = ranks(x), ranks(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    denom = np.sqrt((rx**2).sum() * (ry**2).sum())
+    return float((rx * ry).sum() / denom) if denom else float("nan")

@@ -87,6 +87,11 @@ class LearnerConfig:
     """Regress each camera's Delta Det on the norm of *its own* joints' step (pan, tilt)
     instead of the whole ||Delta q||: the other camera's pan does not move it (beyond
     the paper; docs/filter.md). False: the paper's literal input."""
+    filter_two_step: bool = False
+    """Beyond the paper: keep a flagged transition when the one before it was flagged
+    and the detections two steps apart agree with the move between them, so that an
+    isolated impulse costs one transition, not two (docs/filter.md). False: the
+    paper's one-transition test."""
     vergence_penalty: bool = True
     """Add the vergence penalty term (SIII-C, first trick)."""
     detection: Literal["autoencoder", "exact"] = "autoencoder"
@@ -210,10 +215,21 @@ EVAL_OPTIONS = frozenset({"eval_episodes", "video_episodes", "eval_sets"})
 """Options of Algorithm 2 only: changing them re-evaluates a run, never retrains it."""
 
 
+LATER_OPTIONS = frozenset({"filter_two_step"})
+"""Options added after checkpoints of this format were first written: the
+fingerprint leaves them out while they have their default, so that such a run, made
+before the option existed (and so with its default), still resumes."""
+
+
 def fingerprint(cfg: LearnerConfig) -> str:
     """Hash of the options that must not change across a resume."""
     volatile = RUNTIME_OPTIONS | EVAL_OPTIONS
-    stable = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in volatile}
+    defaults = dataclasses.asdict(LearnerConfig())
+    stable = {
+        k: v
+        for k, v in dataclasses.asdict(cfg).items()
+        if k not in volatile and not (k in LATER_OPTIONS and v == defaults[k])
+    }
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 
 

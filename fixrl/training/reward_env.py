@@ -103,7 +103,9 @@ def build_env(
             transforms.append(VergencePenalty())
         if weak:
             per_camera = CAMERA_JOINTS if cfg.filter_per_camera else None
-            transforms.append(DetectionChange(camera_joints=per_camera))
+            transforms.append(
+                DetectionChange(camera_joints=per_camera, two_step=cfg.filter_two_step)
+            )
         dropped = [keys.PIXELS_LEFT, keys.PIXELS_RIGHT]
         if colour and weak and not exact:
             dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
@@ -125,6 +127,7 @@ def make_gp_filter(
         enabled=cfg.reward == "filtered",
         trim_iterations=cfg.filter_trim,
         likelihood=cfg.gp_likelihood,
+        two_step=cfg.filter_two_step,
         auto_fit=auto_fit,
     )
 

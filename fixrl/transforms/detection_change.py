@@ -5,6 +5,11 @@ pixels of the 200 x 200 frame, between the detections of s_t and s_{t+1}, per ca
 The GP outlier filter (``fixrl.transforms.gp_filter``) models it as a function of the
 amplitude of the executed move ||Delta q||_2 = ||q_{t+1} - q_t||_2 (the executed move,
 not the commanded action: the joint limits clamp the action).
+
+Beyond the paper, ``two_step=True`` also writes both quantities over two steps,
+t-1 -> t+1, for the filter's two-step test (``GPOutlierFilter(two_step=True)``): an
+isolated impulse at t makes both transitions around it jump, but only the first one's
+reward read it; the detections at t-1 and t+1 agree with the move between them.
 """
 
 from __future__ import annotations
@@ -48,6 +53,10 @@ class DetectionChange(Transform):
             paper): ||Delta q||_2 over all joints, shape ``(*batch, 1)``.
         detection_change_key: output, Delta Det per camera.
         joint_step_key: output, ||Delta q||_2.
+        two_step: beyond the paper: also write ``two_step_change_key`` and
+            ``two_step_norm_key``, Delta Det and ||Delta q||_2 of t-1 -> t+1 (NaN on
+            the first step of an episode), carrying the detections and joints of t
+            one step under ``detection_before_key`` / ``joints_before_key``.
     """
 
     def __init__(
@@ -61,6 +70,11 @@ class DetectionChange(Transform):
         camera_joints: Sequence[Sequence[int]] | None = None,
         detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
         joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
+        two_step: bool = False,
+        detection_before_key: NestedKey = keys.DETECTION_BEFORE,
+        joints_before_key: NestedKey = keys.JOINTS_BEFORE,
+        two_step_change_key: NestedKey = keys.DETECTION_CHANGE_2_PX,
+        two_step_norm_key: NestedKey = keys.JOINT_STEP_NORM_2,
     ):
         detection_keys = list(detection_keys)
         if not detection_keys:
@@ -70,9 +84,11 @@ class DetectionChange(Transform):
                 f"camera_joints needs one joint list per camera "
                 f"({len(detection_keys)}), got {camera_joints}"
             )
+        carried = [detection_before_key, joints_before_key] if two_step else []
+        two = [two_step_change_key, two_step_norm_key] if two_step else []
         super().__init__(
-            in_keys=[*detection_keys, joints_key],
-            out_keys=[detection_change_key, joint_step_key],
+            in_keys=[*detection_keys, joints_key, *carried],
+            out_keys=[detection_change_key, joint_step_key, *carried, *two],
         )
         self.detection_keys = detection_keys
         self.joints_key = joints_key
@@ -81,29 +97,45 @@ class DetectionChange(Transform):
         )
         self.detection_change_key = detection_change_key
         self.joint_step_key = joint_step_key
+        self.two_step = two_step
+        self.detection_before_key = detection_before_key
+        self.joints_before_key = joints_before_key
+        self.two_step_change_key = two_step_change_key
+        self.two_step_norm_key = two_step_norm_key
 
-    def _compute(self, before: TensorDictBase, after: TensorDictBase) -> None:
-        """Write both quantities of the transition before -> after into ``after``."""
-        change = torch.stack(
+    def _step_norm(self, step: torch.Tensor) -> torch.Tensor:
+        """||Delta q||_2 over all joints (the paper), or per camera's joints."""
+        if self.camera_joints is None:
+            return torch.linalg.vector_norm(step, dim=-1, keepdim=True)
+        return torch.stack(
             [
-                torch.linalg.vector_norm(after.get(k) - before.get(k), dim=-1)
-                for k in self.detection_keys
+                torch.linalg.vector_norm(step[..., j], dim=-1)
+                for j in self.camera_joints
             ],
             dim=-1,
         )
-        step = after.get(self.joints_key) - before.get(self.joints_key)
-        if self.camera_joints is None:
-            norm = torch.linalg.vector_norm(step, dim=-1, keepdim=True)
-        else:
-            norm = torch.stack(
-                [
-                    torch.linalg.vector_norm(step[..., j], dim=-1)
-                    for j in self.camera_joints
-                ],
-                dim=-1,
-            )
+
+    def _detections(self, td: TensorDictBase) -> torch.Tensor:
+        """(*batch, n_cameras, 2): the per-camera detections, stacked."""
+        return torch.stack([td.get(k) for k in self.detection_keys], dim=-2)
+
+    def _compute(self, before: TensorDictBase, after: TensorDictBase) -> None:
+        """Write both quantities of the transition before -> after into ``after``."""
+        det_t, det_t1 = self._detections(before), self._detections(after)
+        q_t, q_t1 = before.get(self.joints_key), after.get(self.joints_key)
+        change = torch.linalg.vector_norm(det_t1 - det_t, dim=-1)
         after.set(self.detection_change_key, change.to(torch.float32))
-        after.set(self.joint_step_key, norm.to(torch.float32))
+        after.set(self.joint_step_key, self._step_norm(q_t1 - q_t).to(torch.float32))
+        if self.two_step:  # t-1 -> t+1, from what the step before carried
+            det_prev = before.get(self.detection_before_key)
+            q_prev = before.get(self.joints_before_key)
+            change_2 = torch.linalg.vector_norm(det_t1 - det_prev, dim=-1)
+            after.set(self.two_step_change_key, change_2.to(torch.float32))
+            after.set(
+                self.two_step_norm_key, self._step_norm(q_t1 - q_prev).to(torch.float32)
+            )
+            after.set(self.detection_before_key, det_t.to(torch.float32))
+            after.set(self.joints_before_key, q_t.to(torch.float32))
 
     @property
     def _step_dim(self) -> int:
@@ -126,10 +158,21 @@ class DetectionChange(Transform):
         tensordict_reset.set(
             self.joint_step_key, torch.zeros(*shape, self._step_dim, device=dev)
         )
+        if self.two_step:  # no t-1 yet: the first step's two-step values are NaN
+            nan = dict(fill_value=float("nan"), device=dev)
+            n_joints = tensordict_reset.get(self.joints_key).shape[-1]
+            for key, tail in (
+                (self.detection_before_key, (n_cam, 2)),
+                (self.joints_before_key, (n_joints,)),
+                (self.two_step_change_key, (n_cam,)),
+                (self.two_step_norm_key, (self._step_dim,)),
+            ):
+                tensordict_reset.set(key, torch.full((*shape, *tail), **nan))
         return tensordict_reset
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """On a transition (root = t, ``"next"`` = t+1), e.g. from a replay buffer."""
+        """On a transition (root = t, ``"next"`` = t+1), e.g. from a replay buffer;
+        with ``two_step`` the root must hold what the step before carried."""
         self._compute(tensordict, tensordict.get("next"))
         return tensordict
 
@@ -142,4 +185,15 @@ class DetectionChange(Transform):
         observation_spec[self.joint_step_key] = Unbounded(
             (*observation_spec.shape, self._step_dim), dtype=torch.float32, device=dev
         )
+        if self.two_step:
+            n_joints = observation_spec[self.joints_key].shape[-1]
+            for key, tail in (
+                (self.detection_before_key, (n_cam, 2)),
+                (self.joints_before_key, (n_joints,)),
+                (self.two_step_change_key, (n_cam,)),
+                (self.two_step_norm_key, (self._step_dim,)),
+            ):
+                observation_spec[key] = Unbounded(
+                    (*observation_spec.shape, *tail), dtype=torch.float32, device=dev
+                )
         return observation_spec

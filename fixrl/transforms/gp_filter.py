@@ -5,6 +5,17 @@ while fewer than N_gp have been seen; after the N_gp-th the GP f is fitted once
 (line 16) and from then on a transition is an inlier iff, for *every* camera, its
 Delta Det is within th px of f. The decision is the boolean key ``inlier``; the
 filtered replay buffer (``fixrl.training.replay``) drops the rest before storage.
+
+Beyond the paper, the two-step test (``two_step=True``): an isolated impulse in the
+detection at t makes both Delta Det(t-1 -> t) and Delta Det(t -> t+1) contradict the
+move, but only the first transition's reward (eq. 7 at t) read it. Per camera, a
+jump of t -> t+1 is excused when that camera jumped on t-1 -> t too and its
+detections at t-1 and t+1 agree with the move between them (|Delta Det_2 -
+f(||Delta q_2||)| < th, the same f): the outlier was its detection at t alone. A
+transition is kept when every camera is within th or excused. Without the test the
+filter drops both transitions around an isolated impulse, of which one has a
+corrupted reward, so its precision stays near 1/2 at best. The test keeps every
+transition the paper's rule keeps.
 """
 
 from __future__ import annotations
@@ -65,6 +76,9 @@ class GPOutlierFilter(Transform):
             the posterior conditioned on all (see ``fit_detection_change_gp``).
         impulse_key: where known impulses are flagged (``ImpulseNoise``); when
             present, the decisions are scored (``precision_recall``). None: never.
+        two_step: beyond the paper, the two-step test above; needs
+            ``DetectionChange(two_step=True)`` (its two-step keys in ``"next"``,
+            the step before's one-step keys in the root).
         auto_fit: fit f as soon as the N_gp-th transition is recorded (inside
             the call that records it). ``False``: the caller fits when ``fit_due``
             (a training loop that shows line 16); a batch that runs past N_gp before
@@ -86,10 +100,13 @@ class GPOutlierFilter(Transform):
         n_grid: int = 512,
         n_hyper: int | None = 256,
         auto_fit: bool = True,
+        two_step: bool = False,
         detection_change_key: NestedKey = keys.DETECTION_CHANGE_PX,
         joint_step_key: NestedKey = keys.JOINT_STEP_NORM,
         inlier_key: NestedKey = keys.INLIER,
         impulse_key: NestedKey | None = keys.IMPULSE,
+        two_step_change_key: NestedKey = keys.DETECTION_CHANGE_2_PX,
+        two_step_norm_key: NestedKey = keys.JOINT_STEP_NORM_2,
     ):
         if n_gp < MIN_FIT_POINTS:
             raise ValueError(f"n_gp must be >= {MIN_FIT_POINTS}, got {n_gp}")
@@ -109,7 +126,9 @@ class GPOutlierFilter(Transform):
         self.n_gp, self.threshold_px, self.n_cameras = n_gp, threshold_px, n_cameras
         self.refit_every, self.trim_iterations = refit_every, trim_iterations
         self.likelihood, self.enabled = likelihood, enabled
-        self.auto_fit = auto_fit
+        self.auto_fit, self.two_step = auto_fit, two_step
+        self.two_step_change_key = two_step_change_key
+        self.two_step_norm_key = two_step_norm_key
         self.fit_kwargs = dict(
             iterations=iterations,
             lr=lr,
@@ -150,6 +169,10 @@ class GPOutlierFilter(Transform):
     def residual(self, change: torch.Tensor, joint_step: torch.Tensor) -> torch.Tensor:
         """|Delta Det - f(||Delta q||_2)|, (m, n_cameras) px."""
         return (change - self.predict(joint_step)).abs()
+
+    def within(self, change: torch.Tensor, joint_step: torch.Tensor) -> torch.Tensor:
+        """cond's test per camera, (m, n_cameras): within th of f (NaN: not)."""
+        return self.residual(change, joint_step) < self.threshold_px
 
     def precision_recall(self) -> tuple[float, float]:
         """Of the judged transitions: the share of flagged ones that were impulses,
@@ -204,13 +227,19 @@ class GPOutlierFilter(Transform):
         self.train_y[pos] = y.to(self.train_y)
 
     def decide(
-        self, x: torch.Tensor, y: torch.Tensor, impulse: torch.Tensor | None = None
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        impulse: torch.Tensor | None = None,
+        two_step: tuple[torch.Tensor, ...] | None = None,
     ) -> torch.Tensor:
         """Algorithm 1, line 3, for a flat batch of transitions in time order: x the
         (m, n_cameras) joint-step norms, y the (m, n_cameras) Delta Det (px) -> (m,)
         keep. Records the first N_gp transitions (kept) for the fit of line 16.
         ``impulse`` (m,): which transitions are known impulses, to score the
-        decisions (``n_impulses``, ``n_caught``; ``precision_recall``)."""
+        decisions (``n_impulses``, ``n_caught``; ``precision_recall``).
+        ``two_step``: (x, y) of the transition before each row, then (x, y) over
+        the two steps, each shaped like x: the two-step test (used when given)."""
         m = x.shape[0]
         keep = torch.ones(m, dtype=torch.bool, device=x.device)
         # before the fit: keep and record up to the N_gp-th transition, then fit
@@ -233,14 +262,22 @@ class GPOutlierFilter(Transform):
             if self.refit_every is not None:
                 due = int(self.last_fit_at) + self.refit_every - int(self.n_seen)
                 end = min(m, start + max(due, 1))
-            truth = None if impulse is None else impulse[start:end]
-            keep[start:end] = self._judge(x[start:end], y[start:end], truth)
+            rows = slice(start, end)
+            truth = None if impulse is None else impulse[rows]
+            pair = None if two_step is None else tuple(t[rows] for t in two_step)
+            keep[rows] = self._judge(x[rows], y[rows], truth, pair)
             start = end
         return keep
 
-    def _judge(self, x: torch.Tensor, y: torch.Tensor, impulse=None) -> torch.Tensor:
+    def _judge(
+        self, x: torch.Tensor, y: torch.Tensor, impulse=None, two_step=None
+    ) -> torch.Tensor:
         """cond after the fit; records the rows, refits when ``refit_every`` is due."""
-        inlier = (self.residual(y, x) < self.threshold_px).all(-1)
+        within = self.within(y, x)
+        if two_step is not None:  # a camera whose jump was its detection at t alone
+            x_before, y_before, x_2, y_2 = two_step
+            within |= ~self.within(y_before, x_before) & self.within(y_2, x_2)
+        inlier = within.all(-1)
         self.n_flagged.add_((~inlier).sum())
         if impulse is not None:
             self.n_impulses.add_(impulse.sum())
@@ -255,7 +292,9 @@ class GPOutlierFilter(Transform):
             self.fit()
         return inlier if self.enabled else torch.ones_like(inlier)
 
-    def _filter(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+    def _filter(
+        self, next_tensordict: TensorDictBase, tensordict: TensorDictBase
+    ) -> TensorDictBase:
         change = next_tensordict.get(self.detection_change_key, default=None)
         step = next_tensordict.get(self.joint_step_key, default=None)
         if change is None or step is None:
@@ -270,8 +309,27 @@ class GPOutlierFilter(Transform):
                 f"{self.n_cameras}"
             )
         batch = change.shape[:-1]
+
+        def flat(value: torch.Tensor) -> torch.Tensor:
+            return value.reshape(-1, value.shape[-1]).float().expand(-1, self.n_cameras)
+
         # (*batch, 1) = the paper's ||Delta q||_2; (*batch, n_cameras) = per camera
-        step = step.reshape(-1, step.shape[-1]).float().expand(-1, self.n_cameras)
+        step = flat(step)
+        two_step = None
+        if self.two_step:
+            sources = (
+                (tensordict, self.joint_step_key),
+                (tensordict, self.detection_change_key),
+                (next_tensordict, self.two_step_norm_key),
+                (next_tensordict, self.two_step_change_key),
+            )
+            missing = [k for td, k in sources if td.get(k, None) is None]
+            if missing:
+                raise KeyError(
+                    f"GPOutlierFilter(two_step=True) needs {missing}: use "
+                    "DetectionChange(two_step=True) before it"
+                )
+            two_step = tuple(flat(td.get(k)) for td, k in sources)
         impulse = (
             None
             if self.impulse_key is None
@@ -280,9 +338,7 @@ class GPOutlierFilter(Transform):
         if impulse is not None:  # the transition's reward read an impulse
             impulse = impulse.reshape(-1, impulse.shape[-1]).any(-1)
         with torch.no_grad():
-            keep = self.decide(
-                step, change.reshape(-1, self.n_cameras).float(), impulse
-            )
+            keep = self.decide(step, flat(change), impulse, two_step)
         next_tensordict.set(self.inlier_key, keep.reshape(*batch, 1))
         return next_tensordict
 
@@ -290,7 +346,7 @@ class GPOutlierFilter(Transform):
     def _step(
         self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
     ) -> TensorDictBase:
-        return self._filter(next_tensordict)
+        return self._filter(next_tensordict, tensordict)
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
@@ -304,7 +360,7 @@ class GPOutlierFilter(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """On transitions (``"next"`` holds the t+1 keys), e.g. a recorded stream."""
-        self._filter(tensordict.get("next"))
+        self._filter(tensordict.get("next"), tensordict)
         return tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

@@ -1,0 +1,187 @@
+"""The GP filter against impulses at a known rate (issue 15's controlled study).
+
+    python benchmarks/filter_impulses.py [--rates 0 0.03 0.1 0.3] [--run-lengths 1 5]
+        [--steps 4000] [--action-scales 1.0 0.3] [--seed 0]
+        [--out docs/results/impulse_study/filter]
+
+The learner's training env of ``--detection exact --impulse-rate R
+--impulse-run-length L`` (``build_env``: the true projection, corrupted by
+``ImpulseNoise``, eqs. 7-8, Delta Det) is driven by uniformly random moves of up to
+``scale x max_step_rad`` per joint (1.0: early exploration; smaller: the short moves
+of a policy that fixates) for ``--steps`` steps. The learner's filter
+(``make_gp_filter``: per-camera input, robust fit, th = 10 px, N_gp = 1000) then
+judges the same stream twice: with the paper's one-transition test, and with the
+two-step test (``--filter-two-step``). A transition is *corrupted* when its reward
+read an impulse (the flag ``ImpulseNoise`` writes at t+1); the filter is scored on
+the transitions after its fit:
+
+- precision: the share of dropped transitions that were corrupted;
+- recall: the share of corrupted transitions that were dropped;
+- removal: the share of transitions dropped.
+
+Writes ``filter_impulses.json`` and ``filter_impulses.png`` into ``--out``. Targets
+(issue 15): recall >= 0.8 at precision >= 0.5 on isolated impulses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDictBase  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from fixrl import keys  # noqa: E402
+from fixrl.training.learner_config import LearnerConfig  # noqa: E402
+from fixrl.training.reward_env import build_env, make_gp_filter  # noqa: E402
+
+RULES = {"paper": False, "two_step": True}  # the filter's test -> filter_two_step
+
+
+def stream(cfg: LearnerConfig, steps: int, scale: float, seed: int) -> TensorDictBase:
+    """``steps`` transitions of random moves in the learner's training env."""
+    env = build_env(cfg, object_set="train", seed=seed, training=True)
+    env.set_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    bound = scale * cfg.max_step_rad
+
+    def policy(td: TensorDictBase) -> TensorDictBase:
+        move = (torch.rand(3, generator=gen) * 2 - 1) * bound
+        return td.set(keys.ACTION, move.to(torch.float32))
+
+    with torch.no_grad():
+        td = env.rollout(steps, policy, break_when_any_done=False)
+    env.close()
+    return td
+
+
+def score(cfg: LearnerConfig, td: TensorDictBase) -> dict:
+    """The learner's filter on the stream, scored after its fit."""
+    gp_filter = make_gp_filter(cfg, auto_fit=True)
+    judged = gp_filter(td.clone())
+    after = slice(cfg.n_gp, None)
+    dropped = ~judged["next", keys.INLIER].reshape(-1)[after]
+    corrupted = judged[("next", *keys.IMPULSE)].any(-1).reshape(-1)[after]
+    caught = int((dropped & corrupted).sum())
+    n_dropped, n_corrupted = int(dropped.sum()), int(corrupted.sum())
+    return {
+        "judged": int(dropped.numel()),
+        "corrupted": n_corrupted,
+        "dropped": n_dropped,
+        "caught": caught,
+        "precision": caught / n_dropped if n_dropped else None,  # None: undefined
+        "recall": caught / n_corrupted if n_corrupted else None,
+        "removal": n_dropped / dropped.numel(),
+    }
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    scales = sorted({r["action_scale"] for r in rows}, reverse=True)
+    lengths = sorted({r["run_length"] for r in rows})
+    fig, axes = plt.subplots(
+        len(lengths), 2, figsize=(10, 3.6 * len(lengths)), squeeze=False
+    )
+    for i, length in enumerate(lengths):
+        for j, metric in enumerate(("precision", "recall")):
+            ax = axes[i, j]
+            for rule, style in (("paper", "--"), ("two_step", "-")):
+                for scale in scales:
+                    pts = sorted(
+                        (r["rate"], r[rule][metric])
+                        for r in rows
+                        if r["run_length"] == length
+                        and r["action_scale"] == scale
+                        and r[rule][metric] is not None
+                        and r["rate"] > 0
+                    )
+                    if pts:
+                        ax.plot(
+                            *zip(*pts, strict=True),
+                            style,
+                            marker="o",
+                            label=f"{rule}, moves x{scale:g}",
+                        )
+            target = 0.5 if metric == "precision" else 0.8
+            ax.axhline(target, color="gray", lw=0.8, ls=":")
+            kind = "isolated" if length == 1 else f"runs of {length} steps"
+            ax.set(
+                xscale="log",
+                ylim=(0, 1.02),
+                xlabel="impulse rate per camera",
+                ylabel=metric,
+                title=f"{metric}, {kind} impulses",
+            )
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--rates", type=float, nargs="+", default=[0.0, 0.03, 0.1, 0.3])
+    p.add_argument("--run-lengths", type=int, nargs="+", default=[1, 5])
+    p.add_argument("--action-scales", type=float, nargs="+", default=[1.0, 0.3])
+    p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="docs/results/impulse_study/filter")
+    a = p.parse_args()
+    base = LearnerConfig(reward="filtered", detection="exact", seed=a.seed)
+    if a.steps <= base.n_gp:
+        p.error(f"--steps {a.steps} must exceed N_gp = {base.n_gp} (the fit)")
+    if any(not 0 <= r < 1 for r in a.rates) or any(s <= 0 for s in a.action_scales):
+        p.error("--rates must lie in [0, 1) and --action-scales be > 0")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    combos = [
+        (rate, length, scale)
+        for length in a.run_lengths
+        for rate in a.rates
+        if not (rate == 0 and length > 1)  # rate 0 has no runs
+        for scale in a.action_scales
+    ]
+    rows, start = [], time.time()
+    for rate, length, scale in tqdm(combos, desc="streams"):
+        cfg = dataclasses.replace(
+            base,
+            impulse_rate=rate,
+            impulse_run_length=length,
+            filter_two_step=True,  # the env writes the two-step keys; rules below
+        )
+        td = stream(cfg, a.steps, scale, a.seed)
+        row = {"rate": rate, "run_length": length, "action_scale": scale}
+        for rule, two_step in RULES.items():
+            row[rule] = score(dataclasses.replace(cfg, filter_two_step=two_step), td)
+        rows.append(row)
+        tqdm.write(json.dumps(row))
+    report = {
+        "command": "python benchmarks/filter_impulses.py "
+        + " ".join(
+            f"--{k.replace('_', '-')} "
+            + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
+            for k, v in vars(a).items()
+        ),
+        "steps_per_stream": a.steps,
+        "n_gp": base.n_gp,
+        "threshold_px": base.filter_threshold_px,
+        "per_camera_input": base.filter_per_camera,
+        "likelihood": base.gp_likelihood,
+        "seconds": round(time.time() - start, 1),
+        "targets": {"precision": 0.5, "recall": 0.8, "on": "isolated impulses"},
+        "rows": rows,
+    }
+    (out / "filter_impulses.json").write_text(json.dumps(report, indent=2) + "\n")
+    figure(rows, out / "filter_impulses.png")
+    print(f"wrote {out}/filter_impulses.json and .png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,298 @@
+"""The controlled impulse study's report (issue 15, beyond the paper).
+
+Runs of the learner with ``--detection exact --impulse-rate R [--impulse-run-length
+L]`` learn from the true projection corrupted by ``ImpulseNoise`` at a known rate, so
+the worth of the GP filter is measured without the detector's own noise. Each run's
+``config.json`` says what it is (rate, run length, reward, the filter's test); the
+report needs no case names. Per (run length, rate) it gives:
+
+- the final e_p (eq. 11) of each rule, averaged over seeds: ``noisy`` (r_w, every
+  transition kept), ``filtered`` (r_wf, the paper's test) and ``two_step`` (r_wf with
+  the two-step test, ``--filter-two-step``);
+- noisy / filtered and noisy / two_step, with 95 % bootstrap intervals over seeds and
+  episodes (``bootstrap_means``);
+- the filter's precision and recall against the known impulses over the whole run
+  (the last ``filter_precision`` / ``filter_recall`` the learner logged; the noisy
+  case's filter judges without dropping, so it is scored too).
+
+Writes ``impulse_study.json``, ``impulse_study.md`` and ``impulse_study.png``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from fixrl.training.ablation_report import (
+    CI_LEVEL,
+    SETS,
+    bootstrap_means,
+    finished,
+    load_errors,
+)
+from fixrl.training.evaluation import fixation_stats
+from fixrl.training.logs import METRICS_DIR
+
+RULES = ("noisy", "filtered", "two_step")
+FILTER_METRICS = ("filter_precision", "filter_recall", "transitions_filtered_out")
+TARGETS = {"noisy_over_filtered": 1.5, "recall": 0.8, "precision": 0.5, "rate": 0.03}
+
+
+def _last_scalar(run_dir: Path, name: str) -> float | None:
+    path = run_dir / METRICS_DIR / "scalars" / f"{name}.csv"
+    if not path.exists():
+        return None
+    data = np.loadtxt(path, delimiter=",", ndmin=2)
+    return float(data[-1, 1]) if data.size else None
+
+
+def study_run(run_dir: Path) -> dict | None:
+    """The study's description of a finished run; None for any other run."""
+    if not finished(run_dir):
+        return None
+    cfg = json.loads((run_dir / "config.json").read_text())
+    weak = cfg.get("reward") in ("noisy", "filtered")
+    if cfg.get("detection") != "exact" or not weak:
+        return None
+    if cfg["reward"] == "noisy":
+        rule = "noisy"
+    else:
+        rule = "two_step" if cfg.get("filter_two_step") else "filtered"
+    return {
+        "run": run_dir.name,
+        "dir": run_dir,
+        "seed": int(cfg["seed"]),
+        "rate": float(cfg["impulse_rate"]),
+        "run_length": int(cfg["impulse_run_length"]),
+        "rule": rule,
+        "total_steps": int(cfg["total_steps"]),
+        **{s: fixation_stats(load_errors(run_dir, s)) for s in SETS},
+        "filter": {m: _last_scalar(run_dir, m) for m in FILTER_METRICS},
+    }
+
+
+def _interval(num: np.ndarray, den: np.ndarray) -> list[float]:
+    tail = (1 - CI_LEVEL) / 2 * 100
+    ratio = num / den
+    return [float(np.percentile(ratio, tail)), float(np.percentile(ratio, 100 - tail))]
+
+
+def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
+    """{"cells": [...], "steps", "seeds"}: one cell per (run length, rate); None
+    when none of the runs is a study run."""
+    runs = [r for r in (study_run(d) for d in run_dirs) if r is not None]
+    if not runs:
+        return None
+    cells = []
+    for length, rate in sorted({(r["run_length"], r["rate"]) for r in runs}):
+        group = [r for r in runs if r["run_length"] == length and r["rate"] == rate]
+        cell = {"run_length": length, "rate": rate, "rules": {}}
+        dirs = {}
+        for rule in RULES:
+            mine = [r for r in group if r["rule"] == rule]
+            mine.sort(key=lambda r: r["seed"])
+            if not mine:
+                continue
+            dirs[rule] = [r["dir"] for r in mine]
+            entry = {
+                s: {
+                    "mean": float(np.mean([r[s]["mean"] for r in mine])),
+                    "mean_sd": float(np.std([r[s]["mean"] for r in mine])),
+                    "median": float(np.mean([r[s]["median"] for r in mine])),
+                    "episodes_per_seed": [r[s]["n"] for r in mine],
+                }
+                for s in SETS
+            }
+            filt = [r["filter"] for r in mine]
+            for m in FILTER_METRICS:
+                vals = [f[m] for f in filt if f[m] is not None]
+                entry[m] = float(np.mean(vals)) if vals else None
+            entry["seeds"] = [r["seed"] for r in mine]
+            entry["runs"] = [r["run"] for r in mine]
+            cell["rules"][rule] = entry
+        boot = bootstrap_means(dirs, bootstrap) if bootstrap and dirs else None
+        cell["ratios"] = {}
+        for other in ("filtered", "two_step"):
+            if "noisy" not in cell["rules"] or other not in cell["rules"]:
+                continue
+            cell["ratios"][f"noisy/{other}"] = {
+                s: {
+                    "value": cell["rules"]["noisy"][s]["mean"]
+                    / cell["rules"][other][s]["mean"],
+                    "interval": None
+                    if boot is None
+                    else _interval(boot[s]["noisy"], boot[s][other]),
+                }
+                for s in SETS
+            }
+        cells.append(cell)
+    return {
+        "cells": cells,
+        "total_steps": sorted({r["total_steps"] for r in runs}),
+        "seeds": sorted({r["seed"] for r in runs}),
+        "targets": TARGETS,
+    }
+
+
+def _rate_label(rate: float) -> str:
+    return f"{rate * 100:g} %"
+
+
+def plot_impulse_study(study: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lengths = sorted({c["run_length"] for c in study["cells"]})
+    fig, axes = plt.subplots(
+        len(lengths), 2, figsize=(11, 3.8 * len(lengths)), squeeze=False
+    )
+    colours = {"noisy": "tab:red", "filtered": "tab:blue", "two_step": "tab:green"}
+    for i, length in enumerate(lengths):
+        cells = [c for c in study["cells"] if c["run_length"] == length]
+        rates = [c["rate"] for c in cells]
+        x = np.arange(len(rates))
+        kind = "isolated" if length == 1 else f"runs of {length} steps"
+        ax = axes[i, 0]
+        for rule in RULES:
+            for object_set, style in (("test", "-"), ("train", ":")):
+                pts = [
+                    (k, c["rules"][rule][object_set]["mean"])
+                    for k, c in enumerate(cells)
+                    if rule in c["rules"]
+                ]
+                if pts:
+                    ax.plot(
+                        *zip(*pts, strict=True),
+                        style,
+                        marker="o",
+                        color=colours[rule],
+                        label=f"{rule} ({object_set})",
+                    )
+        ax.set(
+            xticks=x,
+            xticklabels=[_rate_label(r) for r in rates],
+            xlabel="impulse rate per camera",
+            ylabel="final mean e_p (px)",
+            title=f"Final e_p, {kind} impulses",
+        )
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+        ax = axes[i, 1]
+        for rule in ("filtered", "two_step", "noisy"):
+            for metric, style in (("filter_precision", "-"), ("filter_recall", "--")):
+                pts = [
+                    (k, c["rules"][rule][metric])
+                    for k, c in enumerate(cells)
+                    if rule in c["rules"] and c["rules"][rule][metric] is not None
+                ]
+                if pts:
+                    ax.plot(
+                        *zip(*pts, strict=True),
+                        style,
+                        marker="o",
+                        color=colours[rule],
+                        label=f"{metric.split('_')[1]} ({rule})",
+                    )
+        for target in (TARGETS["precision"], TARGETS["recall"]):
+            ax.axhline(target, color="gray", lw=0.8, ls=":")
+        ax.set(
+            xticks=x,
+            xticklabels=[_rate_label(r) for r in rates],
+            ylim=(0, 1.02),
+            xlabel="impulse rate per camera",
+            ylabel="over the whole run",
+            title=f"The filter against the known impulses, {kind}",
+        )
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    return "-" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _e_p(cell: dict, rule: str) -> str:
+    entry = cell["rules"].get(rule)
+    if entry is None:
+        return "-"
+    return f"{entry['train']['mean']:.2f} / {entry['test']['mean']:.2f}"
+
+
+def _ratio(cell: dict, name: str) -> str:
+    r = cell["ratios"].get(name)
+    if r is None:
+        return "-"
+    lo_hi = r["test"]["interval"]
+    ci = "" if lo_hi is None else f" [{lo_hi[0]:.2f}, {lo_hi[1]:.2f}]"
+    return f"{r['test']['value']:.2f}{ci}"
+
+
+def _pr(cell: dict, rule: str) -> str:
+    entry = cell["rules"].get(rule)
+    if entry is None:
+        return "-"
+    precision, recall = entry["filter_precision"], entry["filter_recall"]
+    return f"{_fmt(precision)} / {_fmt(recall)}"
+
+
+def impulse_markdown(study: dict) -> str:
+    steps = ", ".join(f"{s:,}" for s in study["total_steps"])
+    lines = [
+        "# The controlled impulse study",
+        "",
+        f"The exact detection corrupted by impulses at a known rate; {steps} training "
+        f"steps per run, seeds {study['seeds']}. Final e_p in px (mean over the "
+        "evaluation episodes, averaged over seeds; train / test). The ratios carry "
+        f"their {CI_LEVEL:.0%} bootstrap interval over seeds and episodes. Precision "
+        "and recall: the filter's decisions against the known impulses over the "
+        "whole run (a noisy run's filter judges without dropping).",
+        "",
+        "| impulses | rate | noisy | filtered | two-step | noisy / filtered (test) "
+        "| noisy / two-step (test) | filtered P / R | two-step P / R | episodes |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in study["cells"]:
+        episodes = sorted(
+            {
+                n
+                for r in c["rules"].values()
+                for s in SETS
+                for n in r[s]["episodes_per_seed"]
+            }
+        )
+        kind = "isolated" if c["run_length"] == 1 else f"runs of {c['run_length']}"
+        lines.append(
+            f"| {kind} | {_rate_label(c['rate'])} | {_e_p(c, 'noisy')} | "
+            f"{_e_p(c, 'filtered')} | {_e_p(c, 'two_step')} | "
+            f"{_ratio(c, 'noisy/filtered')} | {_ratio(c, 'noisy/two_step')} | "
+            f"{_pr(c, 'filtered')} | {_pr(c, 'two_step')} | "
+            f"{', '.join(map(str, episodes))} |"
+        )
+    t = study["targets"]
+    lines += [
+        "",
+        f"Targets (issue 15) at {_rate_label(t['rate'])} isolated impulses: noisy / "
+        f"filtered >= {t['noisy_over_filtered']}, and the filter's recall >= "
+        f"{t['recall']} at precision >= {t['precision']}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_impulse_report(report_dir: Path, run_dirs: list[Path]) -> dict | None:
+    """The study's files in ``report_dir``; None (none written) without study runs."""
+    study = impulse_study(run_dirs)
+    if study is None:
+        return None
+    report_dir.mkdir(parents=True, exist_ok=True)
+    plot_impulse_study(study, report_dir / "impulse_study.png")
+    (report_dir / "impulse_study.md").write_text(impulse_markdown(study))
+    (report_dir / "impulse_study.json").write_text(json.dumps(study, indent=2) + "\n")
+    return study
