@@ -92,8 +92,8 @@ def figure(rows: list[dict], path: Path) -> None:
     for i, length in enumerate(lengths):
         for j, metric in enumerate(("precision", "recall")):
             ax = axes[i, j]
-            for rule, style in (("paper", "--"), ("two_step", "-")):
-                for scale in scales:
+            for rule, colour in (("paper", "tab:blue"), ("two_step", "tab:green")):
+                for scale, style in zip(scales, ("-", "--", ":", "-."), strict=False):
                     pts = sorted(
                         (r["rate"], r[rule][metric])
                         for r in rows
@@ -107,18 +107,23 @@ def figure(rows: list[dict], path: Path) -> None:
                             *zip(*pts, strict=True),
                             style,
                             marker="o",
-                            label=f"{rule}, moves x{scale:g}",
+                            color=colour,
+                            label=f"{rule} test, moves x{scale:g}",
                         )
             target = 0.5 if metric == "precision" else 0.8
             ax.axhline(target, color="gray", lw=0.8, ls=":")
             kind = "isolated" if length == 1 else f"runs of {length} steps"
+            rates = sorted({r["rate"] for r in rows if r["rate"] > 0})
             ax.set(
                 xscale="log",
+                xticks=rates,
+                xticklabels=[f"{r * 100:g} %" for r in rates],
                 ylim=(0, 1.02),
                 xlabel="impulse rate per camera",
                 ylabel=metric,
                 title=f"{metric}, {kind} impulses",
             )
+            ax.minorticks_off()
             ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -133,7 +138,16 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=4000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="docs/results/impulse_study/filter")
+    p.add_argument(
+        "--replot",
+        action="store_true",
+        help="only redraw the figure from <out>/filter_impulses.json",
+    )
     a = p.parse_args()
+    if a.replot:
+        report = json.loads((Path(a.out) / "filter_impulses.json").read_text())
+        figure(report["rows"], Path(a.out) / "filter_impulses.png")
+        return
     base = LearnerConfig(reward="filtered", detection="exact", seed=a.seed)
     if a.steps <= base.n_gp:
         p.error(f"--steps {a.steps} must exceed N_gp = {base.n_gp} (the fit)")

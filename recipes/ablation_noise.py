@@ -27,7 +27,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from fixrl.training.ablation_report import write_report
+from fixrl.training.ablation_report import export_run, finished, write_report
 from fixrl.training.config import build_config, dataclass_parser
 from fixrl.training.impulse_report import write_impulse_report
 from fixrl.training.learner_config import (
@@ -192,6 +192,10 @@ class AblationConfig:
     'local' to start a local Ray; empty: local processes."""
     report_only: bool = False
     """Run nothing; aggregate the finished runs."""
+    export_dir: str = ""
+    """Also copy each finished run's report inputs and logs (not its checkpoint) into
+    <export_dir>/<case>_s<seed>, e.g. docs/results/table2; then --report-only
+    --sweep-dir <export_dir> makes the same report from the copy."""
     smoothing: float = 0.01
     """alpha of the exponential smoothing of the Fig. 8 curves."""
     reach_px: float = 10.0
@@ -391,6 +395,13 @@ def main(cfg: AblationConfig) -> dict:
         oracle_placements=cfg.oracle_placements,
     )
     study = write_impulse_report(report_dir, [r.run_dir for r in runs])
+    if cfg.export_dir:
+        for run in runs:
+            if (
+                finished(run.run_dir)
+                and run.run_dir.parent != Path(cfg.export_dir).resolve()
+            ):
+                export_run(run.run_dir, Path(cfg.export_dir))
     print(
         f"[ablation] report: {report_dir / 'report.md'}"
         + (f" and {report_dir / 'impulse_study.md'}" if study else "")

@@ -336,3 +336,30 @@ def test_help_prints_with_percent_signs_in_the_option_texts():
         check=True,
     ).stdout
     assert "30 % of the steps" in out and "{impulse,quick,tiny}" in out
+
+
+def test_export_copies_what_the_report_reads(sweep, tmp_path):
+    """A run's copy for docs/results/ gives the same table and curve, without the
+    checkpoint or the video."""
+    root, _ = sweep
+    runs = {case: [root / f"{case}_s0"] for case in CASES}
+    copies = {
+        case: [ablation_report.export_run(dirs[0], tmp_path)]
+        for case, dirs in runs.items()
+    }
+    assert ablation_report.table_ii(copies) == ablation_report.table_ii(runs)
+    for case in CASES:
+        original, copy = runs[case][0], copies[case][0]
+        assert (copy / "fixation_error.csv.gz").exists()
+        for a, b in zip(
+            ablation_report.load_curve(original),
+            ablation_report.load_curve(copy),
+            strict=True,
+        ):
+            assert a.tolist() == b.tolist()
+        assert (copy / "config.json").read_text() == (
+            original / "config.json"
+        ).read_text()
+    assert not list(tmp_path.rglob("checkpoint*")) and not list(tmp_path.rglob("*.gif"))
+    with pytest.raises(ValueError, match="no finished evaluation"):
+        ablation_report.export_run(tmp_path / "empty", tmp_path / "out")

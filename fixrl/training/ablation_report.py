@@ -16,7 +16,9 @@ holds the evaluation's spread only, and the report says so.
 from __future__ import annotations
 
 import csv
+import gzip
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +64,40 @@ def finished(run_dir: Path) -> bool:
         all((ev / f).exists() for f in ("errors_train.csv", "errors_test.csv"))
         and curve_file(run_dir).exists()
     )
+
+
+EXPORTED = ("config.json", "train.log", "fig8_learning_curve.png")
+"""Files of a run folder that ``export_run`` copies as they are (beside the gzipped
+per-step e_p, the evaluation without its video, and the metric scalars)."""
+
+
+def export_run(run_dir: Path, dest: Path) -> Path:
+    """Copy what the report reads, and the run's logs, into ``dest / run_dir.name``:
+    a few MB a run, for ``docs/results/`` (the checkpoint, buffer, wandb files and
+    the evaluation video stay behind). Returns the copy's folder."""
+    if not finished(run_dir):
+        raise ValueError(f"{run_dir} has no finished evaluation: nothing to export")
+    out = dest / run_dir.name
+    out.mkdir(parents=True, exist_ok=True)
+    for name in EXPORTED:
+        if (run_dir / name).exists():
+            shutil.copy2(run_dir / name, out / name)
+    source = curve_file(run_dir)
+    if source.suffix == ".gz":
+        shutil.copy2(source, out / source.name)
+    else:
+        with open(source, "rb") as f, gzip.open(out / f"{source.name}.gz", "wb") as g:
+            shutil.copyfileobj(f, g)
+    shutil.copytree(
+        run_dir / "evaluation",
+        out / "evaluation",
+        ignore=shutil.ignore_patterns("*.gif"),
+        dirs_exist_ok=True,
+    )
+    scalars = run_dir / "metrics" / "scalars"
+    if scalars.is_dir():
+        shutil.copytree(scalars, out / "metrics" / "scalars", dirs_exist_ok=True)
+    return out
 
 
 def load_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
