@@ -269,6 +269,8 @@ def test_bootstrap_intervals_bracket_the_ratios(tmp_path):
         ablation_report.table_ii(runs), ablation_report.bootstrap_means(runs, 500)
     )
     noisy, filtered, generalisation = checks
+    shares = ablation_report.table_ii(runs)["train"]["noisy"]["below_px"]
+    assert shares == {"5": 0.75, "10": 1.0}  # episodes 2, 4, 6, 4 in both seeds
     lo, hi = noisy["ci"]["train: noisy/filtered"]
     assert 1.0 <= lo < 2.0 < hi <= 3.0 and noisy["passed"]
     # supervised seed means 2 and 20: the seed draw sets filtered/supervised
@@ -296,6 +298,7 @@ def test_report_states_the_true_seeds_and_episodes_of_each_case(tmp_path):
     assert table["train"]["noisy"]["seeds"] == 2
     assert table["train"]["noisy"]["episodes_per_seed"] == [4, 2]
     assert table["test"]["filtered"]["episodes_per_seed"] == [3]
+    assert table["train"]["noisy"]["below_px"] == {"5": 1.0, "10": 1.0}
     used = ablation_report.budget(runs)
     assert used["seeds"] == {"noisy": 2, "filtered": 1} and used["reduced"]
     lines = [ablation_report.budget_line(c, e) for c, e in used["cases"].items()]

@@ -31,6 +31,8 @@ from fixrl.training.evaluation import (
 )
 
 SETS, STATS = ("train", "test"), ("mean", "median", "std")
+SHARE_PX = (5.0, 10.0)
+"""Table II also gives the share of episodes that end below each of these e_p."""
 LABELS = {"noisy": "r_w", "filtered": "r_wf", "supervised": "r_s"}  # Table II columns
 PAPER_TABLE_II = {  # px, 200 x 200 frame; mean, median, std of e_p
     "train": {
@@ -114,7 +116,9 @@ def load_errors(run_dir: Path, object_set: str) -> np.ndarray:
 
 
 def table_ii(runs: dict[str, list[Path]]) -> dict:
-    """{set: {case: mean/median/std averaged over seeds, mean_sd, seeds, episodes}}."""
+    """{set: {case: mean/median/std averaged over seeds, mean_sd, below_px (the
+    share of episodes below each ``SHARE_PX``, averaged over seeds), seeds,
+    episodes}}."""
     table = {}
     for object_set in SETS:
         table[object_set] = {}
@@ -122,6 +126,12 @@ def table_ii(runs: dict[str, list[Path]]) -> dict:
             rows = [fixation_stats(load_errors(d, object_set)) for d in dirs]
             entry = {s: float(np.mean([r[s] for r in rows])) for s in STATS}
             entry["mean_sd"] = float(np.std([r["mean"] for r in rows]))
+            entry["below_px"] = {
+                f"{px:g}": float(
+                    np.mean([(load_errors(d, object_set) < px).mean() for d in dirs])
+                )
+                for px in SHARE_PX
+            }
             entry["seeds"] = len(rows)
             entry["episodes_per_seed"] = [int(r["n"]) for r in rows]
             entry["episodes"] = int(sum(entry["episodes_per_seed"]))
@@ -479,6 +489,9 @@ def write_table(table: dict, out: Path) -> str:
             paper = PAPER_TABLE_II[s].get(c)
             cells.append(cell + (f" [{paper[STATS.index(stat)]:.2f}]" if paper else ""))
         lines.append(f"| {stat}(e_p) | " + " | ".join(cells) + " |")
+    for px in SHARE_PX:
+        shares = [f"{table[s][c]['below_px'][f'{px:g}']:.1%}" for s, c in cols]
+        lines.append(f"| share e_p < {px:g} px | " + " | ".join(shares) + " |")
     lines.append(
         "| seeds × episodes | "
         + " | ".join(_seeds_by_episodes(table[s][c]) for s, c in cols)
