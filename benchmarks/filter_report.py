@@ -79,6 +79,35 @@ def transitions(s: dict) -> tuple[TensorDict, np.ndarray, np.ndarray]:
     return td, before, after
 
 
+def with_step_before(td: TensorDict, s: dict, before: np.ndarray, change) -> None:
+    """The root keys the two-step test reads: the previous transition's Delta Det
+    and ||Delta q|| (0 on an episode's first transition) and the detections and
+    joints of t-1 (NaN there), as an env with ``DetectionChange(two_step=True)``
+    carries them."""
+    has_prev = s["step"][before] > 0
+    prev = np.where(has_prev, before - 1, before)
+    det = torch.as_tensor(s["detection"][prev], dtype=torch.float32)
+    joints = torch.as_tensor(s["joints"][prev], dtype=torch.float32)
+    step_before = TensorDict(
+        {
+            keys.DETECTION_LEFT: det[:, 0],
+            keys.DETECTION_RIGHT: det[:, 1],
+            keys.JOINTS: joints,
+            "next": td.exclude("next").clone(),
+        },
+        batch_size=td.batch_size,
+    )
+    one_step = DetectionChange(camera_joints=change.camera_joints)
+    nxt = one_step(step_before)["next"]
+    first = torch.as_tensor(~has_prev)
+    for key in (keys.DETECTION_CHANGE_PX, keys.JOINT_STEP_NORM):
+        td[key] = nxt[key].masked_fill(first[:, None], 0.0)
+    td[keys.DETECTION_BEFORE] = torch.stack([det[:, 0], det[:, 1]], dim=-2).masked_fill(
+        first[:, None, None], float("nan")
+    )
+    td[keys.JOINTS_BEFORE] = joints.masked_fill(first[:, None], float("nan"))
+
+
 def scores(removed: np.ndarray, positive: np.ndarray) -> dict:
     hit = int((removed & positive).sum())
     return {
@@ -157,6 +186,11 @@ def main() -> None:
         action="store_true",
         help="beyond the paper: f of each camera's own joints (pan, tilt)",
     )
+    p.add_argument(
+        "--two-step",
+        action="store_true",
+        help="beyond the paper: the filter's two-step test (docs/filter.md)",
+    )
     p.add_argument("--out", default="runs/filter_report")
     a = p.parse_args()
     stream_path, out = Path(a.stream), Path(a.out)
@@ -180,8 +214,13 @@ def main() -> None:
         threshold_px=a.threshold_px,
         trim_iterations=a.trim,
         likelihood=a.likelihood,
+        two_step=a.two_step,
     )
-    change = DetectionChange(camera_joints=CAMERA_JOINTS if a.per_camera else None)
+    change = DetectionChange(
+        camera_joints=CAMERA_JOINTS if a.per_camera else None, two_step=a.two_step
+    )
+    if a.two_step:
+        with_step_before(td, s, before, change)
     filt(change(td))
     post = slice(a.n_gp, None)
     removed = ~td["next", keys.INLIER].squeeze(-1).numpy()[post]
@@ -209,6 +248,7 @@ def main() -> None:
         "threshold_px": a.threshold_px,
         "trim_iterations": a.trim,
         "per_camera_input": a.per_camera,
+        "two_step": a.two_step,
         "impulse_state_rate": float(impulse.mean()),
         "removal_rate": float(removed.mean()),
         "corrupted_t1": scores(removed, corrupted),
