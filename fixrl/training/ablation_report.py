@@ -536,7 +536,8 @@ def _markdown(
     lines.append("")
     if used["reduced"]:
         lines.append(
-            "**Reduced budget**: these numbers are not the paper's protocol; "
+            "**Reduced budget** (fewer seeds, steps or episodes than the paper's, "
+            "e.g. a partial sweep): these numbers are not the paper's protocol; "
             "compare trends, not values."
         )
     lines += [
