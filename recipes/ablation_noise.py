@@ -92,8 +92,10 @@ CASES = {
         "false",
     ),
 }
-IMPULSE_RATES = (0.0, 0.03, 0.1, 0.3)
-"""The controlled impulse study's rates (0.03: the paper's SII-C3 figure)."""
+IMPULSE_RATES = (0.0, 0.015, 0.03, 0.1, 0.3)
+"""The controlled impulse study's rates, per camera. A transition's reward is corrupted
+when either camera's detection is, 1 - (1 - rate)^2 of them: 1.5 % per camera is the
+paper's "about 3 % of the samples" (SII-C3), 3 % per camera about 6 %."""
 PERSISTENT_RUN = 5
 """Steps a persistent impulse holds its wrong position."""
 
@@ -127,9 +129,11 @@ def impulse_case(
 
 
 def impulse_name(rule: str, rate: float, run_length: int = 1) -> str:
-    """impulse<percent>[_run<L>]_<rule>, e.g. impulse3_noisy, impulse10_run5_twostep."""
+    """impulse<percent>[_run<L>]_<rule>, e.g. impulse3_noisy, impulse1p5_twostep,
+    impulse10_run5_filtered."""
     run_tag = "" if run_length == 1 else f"_run{run_length}"
-    return f"impulse{round(rate * 100)}{run_tag}_{rule}"
+    percent = f"{rate * 100:g}".replace(".", "p")
+    return f"impulse{percent}{run_tag}_{rule}"
 
 
 for _rate in IMPULSE_RATES:
@@ -139,16 +143,20 @@ for _rate in IMPULSE_RATES:
                 _reward, _rate, _run, _two_step
             )
 IMPULSE_STUDY = (
-    *(impulse_name(rule, 0.03) for rule in IMPULSE_RULES),
+    *(impulse_name(rule, 0.015) for rule in IMPULSE_RULES),
     impulse_name("noisy", 0.0),
     impulse_name("filtered", 0.0),
-    *(impulse_name(rule, rate) for rate in (0.1, 0.3) for rule in IMPULSE_RULES),
+    *(impulse_name(rule, rate) for rate in (0.03, 0.1) for rule in IMPULSE_RULES),
+    impulse_name("noisy", 0.3),
+    impulse_name("filtered", 0.3),
     impulse_name("noisy", 0.1, PERSISTENT_RUN),
     impulse_name("filtered", 0.1, PERSISTENT_RUN),
 )
-"""The cases of ``--preset impulse``, the paper's 3 % first: isolated impulses at every
-rate for the three rules (the two-step test is the paper's at rate 0, so not run), and
-persistent ones at 10 %, where the two-step test cannot help."""
+"""The cases of ``--preset impulse`` (15 runs), the paper's 3 % of the samples first:
+isolated impulses at every rate for noisy and filtered, and for the two-step test where
+it can differ (at 0 it is the paper's test; at 30 % the fit breaks for both,
+``benchmarks/filter_impulses.py``), and persistent ones at 10 %, where the two-step
+test cannot help."""
 
 
 @dataclass
@@ -166,7 +174,7 @@ class AblationConfig:
     paper (the paper's own configuration: that detector, the literal filter,
     BatchNorm, two trunks), and the controlled impulse study impulse<pct>[_run5]_
     <noisy|filtered|twostep> (the exact detection with isolated or 5-step impulses
-    at 0, 3, 10 or 30 % of the steps, ``fixrl.transforms.impulse_noise``; twostep:
+    at 0, 1.5, 3, 10 or 30 % of each camera's steps, ``fixrl.transforms.impulse_noise``; twostep:
     filtered with the filter's two-step test)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""

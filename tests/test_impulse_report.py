@@ -89,7 +89,10 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
 
     study = write_impulse_report(tmp_path / "report", runs)
     md = (tmp_path / "report" / "impulse_study.md").read_text()
-    assert "| isolated | 3 % | 6.00 / 6.00 | 3.00 / 3.00 | 2.00 / 2.00 | 2.00 [" in md
+    assert (
+        "| isolated | 3 % (5.9%) | 6.00 / 6.00 | 3.00 / 3.00 | 2.00 / 2.00 | 2.00 ["
+        in md
+    )
     assert "| 0.45 / 0.90 | 0.80 / 0.85 | 2 |" in md
     assert (tmp_path / "report" / "impulse_study.png").stat().st_size > 0
     assert json.loads((tmp_path / "report" / "impulse_study.json").read_text())
@@ -117,10 +120,11 @@ def test_the_two_step_case_and_the_impulse_preset_wire_the_learner():
     assert two_step.filter_two_step and make_gp_filter(two_step).two_step
     assert (two_step.total_steps, two_step.eval_episodes) == (52_500, 500)
     assert study.cases[:3] == (
-        "impulse3_noisy",
-        "impulse3_filtered",
-        "impulse3_twostep",
+        "impulse1p5_noisy",
+        "impulse1p5_filtered",
+        "impulse1p5_twostep",
     )
+    assert len(study.cases) == 15 and "impulse30_twostep" not in study.cases
     assert study.seeds == (0,) and "impulse0_twostep" not in study.cases
     assert all(c in ablation_noise.CASES for c in study.cases)
     _, paper_test = learner("impulse3_filtered")

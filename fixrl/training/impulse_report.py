@@ -38,6 +38,14 @@ from fixrl.training.logs import METRICS_DIR
 RULES = ("noisy", "filtered", "two_step")
 FILTER_METRICS = ("filter_precision", "filter_recall", "transitions_filtered_out")
 TARGETS = {"noisy_over_filtered": 1.5, "recall": 0.8, "precision": 0.5, "rate": 0.03}
+"""Issue 15's targets at 3 % isolated impulses (read per camera here; 1.5 % per camera
+is the paper's 3 % of the samples, see ``corrupted_share``)."""
+
+
+def corrupted_share(rate: float, n_cameras: int = 2) -> float:
+    """The long-run share of transitions whose reward reads an impulse when each
+    camera's detection is one with probability ``rate``, independently."""
+    return 1.0 - (1.0 - rate) ** n_cameras
 
 
 def _last_scalar(run_dir: Path, name: str) -> float | None:
@@ -88,7 +96,12 @@ def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
     cells = []
     for length, rate in sorted({(r["run_length"], r["rate"]) for r in runs}):
         group = [r for r in runs if r["run_length"] == length and r["rate"] == rate]
-        cell = {"run_length": length, "rate": rate, "rules": {}}
+        cell = {
+            "run_length": length,
+            "rate": rate,
+            "corrupted_share": corrupted_share(rate),
+            "rules": {},
+        }
         dirs = {}
         for rule in RULES:
             mine = [r for r in group if r["rule"] == rule]
@@ -254,8 +267,9 @@ def impulse_markdown(study: dict) -> str:
         "and recall: the filter's decisions against the known impulses over the "
         "whole run (a noisy run's filter judges without dropping).",
         "",
-        "| impulses | rate | noisy | filtered | two-step | noisy / filtered (test) "
-        "| noisy / two-step (test) | filtered P / R | two-step P / R | episodes |",
+        "| impulses | rate per camera (transitions) | noisy | filtered | two-step "
+        "| noisy / filtered (test) | noisy / two-step (test) | filtered P / R "
+        "| two-step P / R | episodes |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in study["cells"]:
@@ -269,7 +283,8 @@ def impulse_markdown(study: dict) -> str:
         )
         kind = "isolated" if c["run_length"] == 1 else f"runs of {c['run_length']}"
         lines.append(
-            f"| {kind} | {_rate_label(c['rate'])} | {_e_p(c, 'noisy')} | "
+            f"| {kind} | {_rate_label(c['rate'])} ({c['corrupted_share']:.1%}) | "
+            f"{_e_p(c, 'noisy')} | "
             f"{_e_p(c, 'filtered')} | {_e_p(c, 'two_step')} | "
             f"{_ratio(c, 'noisy/filtered')} | {_ratio(c, 'noisy/two_step')} | "
             f"{_pr(c, 'filtered')} | {_pr(c, 'two_step')} | "
@@ -280,7 +295,9 @@ def impulse_markdown(study: dict) -> str:
         "",
         f"Targets (issue 15) at {_rate_label(t['rate'])} isolated impulses: noisy / "
         f"filtered >= {t['noisy_over_filtered']}, and the filter's recall >= "
-        f"{t['recall']} at precision >= {t['precision']}.",
+        f"{t['recall']} at precision >= {t['precision']}. Rates are per camera; a "
+        "transition's reward is corrupted when either camera's detection is, so "
+        "1.5 % per camera is the paper's 'about 3 % of the samples'.",
         "",
     ]
     return "\n".join(lines)
