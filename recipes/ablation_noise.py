@@ -174,8 +174,9 @@ class AblationConfig:
     paper (the paper's own configuration: that detector, the literal filter,
     BatchNorm, two trunks), and the controlled impulse study impulse<pct>[_run5]_
     <noisy|filtered|twostep> (the exact detection with isolated or 5-step impulses
-    at 0, 1.5, 3, 10 or 30 % of each camera's steps, ``fixrl.transforms.impulse_noise``; twostep:
-    filtered with the filter's two-step test)."""
+    at 0, 1.5, 3, 10 or 30 % of each camera's steps,
+    ``fixrl.transforms.impulse_noise``; twostep: filtered with the filter's two-step
+    test)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""
     sweep_dir: str = "runs/ablation_noise"
