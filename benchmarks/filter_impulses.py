@@ -1,7 +1,7 @@
 """The GP filter against impulses at a known rate (issue 15's controlled study).
 
-    python benchmarks/filter_impulses.py [--rates 0 0.03 0.1 0.3] [--run-lengths 1 5]
-        [--steps 4000] [--action-scales 1.0 0.3] [--seed 0]
+    python benchmarks/filter_impulses.py [--rates 0 0.015 0.03 0.1 0.3]
+        [--run-lengths 1 5] [--steps 4000] [--action-scales 1.0 0.3] [--seed 0]
         [--out docs/results/impulse_study/filter]
 
 The learner's training env of ``--detection exact --impulse-rate R
@@ -132,7 +132,9 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--rates", type=float, nargs="+", default=[0.0, 0.03, 0.1, 0.3])
+    p.add_argument(
+        "--rates", type=float, nargs="+", default=[0.0, 0.015, 0.03, 0.1, 0.3]
+    )
     p.add_argument("--run-lengths", type=int, nargs="+", default=[1, 5])
     p.add_argument("--action-scales", type=float, nargs="+", default=[1.0, 0.3])
     p.add_argument("--steps", type=int, default=4000)
