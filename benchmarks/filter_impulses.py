@@ -184,6 +184,7 @@ def main() -> None:
             f"--{k.replace('_', '-')} "
             + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
             for k, v in vars(a).items()
+            if not isinstance(v, bool)  # --replot: not part of a measuring run
         ),
         "steps_per_stream": a.steps,
         "n_gp": base.n_gp,
