@@ -179,6 +179,9 @@ class AblationConfig:
     test)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""
+    case_seeds: tuple[str, ...] = ()
+    """Other seeds for some cases, as case=seed[,seed...], e.g. paper=0: that case
+    runs (and is reported) with those seeds only."""
     sweep_dir: str = "runs/ablation_noise"
     """Folder of the run folders <case>_s<seed>."""
     report_dir: str = ""
@@ -309,11 +312,20 @@ def clear_partial(run_dir: Path) -> None:
     shutil.rmtree(run_dir / "metrics", ignore_errors=True)
 
 
+def seeds_of(cfg: AblationConfig, case: str) -> tuple[int, ...]:
+    """The seeds of ``case``: its ``--case-seeds`` entry, else ``--seeds``."""
+    for entry in cfg.case_seeds:
+        name, _, seeds = entry.partition("=")
+        if name == case:
+            return tuple(int(x) for x in seeds.split(","))
+    return cfg.seeds
+
+
 def plan(cfg: AblationConfig) -> list[Run]:
     """Every (case, seed) of the sweep, with its learner options and action."""
     runs = []
     for case in cfg.cases:
-        for seed in cfg.seeds:
+        for seed in seeds_of(cfg, case):
             run_dir = (Path(cfg.sweep_dir) / f"{case}_s{seed}").resolve()
             argv = learner_argv(cfg, case, seed, run_dir)
             learner = parse_learner_args(argv)  # bad learner options fail here
@@ -373,6 +385,17 @@ def validate(cfg: AblationConfig) -> None:
         )
     if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {cfg.seeds}")
+    for entry in cfg.case_seeds:
+        name, sep, seeds = entry.partition("=")
+        try:
+            values = [int(x) for x in seeds.split(",")] if sep else []
+        except ValueError:
+            values = []
+        if name not in cfg.cases or not values or len(set(values)) != len(values):
+            raise ValueError(
+                f"--case-seeds entry {entry!r} must be case=seed[,seed...] with a case "
+                f"of --cases {list(cfg.cases)} and distinct integer seeds, e.g. paper=0"
+            )
     if cfg.workers < 1 or cfg.threads < 1:
         raise ValueError(
             f"workers and threads must be >= 1, got {cfg.workers}, {cfg.threads}"

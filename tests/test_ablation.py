@@ -366,3 +366,25 @@ def test_export_copies_what_the_report_reads(sweep, tmp_path):
     assert not list(tmp_path.rglob("checkpoint*")) and not list(tmp_path.rglob("*.gif"))
     with pytest.raises(ValueError, match="no finished evaluation"):
         ablation_report.export_run(tmp_path / "empty", tmp_path / "out")
+
+
+def test_case_seeds_give_one_case_its_own_seeds(tmp_path):
+    """--case-seeds paper=0: the paper's configuration at one seed beside 3-seed cases;
+    a malformed entry names the form."""
+    cfg = ablation_noise.parse_args(
+        [
+            "--cases",
+            "noisy",
+            "paper",
+            "--case-seeds",
+            "paper=0",
+            "--sweep-dir",
+            str(tmp_path),
+        ]
+    )
+    names = [run.run_dir.name for run in ablation_noise.plan(cfg)]
+    assert names == ["noisy_s0", "noisy_s1", "noisy_s2", "paper_s0"]
+    for bad in ("paper", "paper=x", "magic=0", "paper=0,0"):
+        cfg = ablation_noise.parse_args(["--cases", "paper", "--case-seeds", bad])
+        with pytest.raises(ValueError, match="case=seed"):
+            ablation_noise.validate(cfg)
