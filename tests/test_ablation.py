@@ -338,7 +338,10 @@ def test_help_prints_with_percent_signs_in_the_option_texts():
         text=True,
         check=True,
     ).stdout
-    assert "30 % of the steps" in out and "{impulse,quick,tiny}" in out
+    text = " ".join(out.split())  # argparse wraps the lines
+    assert (
+        "10 or 30 % of each camera's steps" in text and "{impulse,quick,tiny}" in text
+    )
 
 
 def test_export_copies_what_the_report_reads(sweep, tmp_path):
