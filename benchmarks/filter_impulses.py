@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -64,22 +65,21 @@ def stream(cfg: LearnerConfig, steps: int, scale: float, seed: int) -> TensorDic
 
 
 def score(cfg: LearnerConfig, td: TensorDictBase) -> dict:
-    """The learner's filter on the stream, scored after its fit."""
+    """The learner's filter on the stream, scored after its fit by its own counters
+    against the known impulses (``n_impulses``, ``n_caught``, ``precision_recall``)."""
     gp_filter = make_gp_filter(cfg, auto_fit=True)
-    judged = gp_filter(td.clone())
-    after = slice(cfg.n_gp, None)
-    dropped = ~judged["next", keys.INLIER].reshape(-1)[after]
-    corrupted = judged[("next", *keys.IMPULSE)].any(-1).reshape(-1)[after]
-    caught = int((dropped & corrupted).sum())
-    n_dropped, n_corrupted = int(dropped.sum()), int(corrupted.sum())
+    gp_filter(td.clone())
+    judged = int(gp_filter.n_seen) - cfg.n_gp
+    precision, recall = gp_filter.precision_recall()
+    dropped = int(gp_filter.n_flagged)
     return {
-        "judged": int(dropped.numel()),
-        "corrupted": n_corrupted,
-        "dropped": n_dropped,
-        "caught": caught,
-        "precision": caught / n_dropped if n_dropped else None,  # None: undefined
-        "recall": caught / n_corrupted if n_corrupted else None,
-        "removal": n_dropped / dropped.numel(),
+        "judged": judged,
+        "corrupted": int(gp_filter.n_impulses),
+        "dropped": dropped,
+        "caught": int(gp_filter.n_caught),
+        "precision": None if math.isnan(precision) else precision,  # None: undefined
+        "recall": None if math.isnan(recall) else recall,
+        "removal": dropped / judged,
     }
 
 

@@ -312,13 +312,27 @@ def clear_partial(run_dir: Path) -> None:
     shutil.rmtree(run_dir / "metrics", ignore_errors=True)
 
 
+def case_seed_map(cfg: AblationConfig) -> dict[str, tuple[int, ...]]:
+    """``--case-seeds`` as {case: seeds}; a malformed entry names the form."""
+    out = {}
+    for entry in cfg.case_seeds:
+        name, sep, seeds = entry.partition("=")
+        try:
+            values = tuple(int(x) for x in seeds.split(",")) if sep else ()
+        except ValueError:
+            values = ()
+        if name not in cfg.cases or not values or len(set(values)) != len(values):
+            raise ValueError(
+                f"--case-seeds entry {entry!r} must be case=seed[,seed...] with a case "
+                f"of --cases {list(cfg.cases)} and distinct integer seeds, e.g. paper=0"
+            )
+        out[name] = values
+    return out
+
+
 def seeds_of(cfg: AblationConfig, case: str) -> tuple[int, ...]:
     """The seeds of ``case``: its ``--case-seeds`` entry, else ``--seeds``."""
-    for entry in cfg.case_seeds:
-        name, _, seeds = entry.partition("=")
-        if name == case:
-            return tuple(int(x) for x in seeds.split(","))
-    return cfg.seeds
+    return case_seed_map(cfg).get(case, cfg.seeds)
 
 
 def plan(cfg: AblationConfig) -> list[Run]:
@@ -385,17 +399,7 @@ def validate(cfg: AblationConfig) -> None:
         )
     if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {cfg.seeds}")
-    for entry in cfg.case_seeds:
-        name, sep, seeds = entry.partition("=")
-        try:
-            values = [int(x) for x in seeds.split(",")] if sep else []
-        except ValueError:
-            values = []
-        if name not in cfg.cases or not values or len(set(values)) != len(values):
-            raise ValueError(
-                f"--case-seeds entry {entry!r} must be case=seed[,seed...] with a case "
-                f"of --cases {list(cfg.cases)} and distinct integer seeds, e.g. paper=0"
-            )
+    case_seed_map(cfg)  # a malformed --case-seeds entry fails here
     if cfg.workers < 1 or cfg.threads < 1:
         raise ValueError(
             f"workers and threads must be >= 1, got {cfg.workers}, {cfg.threads}"

@@ -123,13 +123,12 @@ def table_ii(runs: dict[str, list[Path]]) -> dict:
     for object_set in SETS:
         table[object_set] = {}
         for case, dirs in runs.items():
-            rows = [fixation_stats(load_errors(d, object_set)) for d in dirs]
+            errors = [load_errors(d, object_set) for d in dirs]
+            rows = [fixation_stats(e) for e in errors]
             entry = {s: float(np.mean([r[s] for r in rows])) for s in STATS}
             entry["mean_sd"] = float(np.std([r["mean"] for r in rows]))
             entry["below_px"] = {
-                f"{px:g}": float(
-                    np.mean([(load_errors(d, object_set) < px).mean() for d in dirs])
-                )
+                f"{px:g}": float(np.mean([(e < px).mean() for e in errors]))
                 for px in SHARE_PX
             }
             entry["seeds"] = len(rows)
@@ -333,6 +332,12 @@ def _mean(entry):
     return entry["mean"] if isinstance(entry, dict) else entry
 
 
+def percentile_interval(replicates: np.ndarray) -> list[float]:
+    """The ``CI_LEVEL`` percentile interval of bootstrap replicates."""
+    tail = 100 * (1 - CI_LEVEL) / 2
+    return [float(np.percentile(replicates, q)) for q in (tail, 100 - tail)]
+
+
 def _ci_verdict(lo: float, hi: float, region: tuple[float, float]) -> str:
     """Where the interval [lo, hi] lies against the pass region [a, b]."""
     a, b = region
@@ -374,7 +379,6 @@ def findings(table: dict, boot: dict | None = None) -> list[dict]:
             (1 - TEST_VS_TRAIN, 1 + TEST_VS_TRAIN),
         ),
     ]
-    tail = 100 * (1 - CI_LEVEL) / 2
     out = []
     for name, pairs, (a, b) in specs:
         ours = _ratios(table, pairs)
@@ -387,10 +391,7 @@ def findings(table: dict, boot: dict | None = None) -> list[dict]:
             "passed": (all(a <= r <= b for r in ours.values()) if complete else None),
         }
         if boot is not None:
-            ci = {
-                k: [float(np.percentile(v, q)) for q in (tail, 100 - tail)]
-                for k, v in _ratios(boot, pairs).items()
-            }
+            ci = {k: percentile_interval(v) for k, v in _ratios(boot, pairs).items()}
             check["ci"] = ci
             check["ci_verdict"] = {
                 k: _ci_verdict(lo, hi, (a, b)) for k, (lo, hi) in ci.items()

@@ -31,6 +31,7 @@ from fixrl.training.ablation_report import (
     bootstrap_means,
     finished,
     load_errors,
+    percentile_interval,
 )
 from fixrl.training.evaluation import fixation_stats
 from fixrl.training.logs import METRICS_DIR
@@ -79,12 +80,6 @@ def study_run(run_dir: Path) -> dict | None:
         **{s: fixation_stats(load_errors(run_dir, s)) for s in SETS},
         "filter": {m: _last_scalar(run_dir, m) for m in FILTER_METRICS},
     }
-
-
-def _interval(num: np.ndarray, den: np.ndarray) -> list[float]:
-    tail = (1 - CI_LEVEL) / 2 * 100
-    ratio = num / den
-    return [float(np.percentile(ratio, tail)), float(np.percentile(ratio, 100 - tail))]
 
 
 def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
@@ -136,7 +131,7 @@ def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
                     / cell["rules"][other][s]["mean"],
                     "interval": None
                     if boot is None
-                    else _interval(boot[s]["noisy"], boot[s][other]),
+                    else percentile_interval(boot[s]["noisy"] / boot[s][other]),
                 }
                 for s in SETS
             }
@@ -151,6 +146,26 @@ def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
 
 def _rate_label(rate: float) -> str:
     return f"{rate * 100:g} %"
+
+
+def _plot_line(ax, cells: list[dict], value, style: str, **kwargs) -> None:
+    """One line over the rates: ``value(cell)`` at each cell's position, skipping
+    the cells where it is None."""
+    pts = [(k, v) for k, c in enumerate(cells) if (v := value(c)) is not None]
+    if pts:
+        ax.plot(*zip(*pts, strict=True), style, marker="o", **kwargs)
+
+
+def _value(rule: str, *path: str):
+    """cell -> cell["rules"][rule][path...], None where the rule or value is absent."""
+
+    def get(cell: dict):
+        entry = cell["rules"].get(rule)
+        for key in path:
+            entry = None if entry is None else entry[key]
+        return entry
+
+    return get
 
 
 def plot_impulse_study(study: dict, path: Path) -> None:
@@ -172,19 +187,14 @@ def plot_impulse_study(study: dict, path: Path) -> None:
         ax = axes[i, 0]
         for rule in RULES:
             for object_set, style in (("test", "-"), ("train", ":")):
-                pts = [
-                    (k, c["rules"][rule][object_set]["mean"])
-                    for k, c in enumerate(cells)
-                    if rule in c["rules"]
-                ]
-                if pts:
-                    ax.plot(
-                        *zip(*pts, strict=True),
-                        style,
-                        marker="o",
-                        color=colours[rule],
-                        label=f"{rule} ({object_set})",
-                    )
+                _plot_line(
+                    ax,
+                    cells,
+                    _value(rule, object_set, "mean"),
+                    style,
+                    color=colours[rule],
+                    label=f"{rule} ({object_set})",
+                )
         ax.set(
             xticks=x,
             xticklabels=[_rate_label(r) for r in rates],
@@ -197,19 +207,14 @@ def plot_impulse_study(study: dict, path: Path) -> None:
         ax = axes[i, 1]
         for rule in ("filtered", "two_step", "noisy"):
             for metric, style in (("filter_precision", "-"), ("filter_recall", "--")):
-                pts = [
-                    (k, c["rules"][rule][metric])
-                    for k, c in enumerate(cells)
-                    if rule in c["rules"] and c["rules"][rule][metric] is not None
-                ]
-                if pts:
-                    ax.plot(
-                        *zip(*pts, strict=True),
-                        style,
-                        marker="o",
-                        color=colours[rule],
-                        label=f"{metric.split('_')[1]} ({rule})",
-                    )
+                _plot_line(
+                    ax,
+                    cells,
+                    _value(rule, metric),
+                    style,
+                    color=colours[rule],
+                    label=f"{metric.split('_')[1]} ({rule})",
+                )
         for target in (TARGETS["precision"], TARGETS["recall"]):
             ax.axhline(target, color="gray", lw=0.8, ls=":")
         ax.set(
