@@ -304,6 +304,12 @@ def impulse_markdown(study: dict) -> str:
         "transition's reward is corrupted when either camera's detection is, so "
         "1.5 % per camera is the paper's 'about 3 % of the samples'.",
         "",
+        "An isolated impulse does not depend on the state, so the expected noisy "
+        "reward is an affine function of the exact one, (1 - rho) r + rho E[r_imp], "
+        "for every object: it keeps the ranking of actions, and the filter can lower "
+        "only the reward's variance (measured by `benchmarks/reward_noise_shape.py`, "
+        "docs/ablation.md).",
+        "",
     ]
     return "\n".join(lines)
 
