@@ -152,7 +152,8 @@ IMPULSE_STUDY = (
     impulse_name("noisy", 0.1, PERSISTENT_RUN),
     impulse_name("filtered", 0.1, PERSISTENT_RUN),
 )
-"""The cases of ``--preset impulse`` (15 runs), the paper's 3 % of the samples first:
+"""The cases of ``--preset impulse`` (15 cases; 19 runs: noisy and filtered at 1.5 %
+have seeds 0-2, the others seed 0), the paper's 3 % of the samples first:
 isolated impulses at every rate for noisy and filtered, and for the two-step test where
 it can differ (at 0 it is the paper's test; at 30 % the fit breaks for both,
 ``benchmarks/filter_impulses.py``), and persistent ones at 10 %, where the two-step
@@ -223,6 +224,11 @@ PRESETS = {
     "impulse": {
         "cases": IMPULSE_STUDY,
         "seeds": (0,),
+        # three seeds at the paper's rate (3 % of the samples), where the difference
+        # between the rules is smallest and one seed cannot tell it from the spread
+        "case_seeds": tuple(
+            f"{impulse_name(rule, 0.015)}=0,1,2" for rule in ("noisy", "filtered")
+        ),
         "total_steps": 52_500,
         "eval_episodes": 500,
         "oracle_placements": 0,
@@ -457,7 +463,7 @@ def parse_args(argv: list[str] | None = None) -> AblationConfig:
         PRESETS,
         description=__doc__,
         preset_help="'quick' (the learner's quick preset), 'impulse' (the controlled "
-        "impulse study, 52,500 steps, 1 seed), 'tiny' (tests)",
+        "impulse study, 52,500 steps, seed 0; seeds 0-2 at 1.5 %%), 'tiny' (tests)",
     )
     known, rest = parser.parse_known_args(argv)
     values = vars(known)
@@ -465,6 +471,14 @@ def parse_args(argv: list[str] | None = None) -> AblationConfig:
         preset = PRESETS.get(values.get("preset"), {}).get("learner_args", "")
         given = values.get("learner_args", preset)
         values["learner_args"] = f"{given} {shlex.join(rest)}"
+    preset = PRESETS.get(values.get("preset"), {})
+    if "cases" in values and "case_seeds" in preset and "case_seeds" not in values:
+        # a preset's seeds for its own cases follow an explicit subset of --cases
+        values["case_seeds"] = tuple(
+            entry
+            for entry in preset["case_seeds"]
+            if entry.partition("=")[0] in values["cases"]
+        )
     return build_config(AblationConfig, values, PRESETS)
 
 

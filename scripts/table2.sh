@@ -5,7 +5,7 @@
 #   1. Table II at the defaults: noisy, filtered, supervised x seeds 0-2, 150,000
 #      steps, 2 x 2000 evaluation episodes each, and the paper's own configuration
 #      (case paper) at seed 0;
-#   2. the controlled impulse study (--preset impulse: 15 runs, 52,500 steps);
+#   2. the controlled impulse study (--preset impulse: 19 runs, 52,500 steps);
 #   3. the reports, and copies of the run folders for docs/results/.
 # SWEEP and STUDY name the run folders (default runs/table2, runs/impulse_study).
 set -euo pipefail

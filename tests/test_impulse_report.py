@@ -93,7 +93,7 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
         "| isolated | 3 % (5.9%) | 6.00 / 6.00 | 3.00 / 3.00 | 2.00 / 2.00 | 2.00 ["
         in md
     )
-    assert "| 0.45 / 0.90 | 0.80 / 0.85 | 2 |" in md
+    assert "| 0.45 / 0.90 | 0.80 / 0.85 | 1 / 1 / 1 | 2 |" in md
     assert (tmp_path / "report" / "impulse_study.png").stat().st_size > 0
     assert json.loads((tmp_path / "report" / "impulse_study.json").read_text())
     assert write_impulse_report(tmp_path / "none", runs[4:]) is None
@@ -126,6 +126,14 @@ def test_the_two_step_case_and_the_impulse_preset_wire_the_learner():
     )
     assert len(study.cases) == 15 and "impulse30_twostep" not in study.cases
     assert study.seeds == (0,) and "impulse0_twostep" not in study.cases
+    runs = {(r.case, r.seed) for r in ablation_noise.plan(study)}
+    assert len(runs) == 19  # seeds 0-2 for noisy and filtered at the paper's rate
+    assert {s for c, s in runs if c == "impulse1p5_filtered"} == {0, 1, 2}
+    assert {s for c, s in runs if c == "impulse1p5_twostep"} == {0}
+    subset = ablation_noise.parse_args(
+        ["--preset", "impulse", "--cases", "impulse1p5_noisy", "impulse3_noisy"]
+    )
+    assert subset.case_seeds == ("impulse1p5_noisy=0,1,2",)  # follows --cases
     assert all(c in ablation_noise.CASES for c in study.cases)
     _, paper_test = learner("impulse3_filtered")
     assert not paper_test.filter_two_step

@@ -38,9 +38,10 @@ from fixrl.training.logs import METRICS_DIR
 
 RULES = ("noisy", "filtered", "two_step")
 FILTER_METRICS = ("filter_precision", "filter_recall", "transitions_filtered_out")
-TARGETS = {"noisy_over_filtered": 1.5, "recall": 0.8, "precision": 0.5, "rate": 0.03}
-"""Issue 15's targets at 3 % isolated impulses (read per camera here; 1.5 % per camera
-is the paper's 3 % of the samples, see ``corrupted_share``)."""
+TARGETS = {"noisy_over_filtered": 1.5, "recall": 0.8, "precision": 0.5, "rate": 0.015}
+"""Issue 15's targets at "3 %" isolated impulses, the paper's figure: 3 % of the
+samples, i.e. 1.5 % per camera (``corrupted_share``); the study also runs 3 % per
+camera."""
 
 
 def corrupted_share(rate: float, n_cameras: int = 2) -> float:
@@ -247,9 +248,21 @@ def _ratio(cell: dict, name: str) -> str:
     r = cell["ratios"].get(name)
     if r is None:
         return "-"
-    lo_hi = r["test"]["interval"]
-    ci = "" if lo_hi is None else f" [{lo_hi[0]:.2f}, {lo_hi[1]:.2f}]"
-    return f"{r['test']['value']:.2f}{ci}"
+
+    def one(s: str) -> str:
+        lo_hi = r[s]["interval"]
+        ci = "" if lo_hi is None else f" [{lo_hi[0]:.2f}, {lo_hi[1]:.2f}]"
+        return f"{r[s]['value']:.2f}{ci}"
+
+    return " / ".join(one(s) for s in SETS)
+
+
+def _seed_counts(cell: dict) -> str:
+    """Seeds per rule, noisy / filtered / two-step."""
+    return " / ".join(
+        str(len(cell["rules"][rule]["seeds"])) if rule in cell["rules"] else "-"
+        for rule in RULES
+    )
 
 
 def _pr(cell: dict, rule: str) -> str:
@@ -273,9 +286,10 @@ def impulse_markdown(study: dict) -> str:
         "whole run (a noisy run's filter judges without dropping).",
         "",
         "| impulses | rate per camera (transitions) | noisy | filtered | two-step "
-        "| noisy / filtered (test) | noisy / two-step (test) | filtered P / R "
-        "| two-step P / R | episodes |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| noisy / filtered (train / test) | noisy / two-step (train / test) "
+        "| filtered P / R | two-step P / R | seeds (noisy / filtered / two-step) "
+        "| episodes per seed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in study["cells"]:
         episodes = sorted(
@@ -292,17 +306,18 @@ def impulse_markdown(study: dict) -> str:
             f"{_e_p(c, 'noisy')} | "
             f"{_e_p(c, 'filtered')} | {_e_p(c, 'two_step')} | "
             f"{_ratio(c, 'noisy/filtered')} | {_ratio(c, 'noisy/two_step')} | "
-            f"{_pr(c, 'filtered')} | {_pr(c, 'two_step')} | "
+            f"{_pr(c, 'filtered')} | {_pr(c, 'two_step')} | {_seed_counts(c)} | "
             f"{', '.join(map(str, episodes))} |"
         )
     t = study["targets"]
     lines += [
         "",
-        f"Targets (issue 15) at {_rate_label(t['rate'])} isolated impulses: noisy / "
-        f"filtered >= {t['noisy_over_filtered']}, and the filter's recall >= "
-        f"{t['recall']} at precision >= {t['precision']}. Rates are per camera; a "
-        "transition's reward is corrupted when either camera's detection is, so "
-        "1.5 % per camera is the paper's 'about 3 % of the samples'.",
+        "Targets (issue 15) at the paper's 3 % of the samples, "
+        f"{_rate_label(t['rate'])} isolated impulses per camera (and read at 3 % per "
+        f"camera too): noisy / filtered >= {t['noisy_over_filtered']}, and the "
+        f"filter's recall >= {t['recall']} at precision >= {t['precision']}. Rates are "
+        "per camera; a transition's reward is corrupted when either camera's "
+        "detection is, so 1.5 % per camera is 'about 3 % of the samples' (§II-C3).",
         "",
         "An isolated impulse does not depend on the state, so the expected noisy "
         "reward is an affine function of the exact one, (1 - rho) r + rho E[r_imp], "
