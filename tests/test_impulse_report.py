@@ -44,7 +44,13 @@ def _impulse(rate, length=1, reward="filtered", two_step=False):
 
 def test_the_report_reads_each_runs_own_config(tmp_path):
     runs = [
-        _run(tmp_path, "a", _impulse(0.03, reward="noisy"), [6.0, 6.0], {}),
+        _run(
+            tmp_path,
+            "a",
+            _impulse(0.03, reward="noisy"),
+            [6.0, 6.0],
+            {"loss_value": [9.0, 9.0, 9.0, 9.0, 0.2, 0.4]},  # last fifth: 0.2, 0.4
+        ),
         _run(
             tmp_path,
             "b",
@@ -77,6 +83,8 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
     assert three["rules"]["filtered"]["filter_precision"] == 0.45
     assert three["rules"]["two_step"]["filter_recall"] == 0.85
     assert three["rules"]["noisy"]["filter_precision"] is None
+    assert three["rules"]["noisy"]["critic_loss"] == pytest.approx(0.3)
+    assert three["rules"]["filtered"]["critic_loss"] is None  # not logged
     ratio = three["ratios"]["noisy/filtered"]["test"]
     assert ratio["value"] == pytest.approx(2.0)
     lo, hi = ratio["interval"]
@@ -93,7 +101,7 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
         "| isolated | 3 % (5.9%) | 6.00 / 6.00 | 3.00 / 3.00 | 2.00 / 2.00 | 2.00 ["
         in md
     )
-    assert "| 0.45 / 0.90 | 0.80 / 0.85 | 1 / 1 / 1 | 2 |" in md
+    assert "| 0.45 / 0.90 | 0.80 / 0.85 | 0.300 / - / - | 1 / 1 / 1 | 2 |" in md
     assert (tmp_path / "report" / "impulse_study.png").stat().st_size > 0
     assert json.loads((tmp_path / "report" / "impulse_study.json").read_text())
     assert write_impulse_report(tmp_path / "none", runs[4:]) is None

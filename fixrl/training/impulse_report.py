@@ -13,7 +13,10 @@ report needs no case names. Per (run length, rate) it gives:
   episodes (``bootstrap_means``);
 - the filter's precision and recall against the known impulses over the whole run
   (the last ``filter_precision`` / ``filter_recall`` the learner logged; the noisy
-  case's filter judges without dropping, so it is scored too).
+  case's filter judges without dropping, so it is scored too);
+- the critic's loss at the end of training (the median of ``loss_value`` over the last
+  fifth of the logged updates): the channel through which isolated impulses act, since
+  they leave the expected reward's ranking of actions unchanged.
 
 Writes ``impulse_study.json``, ``impulse_study.md`` and ``impulse_study.png``.
 """
@@ -58,6 +61,18 @@ def _last_scalar(run_dir: Path, name: str) -> float | None:
     return float(data[-1, 1]) if data.size else None
 
 
+def _tail_median(run_dir: Path, name: str, share: float = 0.2) -> float | None:
+    """The median of the last ``share`` of a logged scalar (None when not logged)."""
+    path = run_dir / METRICS_DIR / "scalars" / f"{name}.csv"
+    if not path.exists():
+        return None
+    data = np.loadtxt(path, delimiter=",", ndmin=2)
+    if not data.size:
+        return None
+    tail = data[int((1.0 - share) * len(data)) :, 1]
+    return float(np.median(tail))
+
+
 def study_run(run_dir: Path) -> dict | None:
     """The study's description of a finished run; None for any other run."""
     if not finished(run_dir):
@@ -80,6 +95,7 @@ def study_run(run_dir: Path) -> dict | None:
         "total_steps": int(cfg["total_steps"]),
         **{s: fixation_stats(load_errors(run_dir, s)) for s in SETS},
         "filter": {m: _last_scalar(run_dir, m) for m in FILTER_METRICS},
+        "critic_loss": _tail_median(run_dir, "loss_value"),
     }
 
 
@@ -118,6 +134,8 @@ def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
             for m in FILTER_METRICS:
                 vals = [f[m] for f in filt if f[m] is not None]
                 entry[m] = float(np.mean(vals)) if vals else None
+            losses = [r["critic_loss"] for r in mine if r["critic_loss"] is not None]
+            entry["critic_loss"] = float(np.mean(losses)) if losses else None
             entry["seeds"] = [r["seed"] for r in mine]
             entry["runs"] = [r["run"] for r in mine]
             cell["rules"][rule] = entry
@@ -257,6 +275,14 @@ def _ratio(cell: dict, name: str) -> str:
     return " / ".join(one(s) for s in SETS)
 
 
+def _critic_losses(cell: dict) -> str:
+    """The critic's final loss per rule, noisy / filtered / two-step."""
+    return " / ".join(
+        _fmt(cell["rules"][rule]["critic_loss"], 3) if rule in cell["rules"] else "-"
+        for rule in RULES
+    )
+
+
 def _seed_counts(cell: dict) -> str:
     """Seeds per rule, noisy / filtered / two-step."""
     return " / ".join(
@@ -283,13 +309,14 @@ def impulse_markdown(study: dict) -> str:
         "evaluation episodes, averaged over seeds; train / test). The ratios carry "
         f"their {CI_LEVEL:.0%} bootstrap interval over seeds and episodes. Precision "
         "and recall: the filter's decisions against the known impulses over the "
-        "whole run (a noisy run's filter judges without dropping).",
+        "whole run (a noisy run's filter judges without dropping). Critic loss: the "
+        "median of the critic's loss over the last fifth of training.",
         "",
         "| impulses | rate per camera (transitions) | noisy | filtered | two-step "
         "| noisy / filtered (train / test) | noisy / two-step (train / test) "
-        "| filtered P / R | two-step P / R | seeds (noisy / filtered / two-step) "
-        "| episodes per seed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| filtered P / R | two-step P / R | critic loss (noisy / filtered / "
+        "two-step) | seeds (noisy / filtered / two-step) | episodes per seed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in study["cells"]:
         episodes = sorted(
@@ -306,7 +333,8 @@ def impulse_markdown(study: dict) -> str:
             f"{_e_p(c, 'noisy')} | "
             f"{_e_p(c, 'filtered')} | {_e_p(c, 'two_step')} | "
             f"{_ratio(c, 'noisy/filtered')} | {_ratio(c, 'noisy/two_step')} | "
-            f"{_pr(c, 'filtered')} | {_pr(c, 'two_step')} | {_seed_counts(c)} | "
+            f"{_pr(c, 'filtered')} | {_pr(c, 'two_step')} | {_critic_losses(c)} | "
+            f"{_seed_counts(c)} | "
             f"{', '.join(map(str, episodes))} |"
         )
     t = study["targets"]
