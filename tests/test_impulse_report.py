@@ -66,6 +66,7 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
             {"filter_precision": [0.8], "filter_recall": [0.85]},
         ),
         _run(tmp_path, "d", _impulse(0.1, length=5, reward="noisy"), [5.0], {}),
+        _run(tmp_path, "g", _impulse(0.0, reward="noisy"), [3.0, 3.0], {}),
         # not study runs: the detector's reward, a supervised run, an unfinished run
         _run(
             tmp_path, "e", {"reward": "filtered", "detection": "autoencoder"}, [1.0], {}
@@ -75,7 +76,7 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
     ]
     study = impulse_study(runs, bootstrap=200)
     cells = {(c["run_length"], c["rate"]): c for c in study["cells"]}
-    assert set(cells) == {(1, 0.03), (5, 0.1)}
+    assert set(cells) == {(1, 0.0), (1, 0.03), (5, 0.1)}
     three = cells[1, 0.03]
     assert set(three["rules"]) == {"noisy", "filtered", "two_step"}
     assert three["rules"]["filtered"]["test"]["mean"] == 3.0
@@ -92,7 +93,13 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
     assert three["ratios"]["noisy/two_step"]["test"]["interval"] == pytest.approx(
         [3.0, 3.0]
     )
-    assert cells[5, 0.1]["ratios"] == {}  # no filtered run at that rate
+    # what the impulses cost: noisy at 3 % over the clean (rate 0) noisy run
+    assert three["ratios"]["noisy/clean"]["test"]["value"] == pytest.approx(2.0)
+    assert three["ratios"]["noisy/clean"]["train"]["interval"] == pytest.approx(
+        [2.0, 2.0]
+    )
+    assert set(cells[5, 0.1]["ratios"]) == {"noisy/clean"}  # no filtered run there
+    assert cells[1, 0.0]["ratios"] == {}
     assert study["total_steps"] == [350] and study["seeds"] == [0]
 
     study = write_impulse_report(tmp_path / "report", runs)
@@ -104,7 +111,7 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
     assert "| 0.45 / 0.90 | 0.80 / 0.85 | 0.300 / - / - | 1 / 1 / 1 | 2 |" in md
     assert (tmp_path / "report" / "impulse_study.png").stat().st_size > 0
     assert json.loads((tmp_path / "report" / "impulse_study.json").read_text())
-    assert write_impulse_report(tmp_path / "none", runs[4:]) is None
+    assert write_impulse_report(tmp_path / "none", runs[5:]) is None
     assert not (tmp_path / "none").exists()
 
 

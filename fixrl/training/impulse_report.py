@@ -14,6 +14,9 @@ report needs no case names. Per (run length, rate) it gives:
 - the filter's precision and recall against the known impulses over the whole run
   (the last ``filter_precision`` / ``filter_recall`` the learner logged; the noisy
   case's filter judges without dropping, so it is scored too);
+- noisy / clean: the noisy rule at the rate over the noisy rule at rate 0 (the exact
+  reward, nothing dropped): what the impulses cost the learner, so the most a perfect
+  filter could give;
 - the critic's loss at the end of training (the median of ``loss_value`` over the last
   fifth of the logged updates): the channel through which isolated impulses act, since
   they leave the expected reward's ranking of actions unchanged.
@@ -105,6 +108,15 @@ def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
     runs = [r for r in (study_run(d) for d in run_dirs) if r is not None]
     if not runs:
         return None
+    clean = sorted(
+        (r for r in runs if r["rate"] == 0 and r["rule"] == "noisy"),
+        key=lambda r: r["seed"],
+    )
+    clean_dirs = [r["dir"] for r in clean]
+    clean_means = {
+        s: float(np.mean([r[s]["mean"] for r in clean])) if clean else None
+        for s in SETS
+    }
     cells = []
     for length, rate in sorted({(r["run_length"], r["rate"]) for r in runs}):
         group = [r for r in runs if r["run_length"] == length and r["rate"] == rate]
@@ -139,15 +151,21 @@ def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
             entry["seeds"] = [r["seed"] for r in mine]
             entry["runs"] = [r["run"] for r in mine]
             cell["rules"][rule] = entry
+        if clean_dirs and "noisy" in dirs and rate > 0:
+            dirs["clean"] = clean_dirs
         boot = bootstrap_means(dirs, bootstrap) if bootstrap and dirs else None
         cell["ratios"] = {}
-        for other in ("filtered", "two_step"):
-            if "noisy" not in cell["rules"] or other not in cell["rules"]:
+        for other in ("filtered", "two_step", "clean"):
+            if "noisy" not in cell["rules"] or other not in dirs:
                 continue
             cell["ratios"][f"noisy/{other}"] = {
                 s: {
                     "value": cell["rules"]["noisy"][s]["mean"]
-                    / cell["rules"][other][s]["mean"],
+                    / (
+                        clean_means[s]
+                        if other == "clean"
+                        else cell["rules"][other][s]["mean"]
+                    ),
                     "interval": None
                     if boot is None
                     else percentile_interval(boot[s]["noisy"] / boot[s][other]),
@@ -310,13 +328,17 @@ def impulse_markdown(study: dict) -> str:
         f"their {CI_LEVEL:.0%} bootstrap interval over seeds and episodes. Precision "
         "and recall: the filter's decisions against the known impulses over the "
         "whole run (a noisy run's filter judges without dropping). Critic loss: the "
-        "median of the critic's loss over the last fifth of training.",
+        "median of the critic's loss over the last fifth of training. Noisy / clean: "
+        "the noisy rule at the rate over the noisy rule at rate 0 (the exact reward, "
+        "nothing dropped), what the impulses cost the learner and so the most a "
+        "perfect filter could give.",
         "",
         "| impulses | rate per camera (transitions) | noisy | filtered | two-step "
         "| noisy / filtered (train / test) | noisy / two-step (train / test) "
+        "| noisy / clean (train / test) "
         "| filtered P / R | two-step P / R | critic loss (noisy / filtered / "
         "two-step) | seeds (noisy / filtered / two-step) | episodes per seed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in study["cells"]:
         episodes = sorted(
@@ -333,6 +355,7 @@ def impulse_markdown(study: dict) -> str:
             f"{_e_p(c, 'noisy')} | "
             f"{_e_p(c, 'filtered')} | {_e_p(c, 'two_step')} | "
             f"{_ratio(c, 'noisy/filtered')} | {_ratio(c, 'noisy/two_step')} | "
+            f"{_ratio(c, 'noisy/clean')} | "
             f"{_pr(c, 'filtered')} | {_pr(c, 'two_step')} | {_critic_losses(c)} | "
             f"{_seed_counts(c)} | "
             f"{', '.join(map(str, episodes))} |"
