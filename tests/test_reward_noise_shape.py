@@ -34,17 +34,16 @@ def test_isolated_impulses_make_the_expected_reward_affine_with_slope_1_minus_ra
     assert abs(fit["intercept"] - rate * shape.uniform_point_reward()) < 0.02
 
 
+def _script(*args: str) -> subprocess.CompletedProcess:
+    script = ROOT / "benchmarks" / "reward_noise_shape.py"
+    return subprocess.run(
+        [sys.executable, str(script), *args], capture_output=True, text=True
+    )
+
+
 def test_script_on_the_committed_stream(tmp_path):
     out = tmp_path / "shape"
-    run = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "reward_noise_shape.py"),
-            *("--stream", str(STREAM), "--rates", "0.1", "--out", str(out)),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    run = _script("--stream", str(STREAM), "--rates", "0.1", "--out", str(out))
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads((out / "reward_shape.json").read_text())
     sources = result["sources"]
@@ -59,14 +58,6 @@ def test_script_on_the_committed_stream(tmp_path):
 
 
 def test_missing_stream_is_a_clear_error(tmp_path):
-    run = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "reward_noise_shape.py"),
-            *("--stream", str(tmp_path / "none.npz")),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    run = _script("--stream", str(tmp_path / "none.npz"))
     assert run.returncode != 0
     assert "no stream at" in run.stderr

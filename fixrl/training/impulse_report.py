@@ -56,24 +56,26 @@ def corrupted_share(rate: float, n_cameras: int = 2) -> float:
     return 1.0 - (1.0 - rate) ** n_cameras
 
 
-def _last_scalar(run_dir: Path, name: str) -> float | None:
+def _scalar(run_dir: Path, name: str) -> np.ndarray | None:
+    """The values of a logged scalar in step order; None when it was not logged."""
     path = run_dir / METRICS_DIR / "scalars" / f"{name}.csv"
     if not path.exists():
         return None
     data = np.loadtxt(path, delimiter=",", ndmin=2)
-    return float(data[-1, 1]) if data.size else None
+    return data[:, 1] if data.size else None
+
+
+def _last_scalar(run_dir: Path, name: str) -> float | None:
+    values = _scalar(run_dir, name)
+    return None if values is None else float(values[-1])
 
 
 def _tail_median(run_dir: Path, name: str, share: float = 0.2) -> float | None:
     """The median of the last ``share`` of a logged scalar (None when not logged)."""
-    path = run_dir / METRICS_DIR / "scalars" / f"{name}.csv"
-    if not path.exists():
+    values = _scalar(run_dir, name)
+    if values is None:
         return None
-    data = np.loadtxt(path, delimiter=",", ndmin=2)
-    if not data.size:
-        return None
-    tail = data[int((1.0 - share) * len(data)) :, 1]
-    return float(np.median(tail))
+    return float(np.median(values[int((1.0 - share) * len(values)) :]))
 
 
 def study_run(run_dir: Path) -> dict | None:
@@ -154,18 +156,17 @@ def impulse_study(run_dirs: list[Path], bootstrap: int = 2000) -> dict | None:
         if clean_dirs and "noisy" in dirs and rate > 0:
             dirs["clean"] = clean_dirs
         boot = bootstrap_means(dirs, bootstrap) if bootstrap and dirs else None
+        means = {
+            rule: {s: e[s]["mean"] for s in SETS} for rule, e in cell["rules"].items()
+        }
+        means["clean"] = clean_means
         cell["ratios"] = {}
         for other in ("filtered", "two_step", "clean"):
             if "noisy" not in cell["rules"] or other not in dirs:
                 continue
             cell["ratios"][f"noisy/{other}"] = {
                 s: {
-                    "value": cell["rules"]["noisy"][s]["mean"]
-                    / (
-                        clean_means[s]
-                        if other == "clean"
-                        else cell["rules"][other][s]["mean"]
-                    ),
+                    "value": means["noisy"][s] / means[other][s],
                     "interval": None
                     if boot is None
                     else percentile_interval(boot[s]["noisy"] / boot[s][other]),
