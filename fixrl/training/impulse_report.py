@@ -211,6 +211,7 @@ def plot_impulse_study(study: dict, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     lengths = sorted({c["run_length"] for c in study["cells"]})
     fig, axes = plt.subplots(
@@ -221,7 +222,7 @@ def plot_impulse_study(study: dict, path: Path) -> None:
         cells = [c for c in study["cells"] if c["run_length"] == length]
         rates = [c["rate"] for c in cells]
         x = np.arange(len(rates))
-        kind = "isolated" if length == 1 else f"runs of {length} steps"
+        kind = "isolated impulses" if length == 1 else f"impulses in runs of {length}"
         ax = axes[i, 0]
         for rule in RULES:
             for object_set, style in (("test", "-"), ("train", ":")):
@@ -238,8 +239,15 @@ def plot_impulse_study(study: dict, path: Path) -> None:
             xticklabels=[_rate_label(r) for r in rates],
             xlabel="impulse rate per camera",
             ylabel="final mean e_p (px)",
-            title=f"Final e_p, {kind} impulses",
+            title=f"Final e_p, {kind}",
         )
+        # log scale: a run that fails (tens of px) must not flatten the others
+        ax.set_yscale("log")
+        ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.yaxis.set_minor_locator(matplotlib.ticker.LogLocator(subs="all"))
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.grid(True, which="both", axis="y", lw=0.3, alpha=0.5)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
         ax = axes[i, 1]
