@@ -2,6 +2,7 @@
 
 import csv
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -367,6 +368,11 @@ def test_export_copies_what_the_report_reads(sweep, tmp_path):
             original / "config.json"
         ).read_text()
     assert not list(tmp_path.rglob("checkpoint*")) and not list(tmp_path.rglob("*.gif"))
+    packed = copies[CASES[0]][0] / "fixation_error.csv.gz"
+    first = packed.read_bytes()
+    time.sleep(1.1)  # gzip stores seconds: a timestamped header would differ now
+    ablation_report.export_run(runs[CASES[0]][0], tmp_path)
+    assert packed.read_bytes() == first, "a re-export changed the committed copy"
     with pytest.raises(ValueError, match="no finished evaluation"):
         ablation_report.export_run(tmp_path / "empty", tmp_path / "out")
 

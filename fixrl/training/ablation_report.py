@@ -88,8 +88,11 @@ def export_run(run_dir: Path, dest: Path) -> Path:
     if source.suffix == ".gz":
         shutil.copy2(source, out / source.name)
     else:
-        with open(source, "rb") as f, gzip.open(out / f"{source.name}.gz", "wb") as g:
-            shutil.copyfileobj(f, g)
+        # mtime=0: the same run exports byte-identical (no diff on a re-export)
+        target = out / f"{source.name}.gz"
+        with open(source, "rb") as f, open(target, "wb") as raw:
+            with gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as g:
+                shutil.copyfileobj(f, g)
     shutil.copytree(
         run_dir / "evaluation",
         out / "evaluation",
