@@ -90,9 +90,8 @@ def export_run(run_dir: Path, dest: Path) -> Path:
     else:
         # mtime=0: the same run exports byte-identical (no diff on a re-export)
         target = out / f"{source.name}.gz"
-        with open(source, "rb") as f, open(target, "wb") as raw:
-            with gzip.GzipFile(filename="", fileobj=raw, mode="wb", mtime=0) as g:
-                shutil.copyfileobj(f, g)
+        with open(source, "rb") as f, gzip.GzipFile(target, "wb", mtime=0) as g:
+            shutil.copyfileobj(f, g)
     shutil.copytree(
         run_dir / "evaluation",
         out / "evaluation",

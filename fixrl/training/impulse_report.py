@@ -243,10 +243,9 @@ def plot_impulse_study(study: dict, path: Path) -> None:
         )
         # log scale: a run that fails (tens of px) must not flatten the others
         ax.set_yscale("log")
-        ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
-        ax.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
-        ax.yaxis.set_minor_locator(matplotlib.ticker.LogLocator(subs="all"))
-        ax.yaxis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        plain = matplotlib.ticker.FormatStrFormatter("%g")
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
         ax.grid(True, which="both", axis="y", lw=0.3, alpha=0.5)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
