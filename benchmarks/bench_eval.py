@@ -25,6 +25,11 @@ import torch
 from fixrl.training.agent import Agent
 from fixrl.training.evaluate import evaluate_policy
 from fixrl.training.learner_config import learner_config
+from fixrl.training.policy_file import (
+    load_policy,
+    policy_settings_of,
+    with_policy_settings,
+)
 from fixrl.training.reward_env import build_env
 
 
@@ -43,11 +48,13 @@ def main() -> None:
         )
     torch.set_num_threads(1)
     cfg = learner_config(eval_episodes=a.episodes, progress=False)
+    if a.checkpoint:  # the policy's own network settings
+        cfg = with_policy_settings(cfg, policy_settings_of(Path(a.checkpoint)))
     env = build_env(cfg, object_set="train", seed=0, training=False)
     agent = Agent(cfg, env.action_spec)
     env.close()
     if a.checkpoint:
-        agent.load_policy(Path(a.checkpoint))
+        load_policy(agent, Path(a.checkpoint))
     agent.eval_mode()
     sets = ("train", "test")
     times: dict[str, list[float]] = {"serial": [], "parallel": []}

@@ -32,6 +32,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from fixrl import keys  # noqa: E402
 from fixrl.training.agent import OBS_KEYS, Agent
 from fixrl.training.learner_config import load_learner_config
+from fixrl.training.policy_file import load_policy
 from fixrl.training.reward_env import build_env
 
 SEGMENT = (0.25, 0.5, 1.0)
@@ -79,7 +80,7 @@ def diagnose(checkpoint: Path, config: Path, episodes: int, seed: int) -> dict:
     cfg = load_learner_config(config)
     env = build_env(cfg, object_set="train", seed=seed, training=False)
     agent = Agent(cfg, env.action_spec)
-    agent.load_policy(checkpoint)
+    load_policy(agent, checkpoint)
     agent.eval_mode()
     states, stars, errors, stalls = end_states(agent, env, episodes)
     env.close()

@@ -6,6 +6,7 @@
     python recipes/ddpg_filtered.py --run-dir runs/x --resume
     python recipes/ddpg_filtered.py --eval-only --checkpoint runs/x/checkpoint \
         --eval-sets train test my_objects.json
+    python recipes/ddpg_filtered.py --eval-only --checkpoint policy.pt  # shared
 
 Assembled from TorchRL: the env and its reward transforms in one ``Compose``
 (``fixrl.training.reward_env``), a ``Collector`` (or ``AsyncCollector``), the GP
@@ -42,6 +43,12 @@ from fixrl.training.learner_config import (
     validate,
 )
 from fixrl.training.logs import Logs
+from fixrl.training.policy_file import (
+    export_policy,
+    load_policy,
+    policy_settings_of,
+    with_policy_settings,
+)
 from fixrl.training.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer
 from fixrl.training.reward_env import (
     TrainEnvMaker,
@@ -54,6 +61,8 @@ from fixrl.training.run_state import RunState
 
 def main(cfg: LearnerConfig) -> dict:
     validate(cfg)
+    if cfg.eval_only:  # the policy's network, whatever the command line says
+        cfg = with_policy_settings(cfg, policy_settings_of(Path(cfg.checkpoint)))
     torch.set_num_threads(cfg.threads)
     run_dir = run_dir_of(cfg)
     if not (cfg.resume or cfg.eval_only) and (run_dir / "checkpoint").exists():
@@ -81,7 +90,9 @@ def main(cfg: LearnerConfig) -> dict:
     agent = Agent(cfg, env.action_spec)
     env.close()  # the collector builds its own (here or in its worker process)
     if cfg.eval_only:
-        agent.load_policy(Path(cfg.checkpoint))
+        load_policy(agent, Path(cfg.checkpoint))
+        if cfg.export_policy:
+            export_policy(agent, Path(cfg.export_policy))
         return evaluate_and_report(cfg, agent.actor, run_dir, cfg.eval_sets)
 
     # 4. Algorithm 1
@@ -95,6 +106,8 @@ def main(cfg: LearnerConfig) -> dict:
         )
         return {}
     print(f"training done in {time.time() - start:.0f} s")
+    if cfg.export_policy:
+        print(f"policy written to {export_policy(agent, Path(cfg.export_policy))}")
 
     # 5. Algorithm 2: greedy episodes on each object set
     agent.eval_mode()

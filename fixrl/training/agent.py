@@ -9,8 +9,6 @@ pi_theta (``FixationActor``, inverting gradients at its output) and Q_phi
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -19,7 +17,6 @@ from torchrl.modules import AdditiveGaussianModule, ValueOperator
 
 from fixrl import keys
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
-from fixrl.training.checkpoint import load_checkpoint
 from fixrl.training.ddpg_loss import TrunkSharingDDPGLoss
 from fixrl.training.learner_config import LearnerConfig
 from fixrl.training.target_update import HardUpdateEvery
@@ -138,6 +135,3 @@ class Agent:
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.updater.load_state_dict(state["updater"])
         self.n_updates = state["n_updates"]
-
-    def load_policy(self, checkpoint: Path) -> None:
-        self.load_state_dict(load_checkpoint(checkpoint, buffer=None)["agent"])

@@ -8,12 +8,22 @@ checkpoint into the previous one (``<name>.prev``) and the new folder into the l
 a kill at any moment leaves at least one complete checkpoint. ``resume_checkpoint``
 falls back to the previous checkpoint, with a warning, when the latest is missing or
 fails its checksums.
+
+Loading runs no code from the files (a checkpoint may come from someone else):
+``state.pt`` holds only tensors and plain Python values and is read with
+``torch.load(weights_only=True)``; the replay buffer's pickled side files must be
+plain data (``check_buffer_files``) before TorchRL's ``loads`` reads them. A state
+written by fixrl 0.1 (NumPy's RNG state as a pickled ``ndarray``) is refused with the
+command that converts a trusted one once (``fixrl.training.convert_checkpoint``).
 """
 
 from __future__ import annotations
 
+import io
 import json
+import pickle
 import random
+import re
 import shutil
 import warnings
 import zlib
@@ -35,18 +45,102 @@ class CheckpointMismatch(CheckpointError):
     """A complete checkpoint written by a run with another configuration."""
 
 
+class UnsafeCheckpoint(CheckpointError):
+    """A checkpoint whose files would run code or build objects when loaded."""
+
+
+CONVERT_COMMAND = "python -m fixrl.training.convert_checkpoint --trust"
+BUFFER_DATA_SUFFIXES = frozenset({".memmap", ".json"})
+"""Buffer files TorchRL reads as raw arrays or JSON (no unpickling)."""
+BUFFER_TORCH_SUFFIXES = frozenset({".pt", ".t"})
+BUFFER_PICKLE_SUFFIXES = frozenset({".pkl", ".pickle"})
+
+
+def numpy_rng_state() -> dict:
+    """NumPy's global MT19937 state as plain values and a tensor (what
+    ``weights_only=True`` loads); ``set_numpy_rng_state`` inverts it exactly."""
+    state = np.random.get_state(legacy=False)
+    key = state["state"]["key"]  # uint32: stored as int64, converted back exactly
+    state["state"] = {
+        "key": torch.from_numpy(key.astype(np.int64)),
+        "pos": int(state["state"]["pos"]),
+    }
+    return state
+
+
+def set_numpy_rng_state(state: dict) -> None:
+    key = state["state"]["key"].numpy().astype(np.uint32)
+    np.random.set_state({**state, "state": {"key": key, "pos": state["state"]["pos"]}})
+
+
 def rng_state() -> dict:
     return {
         "python": random.getstate(),
-        "numpy": np.random.get_state(),
+        "numpy": numpy_rng_state(),
         "torch": torch.get_rng_state(),
     }
 
 
 def set_rng_state(state: dict) -> None:
     random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    set_numpy_rng_state(state["numpy"])
     torch.set_rng_state(state["torch"])
+
+
+def load_state(file: Path) -> dict:
+    """``torch.load(file, weights_only=True)``: tensors and plain values only.
+
+    A file that holds other objects is refused with ``UnsafeCheckpoint``, naming the
+    first one and, as fixrl 0.1 wrote NumPy's RNG state as an ``ndarray``, the
+    command that converts a trusted checkpoint of that release."""
+    file = Path(file)
+    try:
+        return torch.load(file, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        found = re.search(r"GLOBAL ([\w.]+)", str(err))
+        what = found.group(1) if found else "objects other than tensors"
+        raise UnsafeCheckpoint(
+            f"refused {file}: it holds {what}, which torch.load(weights_only=True) "
+            "does not build (loading it could run code from the file). A checkpoint "
+            "written by fixrl 0.1 stores NumPy's RNG state that way; if the file is "
+            "yours or you trust where it came from, convert it once with "
+            f"`{CONVERT_COMMAND} {file.parent}`; otherwise do not load it"
+        ) from None
+
+
+class _PlainDataUnpickler(pickle.Unpickler):
+    """An unpickler that builds no class and calls no function."""
+
+    def find_class(self, module: str, name: str):
+        raise pickle.UnpicklingError(f"global {module}.{name}")
+
+
+def check_buffer_files(folder: Path) -> None:
+    """Refuse a replay-buffer folder that TorchRL's ``loads`` could not read safely:
+    a pickled side file that is not plain data (TorchRL unpickles its prefetch state
+    with ``pickle.load``), a torch file that ``weights_only=True`` refuses, or a file
+    of an unknown kind."""
+    for file in sorted(p for p in Path(folder).rglob("*") if p.is_file()):
+        suffix = file.suffix
+        if suffix in BUFFER_DATA_SUFFIXES:
+            continue  # raw arrays or JSON
+        if suffix in BUFFER_TORCH_SUFFIXES:
+            # TorchRL loads these with torch.load's default, which an environment
+            # variable can turn unsafe: check them here whatever it is
+            load_state(file)
+            continue
+        if suffix not in BUFFER_PICKLE_SUFFIXES:
+            raise UnsafeCheckpoint(
+                f"refused {folder}: unexpected file {file.name} in a replay buffer "
+                "(fixrl writes only .memmap, .json, .pt/.t and plain-data pickles)"
+            )
+        try:
+            _PlainDataUnpickler(io.BytesIO(file.read_bytes())).load()
+        except Exception as err:  # any failure: not plain data we can read safely
+            raise UnsafeCheckpoint(
+                f"refused {file}: a pickle that is not plain data ({err}); "
+                "loading it could run code from the file"
+            ) from None
 
 
 def previous_path(path: Path) -> Path:
@@ -81,7 +175,7 @@ def save_checkpoint(
     buffer.dumps(tmp / "buffer")
     # read back what was written: the checksums, and a state that loads
     files = checksums(tmp)
-    if torch.load(tmp / STATE, weights_only=False).get("step", step) != step:
+    if load_state(tmp / STATE).get("step", step) != step:
         raise CheckpointError(f"checkpoint {tmp} did not read back as step {step}")
     manifest = {"step": step, "fingerprint": fingerprint, **info, "files": files}
     (tmp / MANIFEST).write_text(json.dumps(manifest))
@@ -134,14 +228,18 @@ def verify_checkpoint(path: Path, fingerprint: str | None = None) -> dict:
 
 
 def load_checkpoint(path: Path, buffer, fingerprint: str | None = None) -> dict:
-    """Load ``state.pt`` (and the buffer, if given) of a verified checkpoint."""
+    """Load ``state.pt`` (and the buffer, if given) of a verified checkpoint, running
+    no code from either (``UnsafeCheckpoint`` otherwise)."""
     path = Path(path)
     verify_checkpoint(path, fingerprint)
     try:
-        state = torch.load(path / STATE, weights_only=False)
+        state = load_state(path / STATE)
+    except UnsafeCheckpoint:
+        raise
     except Exception as err:  # torch raises several types for a damaged file
         raise CheckpointError(f"corrupt checkpoint {path / STATE}: {err}") from None
     if buffer is not None:
+        check_buffer_files(path / "buffer")
         buffer.loads(path / "buffer")
     return state
 
@@ -151,14 +249,15 @@ def resume_checkpoint(path: Path, buffer, fingerprint: str) -> dict | None:
 
     A latest checkpoint that is missing or corrupt is set aside as ``<name>.corrupt``
     with a warning and the previous one takes its place; another configuration's
-    checkpoint is refused (``CheckpointMismatch``), never skipped.
+    checkpoint (``CheckpointMismatch``) or one that would run code
+    (``UnsafeCheckpoint``) is refused, never skipped.
     """
     path, prev = Path(path), previous_path(path)
     if not (path.exists() or prev.exists()):
         return None
     try:
         return load_checkpoint(path, buffer, fingerprint)
-    except CheckpointMismatch:
+    except (CheckpointMismatch, UnsafeCheckpoint):
         raise
     except CheckpointError as err:
         if not (prev / MANIFEST).is_file():

@@ -2,7 +2,10 @@
 
 A small stand-in for tyro (not among fixrl's dependencies): fields of type bool,
 int, float, str, ``Literal[...]`` (its values become the option's choices),
-Optional[...] and tuples of those are supported.
+Optional[...] and tuples of those are supported. A numeric field declares its range
+in its type, ``Annotated[int, Range(1)]`` (aliases ``PositiveInt``, ...), and
+``check_fields`` refuses any field whose value has the wrong type, is outside its
+choices or its range, naming the option, the value and what it must be.
 """
 
 from __future__ import annotations
@@ -12,10 +15,44 @@ import ast
 import dataclasses
 import inspect
 import json
+import math
 import textwrap
 import types
 import typing
 from pathlib import Path
+from typing import Annotated
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The interval a numeric option must lie in (None: unbounded on that side)."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def __contains__(self, value: float) -> bool:
+        if self.low is not None and (
+            value <= self.low if self.low_open else value < self.low
+        ):
+            return False
+        return self.high is None or (
+            value < self.high if self.high_open else value <= self.high
+        )
+
+    def __str__(self) -> str:
+        low = "-inf" if self.low is None else f"{self.low:g}"
+        high = "inf" if self.high is None else f"{self.high:g}"
+        return f"{'(' if self.low_open or self.low is None else '['}{low}, {high}" + (
+            ")" if self.high_open or self.high is None else "]"
+        )
+
+
+PositiveInt = Annotated[int, Range(1)]
+NonNegativeInt = Annotated[int, Range(0)]
+PositiveFloat = Annotated[float, Range(0, low_open=True)]
+NonNegativeFloat = Annotated[float, Range(0)]
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -36,6 +73,8 @@ def field_docs(cls: type) -> dict[str, str]:
 
 def _base_type(tp):
     origin = typing.get_origin(tp)
+    if origin is Annotated:
+        return _base_type(typing.get_args(tp)[0])
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return _base_type(args[0])
@@ -90,20 +129,47 @@ def dataclass_parser(
     return parser
 
 
-def check_choices(cfg) -> None:
-    """Raise a ``ValueError`` naming the field, the value and the choices for every
-    ``Literal`` field of a dataclass instance that holds another value (a config
-    built in Python skips argparse's ``choices``)."""
-    hints = typing.get_type_hints(type(cfg))
+def check_fields(cfg) -> None:
+    """Raise a ``ValueError`` naming the option, its value and what it must be, for
+    the first field of a dataclass instance with a value of the wrong type, outside
+    its ``Literal`` choices or outside its ``Range`` (a config built in Python skips
+    argparse's checks; NaN and infinities are refused everywhere)."""
+    hints = typing.get_type_hints(type(cfg), include_extras=True)
     for field in dataclasses.fields(cfg):
-        tp = _base_type(hints[field.name])
-        value = getattr(cfg, field.name)
-        if typing.get_origin(tp) is typing.Literal and value not in typing.get_args(tp):
+        problem = _field_problem(hints[field.name], getattr(cfg, field.name))
+        if problem:
             flag = "--" + field.name.replace("_", "-")
             raise ValueError(
-                f"{field.name} must be one of {typing.get_args(tp)}, got {value!r} "
+                f"{field.name} must be {problem}, got {getattr(cfg, field.name)!r} "
                 f"({flag})"
             )
+
+
+def _field_problem(hint, value) -> str | None:
+    """What ``value`` must be to fit the type ``hint``, or None when it fits."""
+    ranges = [m for m in getattr(hint, "__metadata__", ()) if isinstance(m, Range)]
+    within = f" in {ranges[0]}" if ranges else ""
+    tp = _base_type(hint)
+    if typing.get_origin(tp) is typing.Literal:
+        choices = typing.get_args(tp)
+        return None if value in choices else f"one of {choices}"
+    if typing.get_origin(tp) is tuple:
+        item = typing.get_args(tp)[0]
+        ok = isinstance(value, tuple) and len(value) > 0
+        ok = ok and all(_field_problem(item, v) is None for v in value)
+        return None if ok else f"a non-empty sequence of {item.__name__}"
+    if tp is bool:
+        return None if isinstance(value, bool) else "true or false"
+    if tp is str:
+        return None if isinstance(value, str) else "a string"
+    number = (int,) if tp is int else (int, float)
+    if not isinstance(value, number) or isinstance(value, bool):
+        return ("an integer" if tp is int else "a number") + within
+    if not math.isfinite(value):
+        return "a finite number" + within
+    if any(value not in r for r in ranges):
+        return f"in {ranges[0]}"
+    return None
 
 
 def build_config(cls: type, overrides: dict, presets: dict[str, dict] | None = None):

@@ -13,17 +13,28 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import random
+import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
 
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
-from fixrl.training.config import build_config, check_choices, dataclass_parser
+from fixrl.training.config import (
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Range,
+    build_config,
+    check_fields,
+    dataclass_parser,
+)
 from fixrl.transforms.anomaly import DetectorCenter
 from fixrl.transforms.gp_fit import GPLikelihood
 from fixrl.transforms.grayscale import DetectorInput
@@ -39,35 +50,35 @@ class LearnerConfig:
     reward: RewardCase = "filtered"
     """Reward case: 'filtered' (weak reward + GP filter), 'noisy' (weak, unfiltered) or
     'supervised' (eqs. 9-10 from the true projection)."""
-    total_steps: int = 150_000
+    total_steps: PositiveInt = 150_000
     """N_tot: training iterations = env steps, one DDPG update each (Table I)."""
-    episode_steps: int = EPISODE_STEPS
+    episode_steps: PositiveInt = EPISODE_STEPS
     """N_eps: steps per episode (Table I)."""
-    batch_size: int = 16
+    batch_size: Annotated[int, Range(2)] = 16
     """N_b: transitions per DDPG update (Table I)."""
-    exploration_std: float = 0.02
+    exploration_std: NonNegativeFloat = 0.02
     """Std of the constant zero-mean Gaussian exploration noise, in radians per joint
     step; the paper's epsilon = 0.02 has no unit (see docs/learner.md)."""
-    max_step_rad: float = MAX_STEP_RAD
+    max_step_rad: Annotated[float, Range(0, math.pi, low_open=True)] = MAX_STEP_RAD
     """Bound of each action component |Delta J_i| (rad)."""
-    gamma: float = 0.5
+    gamma: Annotated[float, Range(0, 1, high_open=True)] = 0.5
     """Discount factor (not given in the paper; 0.5 learnt faster than 0.9 in the
     quick supervised comparison of docs/learner.md)."""
-    target_update_every: int = 100
+    target_update_every: PositiveInt = 100
     """K: the target Q_T copies Q_phi every K updates (not given in the paper)."""
-    critic_lr: float = 1e-3
+    critic_lr: PositiveFloat = 1e-3
     """Adam learning rate of Q_phi."""
-    actor_lr: float = 1e-4
+    actor_lr: PositiveFloat = 1e-4
     """Learning rate of pi_theta (hand-tuned in the paper)."""
     actor_optimizer: Literal["adam", "sgd"] = "adam"
     """Optimizer of pi_theta: 'adam' or 'sgd'."""
-    buffer_size: int = 100_000
+    buffer_size: PositiveInt = 100_000
     """Capacity of the circular transition buffer T_buf."""
-    learning_starts: int = 500
+    learning_starts: NonNegativeInt = 500
     """Updates start once the buffer holds this many transitions."""
-    frames_per_batch: int = 5
+    frames_per_batch: PositiveInt = 5
     """Env steps collected between two rounds of updates (as many updates as steps)."""
-    n_gp: int = 1000
+    n_gp: PositiveInt = 1000
     """N_gp: transitions seen before the GP filter is fitted (Algorithm 1, line 16)."""
     detector_input: DetectorInput = "rgb"
     """What the anomaly detector reads: 'rgb' (50 x 50 colour, beyond the paper: sees
@@ -81,7 +92,7 @@ class LearnerConfig:
     """Beyond the paper: detect on the error above the empty scene's own error at
     the camera's pose (``BackgroundErrors``), which removes the table edges, legs and
     floor squares the autoencoder never reconstructs well. False: the paper's E."""
-    filter_threshold_px: float = 10.0
+    filter_threshold_px: PositiveFloat = 10.0
     """th: removal threshold on |Delta Det - f(||Delta q||)| in 200x200 pixels."""
     filter_per_camera: bool = True
     """Regress each camera's Delta Det on the norm of *its own* joints' step (pan, tilt)
@@ -98,32 +109,32 @@ class LearnerConfig:
     """Beyond the paper, for the controlled impulse study: the weak reward's P_O from
     the 'autoencoder' detector (SII-C1, --detector-input) or 'exact' (the true
     projection, corrupted only by --impulse-rate; no autoencoder is needed)."""
-    impulse_rate: float = 0.0
+    impulse_rate: Annotated[float, Range(0, 1, high_open=True)] = 0.0
     """Beyond the paper: per camera, the share of steps whose detection
     ``ImpulseNoise`` replaces by a random point of the image (0: none)."""
-    impulse_run_length: int = 1
+    impulse_run_length: PositiveInt = 1
     """Steps an impulse holds its wrong position (1: isolated impulses)."""
-    image_size: int = FULL_IMAGE_SIZE
+    image_size: Annotated[int, Range(16)] = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
-    eval_episodes: int = 2000
+    eval_episodes: PositiveInt = 2000
     """Algorithm 2's N_tot test episodes, on each object set."""
     eval_sets: tuple[str, ...] = ("train", "test")
     """Object sets of Algorithm 2: 'train', 'test' or paths of object-set JSON files
     (``fixrl.envs.objects``); each gets its Table II row and per-object table."""
-    video_episodes: int = 3
+    video_episodes: NonNegativeInt = 3
     """Evaluation episodes rendered into evaluation.gif (0: none)."""
-    eval_workers: int = 0
+    eval_workers: NonNegativeInt = 0
     """Processes that run Algorithm 2's episodes (0: one per CPU core; 1: in this
     process). Each episode has its own seed: the errors do not depend on it."""
-    checkpoint_every: int = 10_500
+    checkpoint_every: PositiveInt = 10_500
     """Steps between checkpoints (a multiple of episode_steps and frames_per_batch)."""
-    log_every: int = 175
+    log_every: PositiveInt = 175
     """Steps between metric log lines."""
-    seed: int = 0
+    seed: Annotated[int, Range(0, 2**32 - 1)] = 0
     """Seed of Python, NumPy, torch and the envs."""
     device: str = "cpu"
     """Torch device of the learner ('cpu' or 'cuda')."""
-    threads: int = 1
+    threads: PositiveInt = 1
     """torch intra-op threads (1: two threads collapse when the other core is busy)."""
     batch_norm: BatchNormPlacement = "none"
     """BatchNorm (SIII-B) in the actor and critic: 'all' (after each convolution and
@@ -145,25 +156,29 @@ class LearnerConfig:
     eval_only: bool = False
     """Only evaluate the policy of --checkpoint (Algorithm 2)."""
     checkpoint: str = ""
-    """Checkpoint folder for --eval-only."""
+    """For --eval-only: a run's checkpoint folder or a policy file (--export-policy);
+    the policy's own network settings are used (POLICY_OPTIONS)."""
+    export_policy: str = ""
+    """Also write the trained (or, with --eval-only, the loaded) policy to this file:
+    actor weights and network settings only, safe to share ('': none)."""
     wandb: bool = True
     """Write offline wandb logs into the run folder."""
     progress: bool = True
     """Show tqdm progress bars."""
-    ae_grid: int = 100
+    ae_grid: Annotated[int, Range(2)] = 100
     """Pretraining grid side per camera when autoencoders must be trained first."""
-    ae_epochs: int = 0
+    ae_epochs: NonNegativeInt = 0
     """Autoencoder epochs when they must be trained first (0: pretraining default)."""
-    stop_after: int = 0
+    stop_after: NonNegativeInt = 0
     """Stop after the checkpoint at this step, as if killed (tests resume; 0: off)."""
-    filter_trim: int = 0
+    filter_trim: NonNegativeInt = 0
     """Beyond the paper: GP fit -> drop flagged -> refit, this many times (0: off)."""
     gp_likelihood: GPLikelihood = "student_t"
     """GP fit likelihood: 'student_t' (robust to the impulses in the N_gp training
     transitions; beyond the paper, see docs/filter.md) or 'gaussian' (the paper)."""
     critic_loss: Literal["l2", "l1", "smooth_l1"] = "l2"
     """Critic loss of DDPGLoss: 'l2' (the paper), 'l1' or 'smooth_l1' (Huber)."""
-    reward_median_window: int = 0
+    reward_median_window: NonNegativeInt = 0
     """Beyond the paper: median of each camera's reward term over the last k steps of
     the episode (after ref. [11]; 0: off, else k >= 2)."""
 
@@ -198,6 +213,7 @@ RUNTIME_OPTIONS = frozenset(
         "resume",
         "eval_only",
         "checkpoint",
+        "export_policy",
         "run_dir",
         "progress",
         "device",
@@ -235,8 +251,9 @@ def fingerprint(cfg: LearnerConfig) -> str:
 
 def validate(cfg: LearnerConfig) -> None:
     """A ``ValueError`` that names the option, its value and the fix, for any option
-    outside its choices or range."""
-    check_choices(cfg)
+    of the wrong type, outside its choices or range (``check_fields``: the ranges are
+    in the field types), or inconsistent with another option."""
+    check_fields(cfg)
     period = int(np.lcm(cfg.episode_steps, cfg.frames_per_batch))
     if cfg.checkpoint_every % period:
         raise ValueError(
@@ -249,22 +266,27 @@ def validate(cfg: LearnerConfig) -> None:
             f"n_gp={cfg.n_gp} must be a multiple of frames_per_batch="
             f"{cfg.frames_per_batch}: the GP is fitted between two collected batches"
         )
-    if cfg.batch_size < 2:
-        raise ValueError(f"batch_size must be >= 2 (batch norm), got {cfg.batch_size}")
-    if (
-        cfg.reward_median_window == 1
-        or cfg.reward_median_window < 0
-        or cfg.filter_trim < 0
-    ):
+    if cfg.reward_median_window == 1:
         raise ValueError(
-            f"reward_median_window must be 0 (off) or >= 2 and filter_trim "
-            f">= 0, got {cfg.reward_median_window} and {cfg.filter_trim}"
+            "reward_median_window must be 0 (off) or >= 2, got 1 "
+            "(--reward-median-window)"
         )
-    if not 0.0 <= cfg.impulse_rate < 1.0 or cfg.impulse_run_length < 1:
+    if cfg.batch_size > cfg.buffer_size:
         raise ValueError(
-            f"impulse_rate must be in [0, 1) and impulse_run_length >= 1, got "
-            f"{cfg.impulse_rate} and {cfg.impulse_run_length}"
+            f"batch_size={cfg.batch_size} must not exceed buffer_size="
+            f"{cfg.buffer_size} (--batch-size, --buffer-size)"
         )
+    if not re.fullmatch(r"cpu|cuda(:\d+)?|mps", cfg.device):
+        raise ValueError(
+            f"device must be 'cpu', 'cuda', 'cuda:N' or 'mps', got {cfg.device!r} "
+            "(--device)"
+        )
+    for object_set in cfg.eval_sets:
+        if object_set not in ("train", "test") and not Path(object_set).is_file():
+            raise ValueError(
+                f"eval_sets entry {object_set!r} must be 'train', 'test' or the path "
+                "of an object-set JSON file (--eval-sets)"
+            )
     weak = cfg.reward in ("filtered", "noisy")
     if (cfg.detection == "exact" or cfg.impulse_rate > 0) and not weak:
         raise ValueError(
@@ -274,8 +296,11 @@ def validate(cfg: LearnerConfig) -> None:
         )
     if cfg.eval_only and not cfg.checkpoint:
         raise ValueError(
-            "--eval-only needs --checkpoint PATH (a run's checkpoint folder)"
+            "--eval-only needs --checkpoint PATH (a run's checkpoint folder or a "
+            "policy file)"
         )
+    if cfg.eval_only and not Path(cfg.checkpoint).exists():
+        raise ValueError(f"--checkpoint {cfg.checkpoint}: no such file or folder")
 
 
 def run_dir_of(cfg: LearnerConfig) -> Path:
@@ -293,14 +318,17 @@ def seed_everything(seed: int) -> None:
 def parse_learner_args(
     argv: list[str] | None = None, description: str | None = None
 ) -> LearnerConfig:
-    """A ``LearnerConfig`` from a command line: ``--preset`` then ``--field`` values."""
+    """A ``LearnerConfig`` from a command line: ``--preset`` then ``--field`` values,
+    validated (a bad value fails here, before any work starts)."""
     parser = dataclass_parser(
         LearnerConfig,
         PRESETS,
         description=description,
         preset_help="a set of defaults: 'quick' (~10 min demo), 'tiny' (tests)",
     )
-    return build_config(LearnerConfig, vars(parser.parse_args(argv)), PRESETS)
+    cfg = build_config(LearnerConfig, vars(parser.parse_args(argv)), PRESETS)
+    validate(cfg)
+    return cfg
 
 
 def learner_config(preset: str | None = None, **overrides) -> LearnerConfig:

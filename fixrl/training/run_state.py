@@ -20,6 +20,7 @@ from fixrl.training.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from fixrl.training.policy_file import policy_settings
 from fixrl.training.replay import FilteredReplayBuffer, check_quantized_storage
 from fixrl.transforms.gp_filter import GPOutlierFilter
 
@@ -75,4 +76,5 @@ class RunState:
             self.step,
             buffer_size=len(self.buffer),
             dropped=int(self.buffer.n_dropped),
+            policy=policy_settings(self.agent.cfg),
         )

@@ -1,0 +1,96 @@
+"""Convert a trusted checkpoint of fixrl 0.1 into one that loads with no code run.
+
+fixrl 0.1 stored NumPy's RNG state as a pickled ``ndarray``, which
+``torch.load(weights_only=True)`` refuses. This command unpickles ``state.pt`` in
+full, which can run code from the file, so it does so only with ``--trust``; it then
+stores that state as tensors and plain values (the same stream, exactly), records
+the run's network settings when its ``config.json`` is beside the checkpoint, and
+rewrites the manifest's checksums. The buffer is left as it is (its side files are
+checked on load).
+
+    python -m fixrl.training.convert_checkpoint --trust runs/x/checkpoint
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fixrl.training.checkpoint import (
+    MANIFEST,
+    STATE,
+    CheckpointError,
+    UnsafeCheckpoint,
+    checksums,
+    load_state,
+    verify_checkpoint,
+)
+from fixrl.training.learner_config import load_learner_config
+from fixrl.training.policy_file import policy_settings
+
+
+def safe_numpy_state(legacy: tuple) -> dict:
+    """``np.random.get_state()``'s legacy tuple as ``numpy_rng_state``'s dict."""
+    name, key, pos, has_gauss, gauss = legacy
+    return {
+        "bit_generator": str(name),
+        "state": {"key": torch.from_numpy(np.asarray(key, np.int64)), "pos": int(pos)},
+        "has_gauss": int(has_gauss),
+        "gauss": float(gauss),
+    }
+
+
+def convert(folder: Path) -> dict:
+    """Rewrite ``folder``'s state and manifest; returns the new manifest."""
+    folder = Path(folder)
+    manifest = verify_checkpoint(folder)  # damaged files are not converted
+    try:
+        load_state(folder / STATE)
+    except UnsafeCheckpoint:
+        pass
+    else:
+        raise CheckpointError(f"{folder / STATE} already loads safely: nothing to do")
+    state = torch.load(folder / STATE, map_location="cpu", weights_only=False)
+    if isinstance(state["rng"]["numpy"], tuple):
+        state["rng"]["numpy"] = safe_numpy_state(state["rng"]["numpy"])
+    tmp = folder / (STATE + ".tmp")
+    torch.save(state, tmp)
+    load_state(tmp)  # anything else unsafe is refused before the file is replaced
+    tmp.replace(folder / STATE)
+    config = folder.parent / "config.json"
+    if "policy" not in manifest and config.is_file():
+        manifest["policy"] = policy_settings(load_learner_config(config))
+    manifest["files"] = checksums(folder)
+    (folder / MANIFEST).write_text(json.dumps(manifest))
+    return manifest
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description="Convert a fixrl 0.1 checkpoint folder so that it loads with "
+        "torch.load(weights_only=True). Reading the old file can run code from it: "
+        "convert only checkpoints you trust."
+    )
+    parser.add_argument("checkpoint", type=Path, help="a run's checkpoint folder")
+    parser.add_argument(
+        "--trust",
+        action="store_true",
+        help="confirm that you trust the file (required: it is unpickled in full)",
+    )
+    args = parser.parse_args(argv)
+    if not args.trust:
+        parser.error(
+            "refusing to unpickle "
+            f"{args.checkpoint / STATE} without --trust: it can run code; pass "
+            "--trust only for a checkpoint you made or whose source you trust"
+        )
+    manifest = convert(args.checkpoint)
+    print(f"converted {args.checkpoint} (step {manifest['step']})")
+
+
+if __name__ == "__main__":
+    main()

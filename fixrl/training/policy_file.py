@@ -1,0 +1,162 @@
+"""A policy that is safe to share: the actor's weights and what rebuilds its network.
+
+A policy file (``export_policy``) holds the format tag, the learner options that
+shape pi's network and what it observes (``POLICY_OPTIONS``) and the actor's
+``state_dict``: no critic, optimizer, buffer or RNG state. It is read with
+``torch.load(weights_only=True)``, so loading it runs no code from it.
+
+``policy_settings_of`` reads those options from a policy file or from a run's
+checkpoint folder (its manifest; a converted checkpoint of fixrl 0.1 falls back on
+the run's ``config.json``), and ``load_policy`` loads either into an ``Agent`` whose
+network was built with the same options; with other options it refuses, naming both
+values, instead of loading weights into the wrong network.
+
+    python -m fixrl.training.policy_file runs/x/checkpoint policy.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import torch
+from torchrl.data import Bounded
+
+from fixrl.training.agent import Agent
+from fixrl.training.checkpoint import (
+    MANIFEST,
+    CheckpointError,
+    load_checkpoint,
+    load_state,
+    read_manifest,
+)
+from fixrl.training.learner_config import LearnerConfig, load_learner_config
+
+POLICY_FORMAT = "fixrl-policy"
+POLICY_VERSION = 1
+POLICY_OPTIONS = ("image_size", "max_step_rad", "batch_norm", "shared_trunk")
+"""Learner options that shape pi's network or its input: the camera image side, the
+action bound, BatchNorm's placement and whether pi reads Q's trunk."""
+
+
+def policy_settings(cfg: LearnerConfig) -> dict:
+    """The ``POLICY_OPTIONS`` of a learner config, as plain values."""
+    return {name: getattr(cfg, name) for name in POLICY_OPTIONS}
+
+
+def policy_settings_of(path: Path) -> dict:
+    """The ``POLICY_OPTIONS`` a policy file or a run's checkpoint folder was made
+    with; ``CheckpointError`` when it records none."""
+    path = Path(path)
+    if path.is_file():
+        settings = _read_policy_file(path)["settings"]
+    elif (path / MANIFEST).is_file() and "policy" in read_manifest(path):
+        settings = read_manifest(path)["policy"]
+    elif (path.parent / "config.json").is_file():  # a converted 0.1 checkpoint
+        settings = policy_settings(load_learner_config(path.parent / "config.json"))
+    else:
+        raise CheckpointError(
+            f"{path} is neither a policy file nor a run's checkpoint folder that "
+            f"records its network settings (its {MANIFEST} or the run's config.json)"
+        )
+    if sorted(settings) != sorted(POLICY_OPTIONS):
+        raise CheckpointError(
+            f"{path} records the network settings {sorted(settings)}, expected "
+            f"{sorted(POLICY_OPTIONS)}"
+        )
+    return settings
+
+
+def with_policy_settings(cfg: LearnerConfig, settings: dict) -> LearnerConfig:
+    """``cfg`` with the policy's own network settings; each one that replaces a
+    value of ``cfg`` is printed with both values."""
+    changed = {k: v for k, v in settings.items() if getattr(cfg, k) != v}
+    for name, value in changed.items():
+        flag = "--" + name.replace("_", "-")
+        print(
+            f"{flag}: the policy was trained with {value!r}; using it instead of "
+            f"{getattr(cfg, name)!r}"
+        )
+    return dataclasses.replace(cfg, **changed)
+
+
+def export_policy(agent: Agent, path: Path) -> Path:
+    """Write the actor's weights and network settings of ``agent`` to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": POLICY_FORMAT,
+        "version": POLICY_VERSION,
+        "settings": policy_settings(agent.cfg),
+        "actor": agent.actor_net.state_dict(),
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+    return path
+
+
+def load_policy(agent: Agent, path: Path) -> None:
+    """Load the actor of a policy file, or the whole agent of a run's checkpoint
+    folder, into ``agent``; refuses one made with other network settings."""
+    path = Path(path)
+    settings, mine = policy_settings_of(path), policy_settings(agent.cfg)
+    wrong = {k: (v, mine[k]) for k, v in settings.items() if mine[k] != v}
+    if wrong:
+        named = ", ".join(
+            f"--{k.replace('_', '-')} {theirs!r} (this network: {ours!r})"
+            for k, (theirs, ours) in wrong.items()
+        )
+        raise CheckpointError(
+            f"the policy at {path} was trained with {named}: build the agent with "
+            "its settings (`--eval-only` reads them from the policy)"
+        )
+    try:
+        if path.is_file():
+            agent.actor_net.load_state_dict(_read_policy_file(path)["actor"])
+        else:
+            agent.load_state_dict(load_checkpoint(path, buffer=None)["agent"])
+    except CheckpointError:
+        raise
+    except (RuntimeError, KeyError, ValueError) as err:
+        raise CheckpointError(
+            f"the weights at {path} do not fit the network of its settings "
+            f"{settings}: {str(err).splitlines()[0]}"
+        ) from None
+
+
+def _read_policy_file(path: Path) -> dict:
+    payload = load_state(path)
+    if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
+        raise CheckpointError(
+            f"{path} is not a fixrl policy file (write one with --export-policy or "
+            "`python -m fixrl.training.policy_file CHECKPOINT OUT`)"
+        )
+    if payload.get("version") != POLICY_VERSION:
+        raise CheckpointError(
+            f"{path} is a policy file of version {payload.get('version')}; this "
+            f"release reads version {POLICY_VERSION}"
+        )
+    return payload
+
+
+def main(argv: list[str] | None = None) -> Path:
+    parser = argparse.ArgumentParser(
+        description="Export the policy of a run's checkpoint folder as a small file "
+        "that is safe to share (actor weights and network settings only)."
+    )
+    parser.add_argument("checkpoint", type=Path, help="a run's checkpoint folder")
+    parser.add_argument("out", type=Path, help="the policy file to write")
+    args = parser.parse_args(argv)
+    cfg = dataclasses.replace(LearnerConfig(), **policy_settings_of(args.checkpoint))
+    bound = cfg.max_step_rad
+    agent = Agent(cfg, Bounded(-bound, bound, (3,), dtype=torch.float32))
+    load_policy(agent, args.checkpoint)
+    out = export_policy(agent, args.out)
+    print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB)")
+    return out
+
+
+if __name__ == "__main__":
+    main()

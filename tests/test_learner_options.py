@@ -1,0 +1,123 @@
+"""Every learner option is checked before any work starts: a wrong type, a value
+outside its choices or its range fails with the option, the value and the fix."""
+
+import dataclasses
+import math
+
+import pytest
+from conftest import load_recipe
+
+from fixrl.training.config import Range
+from fixrl.training.learner_config import (
+    LearnerConfig,
+    learner_config,
+    parse_learner_args,
+    validate,
+)
+
+ddpg_filtered = load_recipe("ddpg_filtered")
+
+BAD = {
+    "reward": "magic",
+    "total_steps": -5,
+    "episode_steps": 0,
+    "batch_size": 1,
+    "exploration_std": math.nan,
+    "max_step_rad": 0.0,
+    "gamma": 1.5,
+    "target_update_every": 0,
+    "critic_lr": 0.0,
+    "actor_lr": -1e-4,
+    "actor_optimizer": "rmsprop",
+    "buffer_size": 0,
+    "learning_starts": -1,
+    "frames_per_batch": 0,
+    "n_gp": 0,
+    "detector_input": "hsv",
+    "detector_center": "max",
+    "detector_floor": "yes",
+    "filter_threshold_px": -1.0,
+    "filter_per_camera": 1,
+    "filter_two_step": "false",
+    "vergence_penalty": None,
+    "detection": "oracle",
+    "impulse_rate": 1.0,
+    "impulse_run_length": 0,
+    "image_size": 8,
+    "eval_episodes": 0,
+    "eval_sets": (),
+    "video_episodes": -1,
+    "eval_workers": -2,
+    "checkpoint_every": 0,
+    "log_every": 0,
+    "seed": -1,
+    "device": "gpu",
+    "threads": 0,
+    "batch_norm": "some",
+    "shared_trunk": "true",
+    "collector": "ray",
+    "run_dir": 5,
+    "resume": "no",
+    "eval_only": 1,
+    "checkpoint": 3,
+    "export_policy": None,
+    "wandb": "off",
+    "progress": 0,
+    "ae_grid": 1,
+    "ae_epochs": -1,
+    "stop_after": -1,
+    "filter_trim": -1,
+    "gp_likelihood": "laplace",
+    "critic_loss": "huber",
+    "reward_median_window": 1,
+}
+
+
+def test_the_table_of_bad_values_covers_every_option():
+    """A new option cannot be added without a bad value here."""
+    assert set(BAD) == {f.name for f in dataclasses.fields(LearnerConfig)}
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_every_option_refuses_a_bad_value(name, tmp_path):
+    """The message names the option, its flag and the value; nothing is written."""
+    run = tmp_path / "run"
+    cfg = dataclasses.replace(
+        learner_config("tiny", run_dir=str(run)), **{name: BAD[name]}
+    )
+    with pytest.raises(ValueError) as err:
+        ddpg_filtered.main(cfg)
+    message = str(err.value)
+    assert name in message and repr(BAD[name]) in message, message
+    assert not run.exists()
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["--gamma", "1.5"], "gamma"),
+        (["--total-steps", "-5"], "total_steps"),
+        (["--exploration-std", "nan"], "exploration_std"),
+        (["--eval-sets", "train", "missing.json"], "eval_sets"),
+    ],
+)
+def test_the_command_line_refuses_at_parse_time(argv, option):
+    """The learner's parser validates what it builds."""
+    with pytest.raises(ValueError, match=option):
+        parse_learner_args(argv)
+
+
+def test_defaults_and_presets_are_valid():
+    """The paper's defaults and every preset pass the checks they set."""
+    for preset in (None, "quick", "tiny"):
+        validate(learner_config(preset))
+
+
+def test_range_bounds_and_text():
+    """Closed and open bounds, and the interval as the messages print it."""
+    unit = Range(0, 1, high_open=True)
+    assert 0 in unit and 0.5 in unit and 1 not in unit and -0.1 not in unit
+    assert str(unit) == "[0, 1)" and str(Range(1)) == "[1, inf)"
+    assert (
+        0 not in Range(0, low_open=True) and str(Range(0, low_open=True)) == "(0, inf)"
+    )
