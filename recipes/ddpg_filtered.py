@@ -49,6 +49,7 @@ from fixrl.training.policy_file import (
     policy_settings_of,
     with_policy_settings,
 )
+from fixrl.training.provenance import record_start
 from fixrl.training.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer
 from fixrl.training.reward_env import (
     TrainEnvMaker,
@@ -71,6 +72,7 @@ def main(cfg: LearnerConfig) -> dict:
             "continue it, or choose another --run-dir"
         )
     run_dir.mkdir(parents=True, exist_ok=True)
+    record_start(run_dir)  # commit, versions, command line, cores: one entry a start
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
     if not cfg.eval_only:
         save_config(cfg, run_dir / "config.json")

@@ -93,6 +93,8 @@ def test_tiny_sweep_writes_the_report(sweep):
     assert rows[0]["paper_mean"] == "14.11"  # the paper's r_w, training set
     text = (report / "report.md").read_text()
     assert "Reduced budget" in text and "## Findings" in text and "14.11" in text
+    commit = summary["provenance"]["noisy_s0"][0]["commit"]
+    assert "## Provenance" in text and f"- noisy_s0: {commit[:10]}" in text
     checks = {c["check"]: c["passed"] for c in summary["findings"]}
     assert len(checks) == 3 and list(checks.values())[1] is None  # no supervised case
     assert set(summary["steps_to_reach"]) == set(CASES)

@@ -22,6 +22,7 @@ from fixrl.training.checkpoint import read_manifest
 from fixrl.training.evaluate import evaluate_policy
 from fixrl.training.learner_config import learner_config, parse_learner_args
 from fixrl.training.policy_file import load_policy
+from fixrl.training.provenance import read_provenance
 from fixrl.training.replay import STORED_KEYS, make_filtered_buffer
 from fixrl.training.reward_env import build_env
 
@@ -118,6 +119,7 @@ def test_killed_run_resumes_to_the_same_run(full_run, tmp_path):
         f.writelines(f"{t},1.0\n" for t in range(176, 191))
     ddpg_filtered.main(tiny(other, wandb=True, resume=True))
     assert _manifest(other)["step"] == 350
+    assert len(read_provenance(other)) == 2  # the start and the resume
     log = (other / "fixation_error.csv").read_text()
     assert log == (run / "fixation_error.csv").read_text()
     assert _same_weights(_weights(other), _weights(run))

@@ -29,6 +29,7 @@ from fixrl.training.evaluation import (
     fixation_stats,
     steps_to_reach,
 )
+from fixrl.training.provenance import markdown_lines, read_provenance
 
 SETS, STATS = ("train", "test"), ("mean", "median", "std")
 SHARE_PX = (5.0, 10.0)
@@ -68,7 +69,7 @@ def finished(run_dir: Path) -> bool:
     )
 
 
-EXPORTED = ("config.json", "train.log", "fig8_learning_curve.png")
+EXPORTED = ("config.json", "provenance.json", "train.log", "fig8_learning_curve.png")
 """Files of a run folder that ``export_run`` copies as they are (beside the gzipped
 per-step e_p, the evaluation without its video, and the metric scalars)."""
 
@@ -691,6 +692,9 @@ def write_report(
         "budget": used,
         "per_object": per_object,
         "runs": {c: [d.name for d in dirs] for c, dirs in included.items()},
+        "provenance": {
+            d.name: read_provenance(d) for dirs in included.values() for d in dirs
+        },
         "missing": missing,
     }
     (report_dir / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -706,5 +710,6 @@ def write_report(
             reach_px,
             per_object,
         )
+        + "\n".join(markdown_lines(included))
     )
     return summary

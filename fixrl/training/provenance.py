@@ -99,13 +99,28 @@ def record_start(run_dir: Path, argv: list[str] | None = None) -> dict:
     return entry
 
 
+def markdown_lines(runs: dict[str, list[Path]]) -> list[str]:
+    """A report's provenance section: one line per run folder."""
+    lines = [
+        "## Provenance",
+        "",
+        "Commit (+dirty), torch / torchrl, cores, per run:",
+        "",
+    ]
+    for dirs in runs.values():
+        lines += [f"- {d.name}: {summary(read_provenance(d))}" for d in dirs]
+    return [*lines, ""]
+
+
 def summary(entries: list[dict]) -> str:
     """One line for a report: the commits (``+dirty``), torch / torchrl versions."""
     if not entries:
-        return "not recorded (a run of fixrl 0.1)"
+        return "not recorded (the run predates provenance.json)"
     commits = []
     for e in entries:
-        commit = (e.get("commit") or "no git")[:10] + ("+dirty" if e.get("dirty") else "")
+        commit = (e.get("commit") or "no git")[:10] + (
+            "+dirty" if e.get("dirty") else ""
+        )
         if commit not in commits:
             commits.append(commit)
     v = entries[-1].get("versions", {})
