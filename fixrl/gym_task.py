@@ -53,7 +53,12 @@ from torchrl.envs.utils import step_mdp
 
 from fixrl import keys
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
-from fixrl.envs.gym_env import fixation_spaces
+from fixrl.envs.gym_env import (
+    ActionScale,
+    check_action_scale,
+    fixation_spaces,
+    to_radians,
+)
 from fixrl.envs.stereo_fixation import StereoFixationEnv
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
 from fixrl.pretrain.data import GRID
@@ -154,7 +159,9 @@ class StereoFixationTask(gymnasium.Env):
         object_set: ``"train"``, ``"test"``, ``"all"`` or a path to a JSON set file.
         reward: ``"supervised"`` (default), ``"weak"`` or ``"none"``.
         vergence_penalty: add the vergence term (SIII-C) to the fixation reward.
-        max_steps, image_size, max_step_rad: as ``GymStereoFixationEnv``.
+        max_steps, image_size, max_step_rad, action_scale: as
+            ``GymStereoFixationEnv`` (actions in [-1, 1] by default; the TorchRL env
+            behind it steps in radians).
         render_mode: ``None`` or ``"rgb_array"``.
         detector_input: what the weak reward's detector reads, ``"gray"`` (the
             paper's) or ``"rgb"``; forwarded to the autoencoders' loading.
@@ -188,6 +195,7 @@ class StereoFixationTask(gymnasium.Env):
         max_steps: int = EPISODE_STEPS,
         image_size: int = FULL_IMAGE_SIZE,
         max_step_rad: float = MAX_STEP_RAD,
+        action_scale: ActionScale = "unit",
         render_mode: str | None = None,
         detector_input: str = "gray",
         detector_center: str = "kde",
@@ -208,6 +216,7 @@ class StereoFixationTask(gymnasium.Env):
                 f"detector_input must be one of {DETECTOR_INPUTS}, got "
                 f"{detector_input!r}"
             )
+        check_action_scale(action_scale)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -249,7 +258,10 @@ class StereoFixationTask(gymnasium.Env):
         self.torchrl_env = TransformedEnv(base, Compose(*transforms))
         """The TorchRL env and transforms behind this env (its reward is ours)."""
         self._gp = next((t for t in transforms if isinstance(t, GPOutlierFilter)), None)
-        self.observation_space, self.action_space = fixation_spaces(self.sim)
+        self.action_scale = action_scale
+        self.observation_space, self.action_space = fixation_spaces(
+            self.sim, action_scale
+        )
         self._td: TensorDictBase | None = None
         self._seeded = False
 
@@ -288,13 +300,8 @@ class StereoFixationTask(gymnasium.Env):
     def step(self, action):
         if self._td is None:
             raise RuntimeError("call reset() before step()")
-        action = np.asarray(action, dtype=np.float32)
-        if action.shape != (3,) or not np.all(np.isfinite(action)):
-            raise ValueError(
-                f"action must be 3 finite numbers (Delta q, rad), got {action}: "
-                "check the policy output"
-            )
-        self._td.set(keys.ACTION, torch.from_numpy(action.copy()))
+        action = to_radians(action, self.sim, self.action_scale)
+        self._td.set(keys.ACTION, torch.from_numpy(action.astype(np.float32)))
         out = self.torchrl_env.step(self._td)
         nxt = out.get("next")
         # t+1 becomes the root: DetectionChange reads the detections at t there

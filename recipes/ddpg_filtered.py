@@ -34,6 +34,7 @@ from fixrl import keys
 from fixrl.training.agent import Agent
 from fixrl.training.config import save_config
 from fixrl.training.evaluate import evaluate_and_report
+from fixrl.training.greedy_curve import GreedyCurve
 from fixrl.training.learner_config import (
     LearnerConfig,
     fingerprint,
@@ -146,6 +147,7 @@ def train(
         desc=f"{cfg.reward} ({cfg.collector})",
         dynamic_ncols=True,
     )
+    greedy = GreedyCurve(cfg)  # the greedy learning curve, beside training's
     t0, first_step, updates, smoothed = time.time(), state.step, [], None
     for batch in collector:  # lines 5-10: frames_per_batch steps of pi + noise
         n = batch.numel()
@@ -192,6 +194,8 @@ def train(
             metrics["steps_per_s"] = (state.step - first_step) / elapsed
             logs.scalars(metrics, state.step)
             updates = []
+        if greedy.due(state.step, n):  # restores the RNG streams it touches
+            logs.scalars(greedy(agent.actor), state.step)
 
         # checkpoint (and this run's Fig. 8) every checkpoint_every steps
         if state.step % cfg.checkpoint_every == 0 or state.step >= cfg.total_steps:
@@ -202,6 +206,7 @@ def train(
             if cfg.stop_after and state.step >= cfg.stop_after:
                 break
     bar.close()
+    greedy.close()
     collector.shutdown()
     if env is not None:
         env.close()

@@ -98,6 +98,8 @@ def test_tiny_sweep_writes_the_report(sweep):
     checks = {c["check"]: c["passed"] for c in summary["findings"]}
     assert len(checks) == 3 and list(checks.values())[1] is None  # no supervised case
     assert set(summary["steps_to_reach"]) == set(CASES)
+    for speed in summary["steps_to_reach"].values():  # the tiny runs log greedy e_p
+        assert all(v != "n/a" for v in speed["greedy_per_seed"])
     noisy_check = summary["findings"][0]
     assert set(noisy_check["ci"]) == set(noisy_check["ratios"])
     for label, (lo, hi) in noisy_check["ci"].items():
@@ -399,3 +401,17 @@ def test_case_seeds_give_one_case_its_own_seeds(tmp_path):
         cfg = ablation_noise.parse_args(["--cases", "paper", "--case-seeds", bad])
         with pytest.raises(ValueError, match="case=seed"):
             ablation_noise.validate(cfg)
+
+
+def test_a_verdict_follows_the_intervals_not_the_point_estimates():
+    """PASS only when every interval is inside the target, FAIL when one is outside,
+    'not resolved' when one straddles a bound; without intervals it says so."""
+    verdict = ablation_report.interval_verdict
+    check = {"passed": True, "ci_verdict": {"a": "inside", "b": "inside"}}
+    assert verdict(check, True) == "PASS"
+    check["ci_verdict"]["b"] = "straddles"
+    assert verdict(check, True) == "not resolved"
+    check["ci_verdict"]["a"] = "outside"
+    assert verdict(check, True) == "FAIL"
+    assert verdict({"passed": False}, True) == "FAIL (point estimates only)"
+    assert verdict(check, False) == "n/a (a case is missing)"

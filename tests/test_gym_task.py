@@ -28,7 +28,14 @@ SIZE, STEPS, N_GP = 48, 8, 10
 
 
 def _actions(n: int, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).uniform(-0.1, 0.1, (n, 3)).astype(np.float32)
+    """Actions in the task's [-1, 1] box."""
+    return np.random.default_rng(seed).uniform(-1, 1, (n, 3)).astype(np.float32)
+
+
+def _radians(action: np.ndarray, task) -> torch.Tensor:
+    """The Delta q a unit action stands for, as the task computes it."""
+    bound = task.sim.config.max_step_rad
+    return torch.from_numpy((action.astype(float) * bound).astype(np.float32))
 
 
 def _compare(task: StereoFixationTask, reference: TransformedEnv, n_steps: int):
@@ -41,7 +48,7 @@ def _compare(task: StereoFixationTask, reference: TransformedEnv, n_steps: int):
     rows = []
     for action in _actions(n_steps):
         _, reward, _, truncated, info = task.step(action)
-        td.set(keys.ACTION, torch.from_numpy(action))
+        td.set(keys.ACTION, _radians(action, task))
         td = reference.step(td)
         nxt = td.get("next")
         rows.append(
@@ -264,5 +271,27 @@ def test_sb3_checker_and_a_few_td3_updates():
     model.learn(total_timesteps=20)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     env.close()
-    assert action.shape == (3,) and np.all(np.abs(action) <= 0.1)
+    assert action.shape == (3,) and np.all(np.abs(action) <= 1.0)  # the unit box
     assert model.num_timesteps == 20
+
+
+def test_unit_and_radian_action_boxes_step_the_same_world():
+    """actions in [-1, 1] (default) and in radians (``action_scale="rad"``) move
+    the head alike; a bad scale names the value and the choices."""
+    unit = StereoFixationTask("train", image_size=SIZE, max_steps=STEPS)
+    rad = StereoFixationTask(
+        "train", image_size=SIZE, max_steps=STEPS, action_scale="rad"
+    )
+    bound = unit.sim.config.max_step_rad
+    assert unit.action_space.high.tolist() == [1.0] * 3
+    assert rad.action_space.high.tolist() == pytest.approx([bound] * 3)
+    unit.reset(seed=4)
+    rad.reset(seed=4)
+    for action in _actions(STEPS, seed=3):
+        a, *_ = unit.step(action)
+        b, *_ = rad.step(_radians(action, unit).numpy())
+        assert np.array_equal(a["joints"], b["joints"])
+    unit.close()
+    rad.close()
+    with pytest.raises(ValueError, match=r"action_scale must be one of .*'deg'"):
+        StereoFixationTask(image_size=SIZE, action_scale="deg")

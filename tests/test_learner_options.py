@@ -48,6 +48,8 @@ BAD = {
     "eval_sets": (),
     "video_episodes": -1,
     "eval_workers": -2,
+    "greedy_eval_every": -1,
+    "greedy_eval_episodes": 0,
     "checkpoint_every": 0,
     "log_every": 0,
     "seed": -1,

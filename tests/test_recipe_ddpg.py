@@ -93,15 +93,25 @@ def test_tiny_run_writes_logs_checkpoint_and_table(full_run):
 
 
 def test_same_seed_same_run_other_seed_other_run(full_run, tmp_path):
-    """Sync collector: the same seed gives the same e_p log and the same weights
-    bit for bit; another seed gives other ones."""
+    """Sync collector: the same seed gives the same e_p log, metric logs and weights
+    bit for bit, also without the greedy evaluations during training (the tiny
+    preset's run has them, this one not); another seed gives other ones."""
     run, _ = full_run
     again, other = tmp_path / "again", tmp_path / "seed1"
-    ddpg_filtered.main(tiny(again, wandb=True, eval_episodes=1, video_episodes=0))
+    opts = dict(wandb=True, eval_episodes=1, video_episodes=0, greedy_eval_every=0)
+    ddpg_filtered.main(tiny(again, **opts))
     ddpg_filtered.main(tiny(other, seed=1, stop_after=175))
     log = (run / "fixation_error.csv").read_text()
     assert (again / "fixation_error.csv").read_text() == log
     assert _same_weights(_weights(again), _weights(run))
+    scalars = run / "metrics" / "scalars"
+    greedy = {p.name for p in scalars.glob("greedy_*.csv")}
+    assert greedy and not list((again / "metrics" / "scalars").glob("greedy_*"))
+    for path in scalars.glob("*.csv"):
+        if path.name not in greedy | {"steps_per_s.csv"}:  # a rate: wall time
+            assert (again / "metrics" / "scalars" / path.name).read_text() == (
+                path.read_text()
+            ), path.name
     first = log.splitlines()[: 175 + 1]
     assert (other / "fixation_error.csv").read_text().splitlines() != first
     assert not _same_weights(_weights(other), _weights(run))
@@ -329,6 +339,7 @@ def test_a_short_supervised_run_learns(cache, tmp_path):
         checkpoint_every=LEARN_STEPS,
         eval_episodes=30,
         video_episodes=0,
+        greedy_eval_every=0,  # the tiny preset's 175 would add 60 evaluations
     )
     table = ddpg_filtered.main(cfg)
     # do nothing: the same evaluation episodes with a zero action

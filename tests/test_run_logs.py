@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -121,3 +122,14 @@ def test_missing_latest_falls_back_and_mismatch_does_not(tmp_path):
     with pytest.warns(UserWarning, match="previous checkpoint"):
         assert resume_checkpoint(ckpt, None, "fp")["step"] == 1
     assert resume_checkpoint(tmp_path / "none", None, "fp") is None
+
+
+def test_steps_until_the_greedy_curve_stays_below():
+    """The first logged step from which no later value is above the threshold."""
+    from fixrl.training.greedy_curve import steps_until_stays_below
+
+    steps = np.array([1000, 2000, 3000, 4000, 5000])
+    assert steps_until_stays_below(steps, np.array([9, 4, 6, 5, 3]), 5.0) == 4000
+    assert steps_until_stays_below(steps, np.array([4, 4, 4, 4, 4]), 5.0) == 1000
+    assert steps_until_stays_below(steps, np.array([4, 4, 4, 4, 6]), 5.0) is None
+    assert steps_until_stays_below(steps[:0], np.array([]), 5.0) is None

@@ -21,7 +21,7 @@ lie in the image, and ``fixation_error_px`` (e_p, eq. 11).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import gymnasium
 import numpy as np
@@ -30,14 +30,45 @@ from gymnasium import spaces
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.envs.simulator import HeadConfig, StereoHeadSim
 
+ActionScale = Literal["unit", "rad"]
+ACTION_SCALES: tuple[str, ...] = get_args(ActionScale)
+
 GYM_ID = "fixrl/StereoFixation-v0"
 # a string entry point: fixrl.envs must not import the transforms (a layer above it)
 GYM_ENTRY_POINT = "fixrl.gym_task:StereoFixationTask"
 
 
-def fixation_spaces(sim: StereoHeadSim) -> tuple[spaces.Dict, spaces.Box]:
-    """The observation space (S of SII-B1) and the action space (Delta q) of ``sim``."""
+def check_action_scale(action_scale: str) -> None:
+    if action_scale not in ACTION_SCALES:
+        raise ValueError(
+            f"action_scale must be one of {ACTION_SCALES}, got {action_scale!r}: "
+            "'unit' for actions in [-1, 1] (SB3's convention), 'rad' for Delta q"
+        )
+
+
+def to_radians(action, sim: StereoHeadSim, action_scale: str) -> np.ndarray:
+    """A gymnasium action as Delta q in radians: checked, then scaled by the step
+    bound when the action box is [-1, 1]."""
+    action = np.asarray(action, dtype=float)
+    if action.shape != (3,) or not np.all(np.isfinite(action)):
+        unit = "in [-1, 1]" if action_scale == "unit" else "Delta q, rad"
+        raise ValueError(
+            f"action must be 3 finite numbers ({unit}), got {action}: "
+            "check the policy output"
+        )
+    if action_scale == "unit":
+        action = action * sim.config.max_step_rad
+    return action
+
+
+def fixation_spaces(
+    sim: StereoHeadSim, action_scale: str = "unit"
+) -> tuple[spaces.Dict, spaces.Box]:
+    """The observation space (S of SII-B1) and the action space of ``sim``: Delta q
+    in [-1, 1] times the step bound (``"unit"``), or in radians (``"rad"``)."""
     s, bound = sim.config.image_size, sim.config.max_step_rad
+    if action_scale == "unit":
+        bound = 1.0
     observation = spaces.Dict(
         {
             "pixels_left": spaces.Box(0, 255, (s, s, 3), dtype=np.uint8),
@@ -60,6 +91,9 @@ class GymStereoFixationEnv(gymnasium.Env):
         max_steps: N_eps, steps per episode (Table I: 35).
         image_size: side of the camera images (200 in the paper; small for tests).
         max_step_rad: bound of each action component (rad).
+        action_scale: ``"unit"`` (default): actions in [-1, 1], scaled to
+            ``max_step_rad`` (the convention of SB3 and most gymnasium learners);
+            ``"rad"``: actions are Delta q in radians, in [-max_step_rad, max_step_rad].
         empty_table: no object (autoencoder pretraining, SII-C1a).
         render_mode: ``None`` or ``"rgb_array"`` (left and right views side by side).
 
@@ -76,9 +110,11 @@ class GymStereoFixationEnv(gymnasium.Env):
         max_steps: int = EPISODE_STEPS,
         image_size: int = FULL_IMAGE_SIZE,
         max_step_rad: float = MAX_STEP_RAD,
+        action_scale: ActionScale = "unit",
         empty_table: bool = False,
         render_mode: str | None = None,
     ):
+        check_action_scale(action_scale)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -89,7 +125,10 @@ class GymStereoFixationEnv(gymnasium.Env):
             max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
         )
         self.sim = StereoHeadSim(object_set, self.config, empty_table=empty_table)
-        self.observation_space, self.action_space = fixation_spaces(self.sim)
+        self.action_scale = action_scale
+        self.observation_space, self.action_space = fixation_spaces(
+            self.sim, action_scale
+        )
         self._t = 0
         self._frame: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -122,12 +161,7 @@ class GymStereoFixationEnv(gymnasium.Env):
         return self._observation(), self._info()
 
     def step(self, action):
-        action = np.asarray(action, dtype=float)
-        if action.shape != (3,) or not np.all(np.isfinite(action)):
-            raise ValueError(
-                f"action must be 3 finite numbers (Delta q, rad), got {action}: "
-                "check the policy output"
-            )
+        action = to_radians(action, self.sim, self.action_scale)
         self.sim.apply_action(action)
         self._t += 1
         truncated = self._t >= self.config.max_steps

@@ -29,6 +29,11 @@ from fixrl.training.evaluation import (
     fixation_stats,
     steps_to_reach,
 )
+from fixrl.training.greedy_curve import (
+    STAY_BELOW_PX,
+    read_greedy_curve,
+    steps_until_stays_below,
+)
 from fixrl.training.provenance import markdown_lines, read_provenance
 
 SETS, STATS = ("train", "test"), ("mean", "median", "std")
@@ -399,8 +404,30 @@ def findings(table: dict, boot: dict | None = None) -> list[dict]:
             check["ci_verdict"] = {
                 k: _ci_verdict(lo, hi, (a, b)) for k, (lo, hi) in ci.items()
             }
+        check["verdict"] = interval_verdict(check, complete)
         out.append(check)
     return out
+
+
+def interval_verdict(check: dict, complete: bool) -> str:
+    """PASS when every ratio's interval lies inside the target, FAIL when one lies
+    outside it, else 'not resolved' (an interval straddles a bound); without
+    intervals, the point estimates' verdict, labelled as such."""
+    if not complete:
+        return "n/a (a case is missing)"
+    where = check.get("ci_verdict")
+    if where is None:
+        return ("PASS" if check["passed"] else "FAIL") + " (point estimates only)"
+    if "outside" in where.values():
+        return "FAIL"
+    return "PASS" if set(where.values()) == {"inside"} else "not resolved"
+
+
+def greedy_stays_below(run_dir: Path) -> int | str | None:
+    """Steps until a run's greedy e_p stays <= ``STAY_BELOW_PX`` ('n/a': no greedy
+    curve logged; None: it ends above)."""
+    steps, values = read_greedy_curve(run_dir)
+    return steps_until_stays_below(steps, values) if steps.size else "n/a"
 
 
 def budget(runs: dict[str, list[Path]]) -> dict:
@@ -514,10 +541,6 @@ def _seeds_by_episodes(entry: dict) -> str:
     return f"{entry['seeds']} × ({', '.join(map(str, per_seed))})"
 
 
-def _verdict(passed: bool | None) -> str:
-    return {True: "PASS", False: "FAIL", None: "n/a (a case is missing)"}[passed]
-
-
 def _markdown(
     table_md: str,
     speed: dict,
@@ -557,10 +580,18 @@ def _markdown(
     ci = checks and "ci" in checks[0]
     if ci:
         single = [case for case, dirs in included.items() if len(dirs) < 2]
+        seeds = max(len(dirs) for dirs in included.values())
         lines += [
             f"Brackets after a ratio: its {CI_LEVEL:.0%} bootstrap interval "
             "(seeds, then episodes within a seed, resampled), and where it lies "
-            "against the target."
+            "against the target. A check is PASS when every interval lies inside "
+            "its target, FAIL when one lies outside it, and 'not resolved' when one "
+            "straddles a bound, whatever the point estimate. The percentile "
+            "bootstrap is used because a ratio of means has no simple exact "
+            f"interval; with {seeds} seed{'s' * (seeds != 1)} per case (or fewer) it "
+            "is about as "
+            "narrow as a normal interval (a t interval over the seeds would be "
+            "about twice as wide at 3 seeds), so a verdict here is provisional."
             + (
                 f" For the cases with one seed ({', '.join(single)}) it holds the "
                 "evaluation's spread only, not the training seeds'."
@@ -584,7 +615,7 @@ def _markdown(
         )
         ref = ", ".join(f"{k} = {v:.2f}" for k, v in c["paper_ratios"].items())
         lines.append(
-            f"- **{_verdict(c['passed'])}**: {c['check']}: {ours}"
+            f"- **{c['verdict']}**: {c['check']}: {ours}"
             + (f" (the paper: {ref})" if ref else "")
         )
     lines += [
@@ -593,13 +624,23 @@ def _markdown(
         "",
         "![Fig. 8](fig8_learning_curves.png)",
         "",
-        f"| case | steps to e_p <= {reach_px:g} px (mean curve) | per seed |",
-        "|---|---|---|",
+        f"Steps to e_p <= {reach_px:g} px: where the exponentially smoothed per-step "
+        "e_p under exploration first reaches it. Greedy e_p stays <= "
+        f"{STAY_BELOW_PX:g} px: the first step from which every greedy evaluation "
+        "during training (fixed episodes) is at or below it; n/a: the run logged "
+        "none.",
+        "",
+        f"| case | steps to e_p <= {reach_px:g} px (mean curve) | per seed "
+        f"| greedy e_p stays <= {STAY_BELOW_PX:g} px from, per seed |",
+        "|---|---|---|---|",
     ]
     for case, s in speed.items():
         per_seed = ", ".join("never" if v is None else str(v) for v in s["per_seed"])
         mean = "never" if s["mean_curve"] is None else s["mean_curve"]
-        lines.append(f"| {case} | {mean} | {per_seed} |")
+        greedy = ", ".join(
+            {"n/a": "n/a", None: "never"}.get(v, str(v)) for v in s["greedy_per_seed"]
+        )
+        lines.append(f"| {case} | {mean} | {per_seed} | {greedy} |")
     lines += [
         "",
         "## Fig. 9: CDF of the final error",
@@ -666,6 +707,7 @@ def write_report(
             "per_seed": [
                 steps_to_reach(c["steps"], r, reach_px, smoothing) for r in c["raw"]
             ],
+            "greedy_per_seed": [greedy_stays_below(d) for d in included[case]],
         }
         for case, c in curves.items()
     }
@@ -710,6 +752,7 @@ def write_report(
             reach_px,
             per_object,
         )
+        + "\n"
         + "\n".join(markdown_lines(included))
     )
     return summary

@@ -126,6 +126,12 @@ class LearnerConfig:
     eval_workers: NonNegativeInt = 0
     """Processes that run Algorithm 2's episodes (0: one per CPU core; 1: in this
     process). Each episode has its own seed: the errors do not depend on it."""
+    greedy_eval_every: NonNegativeInt = 5000
+    """Steps between greedy evaluations during training (and one at the last step),
+    the learning curve of the policy itself (0: off; fixrl.training.greedy_curve)."""
+    greedy_eval_episodes: PositiveInt = 10
+    """Greedy episodes of each evaluation during training, on fixed placements of
+    the training objects."""
     checkpoint_every: PositiveInt = 10_500
     """Steps between checkpoints (a multiple of episode_steps and frames_per_batch)."""
     log_every: PositiveInt = 175
@@ -199,6 +205,8 @@ PRESETS = {
         "n_gp": 100,
         "video_episodes": 1,
         "log_every": 35,
+        "greedy_eval_every": 175,
+        "greedy_eval_episodes": 2,
         "buffer_size": 2000,
         "ae_grid": 8,
         "ae_epochs": 2,
@@ -222,6 +230,8 @@ RUNTIME_OPTIONS = frozenset(
         "stop_after",
         "collector",
         "eval_workers",
+        "greedy_eval_every",
+        "greedy_eval_episodes",
     }
 )
 """Options that say how a run is executed, not what it learns: they may change across

@@ -40,8 +40,10 @@ def plot_learning_curve(
     out: Path,
     title: str = "",
     smoothing: float = SMOOTHING,
+    greedy_csv: Path | None = None,
 ) -> int:
-    """Write the PNG ``out``; returns the number of episodes drawn."""
+    """Write the PNG ``out``; returns the number of episodes drawn. ``greedy_csv``
+    (step, mean greedy e_p rows), when it exists, adds the greedy curve."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -65,6 +67,10 @@ def plot_learning_curve(
             color="tab:red",
             label=f"smoothed (exponential, weight {smoothing})",
         )
+    greedy = read_scalar_csv(greedy_csv)
+    if greedy[0].size:
+        ax.plot(*greedy, "k.-", lw=1, ms=5, label="greedy, fixed episodes")
+    if steps.size or greedy[0].size:
         ax.legend(fontsize=8)
     ax.set_xlabel("training step")
     ax.set_ylabel("fixation error e_p (px)")
@@ -80,3 +86,14 @@ def plot_learning_curve(
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return int(steps.size)
+
+
+def read_scalar_csv(path: Path | None) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of a metric scalar CSV (no header); empty when absent."""
+    if path is None or not Path(path).is_file():
+        return np.empty(0, dtype=int), np.empty(0)
+    rows = [r.split(",") for r in Path(path).read_text().split() if r[:1].isdigit()]
+    return (
+        np.asarray([int(r[0]) for r in rows], dtype=int),
+        np.asarray([float(r[1]) for r in rows]),
+    )

@@ -18,6 +18,7 @@ from torchrl.record.loggers import CSVLogger, WandbLogger
 from fixrl.training.learning_curve import plot_learning_curve
 
 ERRORS_CSV = "fixation_error.csv"  # e_p at every training step
+GREEDY_KEY = "greedy_fixation_error_px"  # mean greedy e_p during training
 METRICS_DIR = "metrics"  # CSVLogger's folder: metrics/scalars/<name>.csv
 WANDB_ID_FILE = "wandb_run_id"
 LEARNING_CURVE_PNG = "fig8_learning_curve.png"
@@ -112,7 +113,10 @@ class Logs:
         """Fig. 8 of this run so far, as ``fig8_learning_curve.png`` in the run."""
         self._ep_file.flush()
         out = self.run_dir / LEARNING_CURVE_PNG
-        plot_learning_curve(self.run_dir / ERRORS_CSV, episode_steps, out, title)
+        greedy = self.run_dir / METRICS_DIR / "scalars" / f"{GREEDY_KEY}.csv"
+        plot_learning_curve(
+            self.run_dir / ERRORS_CSV, episode_steps, out, title, greedy_csv=greedy
+        )
         return out
 
     def close(self) -> None:
