@@ -42,7 +42,7 @@ for the weak reward, the detections, Delta Det, ||Delta q||, ``inlier`` and
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import gymnasium
 import numpy as np
@@ -60,6 +60,7 @@ from fixrl.envs.gym_env import (
     to_radians,
 )
 from fixrl.envs.stereo_fixation import StereoFixationEnv
+from fixrl.options import PositiveInt, Range, check_value
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
 from fixrl.pretrain.data import GRID
 from fixrl.transforms import (
@@ -217,6 +218,15 @@ class StereoFixationTask(gymnasium.Env):
                 f"{detector_input!r}"
             )
         check_action_scale(action_scale)
+        for name, value, hint in (
+            ("max_steps", max_steps, PositiveInt),
+            ("image_size", image_size, Annotated[int, Range(16)]),
+            ("max_step_rad", max_step_rad, Annotated[float, Range(0, np.pi, True)]),
+            ("ae_grid", ae_grid, Annotated[int, Range(2)]),
+            ("ae_epochs", ae_epochs, PositiveInt | None),
+            ("n_gp", n_gp, PositiveInt),
+        ):
+            check_value(name, value, hint)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "

@@ -26,7 +26,16 @@ import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
+from fixrl.options import (
+    NON_EMPTY,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Range,
+    check_fields,
+)
 from fixrl.training.ablation_report import export_run, finished, write_report
 from fixrl.training.config import build_config, dataclass_parser
 from fixrl.training.impulse_report import write_impulse_report
@@ -36,6 +45,7 @@ from fixrl.training.learner_config import (
     LearnerConfig,
     parse_learner_args,
 )
+from fixrl.training.learner_config import PRESETS as LEARNER_PRESETS
 from fixrl.training.sweep import Job, forwarded_env, run_local, run_ray
 
 LEARNER = Path(__file__).resolve().parent / "ddpg_filtered.py"
@@ -164,7 +174,7 @@ test cannot help."""
 class AblationConfig:
     """Options of the sweep; every other option is passed to the learner."""
 
-    cases: tuple[str, ...] = ("noisy", "filtered", "supervised")
+    cases: Annotated[tuple[str, ...], NON_EMPTY] = ("noisy", "filtered", "supervised")
     """Reward cases: the paper's noisy (r_w), filtered (r_wf), supervised (r_s); beyond
     it: paper_filter (Algorithm 1's literal rule: one Gaussian GP on ||Delta q||; the
     default filtered case uses per-camera inputs and a Student-t fit), trimmed
@@ -178,7 +188,7 @@ class AblationConfig:
     at 0, 1.5, 3, 10 or 30 % of each camera's steps,
     ``fixrl.transforms.impulse_noise``; twostep: filtered with the filter's two-step
     test)."""
-    seeds: tuple[int, ...] = (0, 1, 2)
+    seeds: Annotated[tuple[int, ...], NON_EMPTY] = (0, 1, 2)
     """Seeds per case (the paper averages three experiments)."""
     case_seeds: tuple[str, ...] = ()
     """Other seeds for some cases, as case=seed[,seed...], e.g. paper=0: that case
@@ -189,16 +199,16 @@ class AblationConfig:
     """Report folder; default <sweep_dir>/report."""
     learner_preset: str = ""
     """Preset of the learner for every run ('quick', 'tiny'; empty: the paper's)."""
-    total_steps: int = 0
+    total_steps: NonNegativeInt = 0
     """N_tot per run (0: the learner's or its preset's)."""
-    eval_episodes: int = 0
+    eval_episodes: NonNegativeInt = 0
     """Evaluation episodes per object set and run (0: the learner's or its preset's)."""
     learner_args: str = ""
     """More learner options as one string, e.g. '--batch-size 32'; options this
     command does not know are appended here."""
-    threads: int = 1
+    threads: PositiveInt = 1
     """torch threads (and Ray CPUs) per run."""
-    workers: int = 1
+    workers: PositiveInt = 1
     """Local runs at a time (without --ray-address)."""
     ray_address: str = ""
     """Dispatch runs as Ray tasks: a cluster address ('auto', 'ray://host:10001') or
@@ -209,11 +219,11 @@ class AblationConfig:
     """Also copy each finished run's report inputs and logs (not its checkpoint) into
     <export_dir>/<case>_s<seed>, e.g. docs/results/table2; then --report-only
     --sweep-dir <export_dir> makes the same report from the copy."""
-    smoothing: float = 0.01
+    smoothing: Annotated[float, Range(0, 1, low_open=True)] = 0.01
     """alpha of the exponential smoothing of the Fig. 8 curves."""
-    reach_px: float = 10.0
+    reach_px: PositiveFloat = 10.0
     """Threshold of the 'steps to reach e_p <= x px' learning-speed figure."""
-    oracle_placements: int = 2000
+    oracle_placements: NonNegativeInt = 2000
     """Placements per object set for the geometric oracle floor (0: skip)."""
 
 
@@ -398,6 +408,15 @@ def launch(cfg: AblationConfig, runs: list[Run]) -> list[dict]:
 
 
 def validate(cfg: AblationConfig) -> None:
+    """A ``ValueError`` naming the option, the value and the fix, before any run."""
+    check_fields(cfg)
+    if cfg.learner_preset and cfg.learner_preset not in LEARNER_PRESETS:
+        raise ValueError(
+            f"learner_preset must be '' or one of {sorted(LEARNER_PRESETS)}, got "
+            f"{cfg.learner_preset!r} (--learner-preset)"
+        )
+    if any(seed < 0 for seed in cfg.seeds):
+        raise ValueError(f"seeds must be >= 0, got {cfg.seeds} (--seeds)")
     unknown = [c for c in cfg.cases if c not in CASES]
     if unknown or not cfg.cases:
         raise ValueError(
@@ -406,10 +425,6 @@ def validate(cfg: AblationConfig) -> None:
     if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {cfg.seeds}")
     case_seed_map(cfg)  # a malformed --case-seeds entry fails here
-    if cfg.workers < 1 or cfg.threads < 1:
-        raise ValueError(
-            f"workers and threads must be >= 1, got {cfg.workers}, {cfg.threads}"
-        )
 
 
 def main(cfg: AblationConfig) -> dict:

@@ -102,6 +102,10 @@ def test_bad_options_name_the_value_and_choices():
         gymnasium.make(GYM_ID, reward="magic")
     with pytest.raises(ValueError, match=r"detector_input must be one of .*'ir'"):
         StereoFixationTask(reward="weak", detector_input="ir")
+    with pytest.raises(ValueError, match=r"image_size must be in \[16, inf\), got 4"):
+        StereoFixationTask(image_size=4)
+    with pytest.raises(ValueError, match="n_gp must be"):
+        StereoFixationTask(n_gp=0)
 
 
 def test_none_reward_is_the_bare_world():

@@ -13,6 +13,7 @@ LAYER = {
     "constants": 0,
     "keys": 0,
     "assets": 0,
+    "options": 0,
     "envs": 1,
     "transforms": 2,
     "models": 2,

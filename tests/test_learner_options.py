@@ -7,7 +7,7 @@ import math
 import pytest
 from conftest import load_recipe
 
-from fixrl.training.config import Range
+from fixrl.options import Range
 from fixrl.training.learner_config import (
     LearnerConfig,
     learner_config,

@@ -16,12 +16,20 @@ import time
 import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
+from fixrl.options import (
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Range,
+    check_fields,
+)
 from fixrl.pretrain.data import (
     CAMERAS,
     GRID,
@@ -44,26 +52,29 @@ class PretrainConfig:
     """The per-camera (pan, tilt) grid and image sizes of the databases."""
     model: AutoencoderConfig = field(default_factory=AutoencoderConfig)
     """Autoencoder sizes (``image_size`` and ``channels`` follow ``grid``)."""
-    epochs: int | None = None
+    epochs: PositiveInt | None = None
     """Passes over the training split (None: the input's, ``INPUT_DEFAULTS``)."""
-    batch_size: int | None = None
+    batch_size: PositiveInt | None = None
     """Images per Adam step (None: the input's default)."""
-    lr: float = 3e-3
+    lr: PositiveFloat = 3e-3
     """Adam learning rate, cosine-annealed to 5 % of it."""
-    warmup_steps: int | None = None
+    warmup_steps: NonNegativeInt | None = None
     """Adam steps of linear learning-rate warm-up before the cosine decay (None: the
     input's default)."""
-    val_fraction: float = 0.1
+    val_fraction: Annotated[float, Range(0, 1, low_open=True, high_open=True)] = 0.1
     """Held-out share of each database (random views, not a grid block)."""
-    seed: int = 0
+    seed: Annotated[int, Range(0, 2**32 - 1)] = 0
     """Seeds the split, the initialisation and the batch order."""
-    threads: int = 1
+    threads: PositiveInt = 1
     """torch intra-op threads. 1: on the shared 2-core machine, 2 threads collapsed to
     72 s an epoch while another job held a core (1 thread: about 6 s)."""
-    cache: str | None = None
+    cache: str | Path | None = None
     """Cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``)."""
     progress: bool = True
     """tqdm progress bars."""
+
+    def __post_init__(self) -> None:
+        check_fields(self)  # grid and model check themselves
 
     def resolved(self) -> PretrainConfig:
         """This config with the unset training settings of its input filled in."""

@@ -25,16 +25,16 @@ import torch
 
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
-from fixrl.training.config import (
+from fixrl.options import (
+    NON_EMPTY,
     NonNegativeFloat,
     NonNegativeInt,
     PositiveFloat,
     PositiveInt,
     Range,
-    build_config,
     check_fields,
-    dataclass_parser,
 )
+from fixrl.training.config import build_config, dataclass_parser
 from fixrl.transforms.anomaly import DetectorCenter
 from fixrl.transforms.gp_fit import GPLikelihood
 from fixrl.transforms.grayscale import DetectorInput
@@ -118,7 +118,7 @@ class LearnerConfig:
     """Camera image side (200 in the paper; small for tests)."""
     eval_episodes: PositiveInt = 2000
     """Algorithm 2's N_tot test episodes, on each object set."""
-    eval_sets: tuple[str, ...] = ("train", "test")
+    eval_sets: Annotated[tuple[str, ...], NON_EMPTY] = ("train", "test")
     """Object sets of Algorithm 2: 'train', 'test' or paths of object-set JSON files
     (``fixrl.envs.objects``); each gets its Table II row and per-object table."""
     video_episodes: NonNegativeInt = 3
