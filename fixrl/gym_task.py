@@ -42,13 +42,13 @@ for the weak reward, the detections, Delta Det, ||Delta q||, ``inlier`` and
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import gymnasium
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import Compose, Transform, TransformedEnv
+from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from fixrl import keys
@@ -60,20 +60,14 @@ from fixrl.envs.gym_env import (
     to_radians,
 )
 from fixrl.envs.stereo_fixation import StereoFixationEnv
-from fixrl.options import PositiveInt, Range, check_value
+from fixrl.options import NonNegativeInt, PositiveInt, Range, check_value
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
 from fixrl.pretrain.data import GRID
-from fixrl.transforms import (
-    AnomalyDetection,
-    DetectionChange,
-    DownsampleGray,
-    FixationReward,
-    GPOutlierFilter,
-    VergencePenalty,
-)
-from fixrl.transforms.detection_change import CAMERA_JOINTS
+from fixrl.transforms import GPOutlierFilter
 from fixrl.transforms.gp_filter import N_GP
 from fixrl.transforms.grayscale import DETECTOR_INPUTS
+from fixrl.transforms.impulse_noise import ImpulseNoise
+from fixrl.transforms.pipeline import RewardSpec, reward_transforms
 
 REWARDS = ("supervised", "weak", "none")
 PIXEL_KEYS = (keys.PIXELS_LEFT, keys.PIXELS_RIGHT)
@@ -95,62 +89,6 @@ INFO_KEYS = {
     "joint_step_norm": keys.JOINT_STEP_NORM,
     "inlier": keys.INLIER,
 }
-
-
-def detector_transforms(
-    autoencoders,
-    detector_input: str = "gray",
-    *,
-    center: str = "kde",
-    background=None,
-) -> list[Transform]:
-    """Downsampling to the autoencoders' input and the detection (eqs. 5-6), with the
-    recipe's options beyond the paper (``center``, the ``background`` floor)."""
-    small = DownsampleGray(size=autoencoders[0].config.image_size, mode=detector_input)
-    detect = AnomalyDetection(
-        autoencoders, in_keys=small.out_keys, center=center, background=background
-    )
-    return [small, detect]
-
-
-def reward_transforms(
-    reward: str,
-    *,
-    autoencoders=None,
-    detector_input: str = "gray",
-    detector_center: str = "kde",
-    background=None,
-    vergence_penalty: bool = True,
-    gp_filter: bool = True,
-    gp_options: dict | None = None,
-    filter_per_camera: bool = True,
-) -> list[Transform]:
-    """The transforms of a reward case, in the order of ``build_env``'s ``Compose``."""
-    if reward == "none":
-        return []
-    if reward == "supervised":
-        transforms = [FixationReward.supervised()]
-    else:
-        transforms = [
-            *detector_transforms(
-                autoencoders,
-                detector_input,
-                center=detector_center,
-                background=background,
-            ),
-            FixationReward(),
-        ]
-    if vergence_penalty:
-        transforms.append(VergencePenalty())
-    if reward == "weak" and gp_filter:
-        per_camera = CAMERA_JOINTS if filter_per_camera else None
-        gp_options = dict(gp_options or {})
-        two_step = bool(gp_options.get("two_step", False))
-        transforms += [
-            DetectionChange(camera_joints=per_camera, two_step=two_step),
-            GPOutlierFilter(**gp_options),
-        ]
-    return transforms
 
 
 class StereoFixationTask(gymnasium.Env):
@@ -180,6 +118,10 @@ class StereoFixationTask(gymnasium.Env):
         filter_per_camera: regress each camera's Delta Det on its own joints' step
             (the learner's default); ``False``: the paper's ||Delta q||.
         gp_likelihood: ``"student_t"`` (the learner's default) or ``"gaussian"``.
+        filter_two_step, detection, impulse_rate, impulse_run_length,
+            reward_median_window: the learner's options of the same names (beyond
+            the paper; ``fixrl.transforms.pipeline.RewardSpec``). The impulses'
+            generator is reseeded by ``reset(seed=...)``.
 
     Seed with ``reset(seed=...)``: gymnasium's ``np_random`` then drives the object
     choice and placement. The GP filter's state is per env (per vector worker).
@@ -209,6 +151,11 @@ class StereoFixationTask(gymnasium.Env):
         n_gp: int = N_GP,
         filter_per_camera: bool = True,
         gp_likelihood: str = GP_LIKELIHOOD,
+        filter_two_step: bool = False,
+        detection: str = "autoencoder",
+        impulse_rate: float = 0.0,
+        impulse_run_length: int = 1,
+        reward_median_window: int = 0,
     ):
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
@@ -225,6 +172,10 @@ class StereoFixationTask(gymnasium.Env):
             ("ae_grid", ae_grid, Annotated[int, Range(2)]),
             ("ae_epochs", ae_epochs, PositiveInt | None),
             ("n_gp", n_gp, PositiveInt),
+            ("detection", detection, Literal["autoencoder", "exact"]),
+            ("impulse_rate", impulse_rate, Annotated[float, Range(0, 1, False, True)]),
+            ("impulse_run_length", impulse_run_length, PositiveInt),
+            ("reward_median_window", reward_median_window, NonNegativeInt),
         ):
             check_value(name, value, hint)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -240,7 +191,7 @@ class StereoFixationTask(gymnasium.Env):
             max_step_rad=max_step_rad,
         )
         self.sim, self.config = base.sim, base.config
-        if reward == "weak" and autoencoders is None:
+        if reward == "weak" and detection == "autoencoder" and autoencoders is None:
             autoencoders = load_or_pretrain_autoencoders(
                 base.sim.scene_hash(),
                 image_size,
@@ -251,23 +202,34 @@ class StereoFixationTask(gymnasium.Env):
             )
         background = (
             load_background(base.sim.scene_hash(), cache, detector_input=detector_input)
-            if reward == "weak" and detector_floor
+            if reward == "weak" and detection == "autoencoder" and detector_floor
             else None
         )
-        transforms = reward_transforms(
-            reward,
-            autoencoders=autoencoders,
+        spec = RewardSpec(
+            reward=reward,
+            detection=detection,
             detector_input=detector_input,
             detector_center=detector_center,
-            background=background,
+            impulse_rate=impulse_rate,
+            impulse_run_length=impulse_run_length,
+            median_window=reward_median_window,
             vergence_penalty=vergence_penalty,
-            gp_filter=gp_filter,
-            gp_options=dict(n_gp=n_gp, likelihood=gp_likelihood),
             filter_per_camera=filter_per_camera,
+            filter_two_step=filter_two_step,
         )
+        transforms = reward_transforms(
+            spec, autoencoders=autoencoders, background=background
+        )
+        if reward == "weak" and gp_filter:  # Algorithm 1's filter, judged in the env
+            transforms.append(
+                GPOutlierFilter(
+                    n_gp=n_gp, likelihood=gp_likelihood, two_step=filter_two_step
+                )
+            )
         self.torchrl_env = TransformedEnv(base, Compose(*transforms))
         """The TorchRL env and transforms behind this env (its reward is ours)."""
         self._gp = next((t for t in transforms if isinstance(t, GPOutlierFilter)), None)
+        self._impulses = [t for t in transforms if isinstance(t, ImpulseNoise)]
         self.action_scale = action_scale
         self.observation_space, self.action_space = fixation_spaces(
             self.sim, action_scale
@@ -303,6 +265,8 @@ class StereoFixationTask(gymnasium.Env):
             # gymnasium's generator is the env's: copy its state into the episodes'
             base = self.torchrl_env.base_env
             base.set_generator_state(self.np_random.bit_generator.state)
+            for noise in self._impulses:
+                noise.generator.manual_seed(0 if seed is None else int(seed))
             self._seeded = True
         self._td = self.torchrl_env.reset()
         return self._observation(self._td), self._info(self._td)

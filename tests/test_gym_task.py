@@ -13,6 +13,8 @@ from fixrl import keys
 from fixrl.envs import GYM_ID, StereoFixationEnv
 from fixrl.gym_task import StereoFixationTask
 from fixrl.pretrain import load_autoencoders, load_background
+from fixrl.training.learner_config import learner_config
+from fixrl.training.reward_env import build_env
 from fixrl.transforms import (
     AnomalyDetection,
     DetectionChange,
@@ -299,3 +301,72 @@ def test_unit_and_radian_action_boxes_step_the_same_world():
     rad.close()
     with pytest.raises(ValueError, match=r"action_scale must be one of .*'deg'"):
         StereoFixationTask(image_size=SIZE, action_scale="deg")
+
+
+LEARNER_CASES = {
+    "supervised": dict(reward="supervised"),
+    "weak, gray detector": dict(
+        reward="filtered", detector_input="gray", detector_center="kde"
+    ),
+    "exact detection, impulses, median": dict(
+        reward="noisy", detection="exact", impulse_rate=0.3, reward_median_window=3
+    ),
+}
+INFO_TERMS = {
+    "reward_left": keys.REWARD_LEFT,
+    "reward_right": keys.REWARD_RIGHT,
+    "reward_vergence": keys.REWARD_VERGENCE,
+    "detection_left": keys.DETECTION_LEFT,
+    "detection_right": keys.DETECTION_RIGHT,
+    "detection_change_px": keys.DETECTION_CHANGE_PX,
+    "fixation_error_px": keys.FIXATION_ERROR_PX,
+}
+
+
+@pytest.mark.parametrize("case", sorted(LEARNER_CASES))
+def test_the_task_steps_the_learners_env(case, weak_task, monkeypatch):
+    """The gymnasium task and the learner's ``build_env`` come from one builder: on
+    the same seeded steps their reward and every reward term, detection and Delta Det
+    in ``info`` are equal, for each learner reward case."""
+    _, cache = weak_task
+    monkeypatch.setenv("FIXRL_CACHE", str(cache))  # build_env's autoencoders
+    options = dict(image_size=SIZE, episode_steps=STEPS, detector_floor=False)
+    cfg = learner_config(**options, **LEARNER_CASES[case])
+    learner = build_env(cfg, object_set="train", seed=5, training=True)
+    task = StereoFixationTask(
+        "train",
+        reward="supervised" if cfg.reward == "supervised" else "weak",
+        image_size=SIZE,
+        max_steps=STEPS,
+        cache=cache,
+        gp_filter=False,
+        detection=cfg.detection,
+        detector_input=cfg.detector_input,
+        detector_center=cfg.detector_center,
+        impulse_rate=cfg.impulse_rate,
+        reward_median_window=cfg.reward_median_window,
+    )
+    _, info = task.reset(seed=5)
+    learner.base_env.set_generator_state(task.np_random.bit_generator.state)
+    td = learner.reset()
+    compared = 0
+    for action in _actions(2 * STEPS, seed=2):
+        _, reward, _, truncated, info = task.step(action)
+        td.set(keys.ACTION, _radians(action, task))
+        td = learner.step(td)
+        nxt = td.get("next")
+        assert reward == nxt.get(keys.REWARD).item()
+        for name, key in INFO_TERMS.items():
+            if key in nxt.keys(True):
+                theirs = nxt.get(key).numpy()
+                assert np.array_equal(
+                    np.asarray(info[name]).reshape(-1), theirs.reshape(-1)
+                ), name
+                compared += 1
+        td = step_mdp(td)
+        if truncated:
+            task.reset()
+            td = learner.reset()
+    task.close()
+    learner.close()
+    assert compared >= 2 * STEPS * (3 if cfg.reward == "supervised" else 6)

@@ -25,17 +25,13 @@ from fixrl import keys
 from fixrl.envs import StereoFixationEnv
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
 from fixrl.training.learner_config import LearnerConfig
-from fixrl.transforms import (
-    AnomalyDetection,
-    DownsampleColor,
-    DownsampleGray,
-    FixationReward,
-    VergencePenalty,
-)
-from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
+from fixrl.transforms import AnomalyDetection, DownsampleGray
 from fixrl.transforms.gp_filter import GPOutlierFilter
-from fixrl.transforms.impulse_noise import ImpulseNoise
-from fixrl.transforms.reward_median import RewardMedianFilter
+from fixrl.transforms.pipeline import (
+    RewardSpec,
+    detector_transforms,
+    reward_transforms,
+)
 
 
 def build_env(
@@ -64,53 +60,53 @@ def build_env(
         image_size=cfg.image_size,
         max_step_rad=cfg.max_step_rad,
     )
-    transforms: list[Transform] = [InitTracker(), DownsampleGray()]
-    weak = cfg.reward in ("filtered", "noisy")
-    colour = cfg.detector_input == "rgb"
-    exact = cfg.detection == "exact"
-    if detect if detect is not None else (training and weak and not exact):
-        if colour:  # the colour detector's own 3-channel images
-            transforms.append(DownsampleColor())
+    transforms: list[Transform] = [InitTracker(), DownsampleGray()]  # pi's input
+    spec = reward_spec(cfg)
+    if detect is None:
+        detect = training and spec.needs_autoencoders
+    aes = floor = None
+    if detect:
         aes = autoencoders or _autoencoders(cfg, base)
         floor = (
             load_background(base.sim.scene_hash(), detector_input=cfg.detector_input)
             if cfg.detector_floor
             else None
         )
-        transforms.append(
-            AnomalyDetection(aes, center=cfg.detector_center, background=floor)
+    if training:  # the reward case (fixrl.transforms.pipeline: one builder)
+        transforms += reward_transforms(
+            spec, autoencoders=aes, background=floor, seed=seed, gray_present=True
         )
-    if training and weak and (exact or cfg.impulse_rate > 0):
-        # beyond the paper: impulses at a known rate on the exact (or detected) P_O
-        source = (
-            (keys.PROJECTION_LEFT, keys.PROJECTION_RIGHT)
-            if exact
-            else (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)
-        )
-        transforms.append(
-            ImpulseNoise(
-                rate=cfg.impulse_rate,
-                run_length=cfg.impulse_run_length,
-                in_keys=source,
-                seed=seed,
-            )
-        )
-    if training:
-        transforms.append(FixationReward() if weak else FixationReward.supervised())
-        if cfg.reward_median_window:  # beyond the paper (ablation case median_reward)
-            transforms.append(RewardMedianFilter(window=cfg.reward_median_window))
-        if cfg.vergence_penalty:
-            transforms.append(VergencePenalty())
-        if weak:
-            per_camera = CAMERA_JOINTS if cfg.filter_per_camera else None
-            transforms.append(
-                DetectionChange(camera_joints=per_camera, two_step=cfg.filter_two_step)
-            )
         dropped = [keys.PIXELS_LEFT, keys.PIXELS_RIGHT]
-        if colour and weak and not exact:
+        if spec.needs_autoencoders and cfg.detector_input == "rgb":
             dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
         transforms += [RewardSum(), ExcludeTransform(*dropped)]
+    elif detect:  # the detections alone, for the evaluation video
+        transforms += detector_transforms(
+            aes,
+            cfg.detector_input,
+            center=cfg.detector_center,
+            background=floor,
+            gray_present=True,
+        )
     return TransformedEnv(base, Compose(*transforms))
+
+
+def reward_spec(cfg: LearnerConfig) -> RewardSpec:
+    """The reward case of a learner config: filtered and noisy share the weak reward
+    (they differ in what the GP filter does with it)."""
+    weak = cfg.reward in ("filtered", "noisy")
+    return RewardSpec(
+        reward="weak" if weak else "supervised",
+        detection=cfg.detection,
+        detector_input=cfg.detector_input,
+        detector_center=cfg.detector_center,
+        impulse_rate=cfg.impulse_rate,
+        impulse_run_length=cfg.impulse_run_length,
+        median_window=cfg.reward_median_window,
+        vergence_penalty=cfg.vergence_penalty,
+        filter_per_camera=cfg.filter_per_camera,
+        filter_two_step=cfg.filter_two_step,
+    )
 
 
 def make_gp_filter(

@@ -1,0 +1,86 @@
+"""Check that a change leaves the learner's behaviour alone: the same tiny runs from
+two checkouts give the same per-step e_p log, weights and evaluation table.
+
+Each case is a set of learner options on top of ``--preset tiny`` (the synchronous
+collector: bitwise reproducible). Each checkout runs in its own process with its own
+``fixrl`` first on ``PYTHONPATH``; both share one autoencoder cache.
+
+    git worktree add /tmp/base <commit>
+    python scripts/same_runs.py --base /tmp/base [--cache /tmp/fixrl_cache]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = {
+    "filtered (colour detector)": [],
+    "supervised": ["--reward", "supervised"],
+    "filtered (gray detector)": [
+        "--detector-input", "gray", "--detector-center", "kde",
+        "--detector-floor", "false",
+    ],
+    "noisy, exact detection, impulses, median": [
+        "--reward", "noisy", "--detection", "exact", "--impulse-rate", "0.2",
+        "--reward-median-window", "3",
+    ],
+}  # fmt: skip
+
+
+def run(checkout: Path, options: list[str], run_dir: Path, cache: str) -> None:
+    cmd = [sys.executable, str(checkout / "recipes" / "ddpg_filtered.py")]
+    cmd += ["--preset", "tiny", "--run-dir", str(run_dir), "--progress", "false"]
+    cmd += ["--wandb", "false", "--video-episodes", "0", *options]
+    env = {**os.environ, "PYTHONPATH": str(checkout), "FIXRL_CACHE": cache}
+    out = subprocess.run(cmd, cwd=checkout, env=env, capture_output=True, text=True)
+    if out.returncode:
+        raise RuntimeError(f"{cmd} failed:\n{out.stdout[-1500:]}{out.stderr[-1500:]}")
+
+
+def same(a: Path, b: Path) -> dict[str, bool]:
+    # runs this script has just made itself, possibly with a checkout of fixrl 0.1.0,
+    # whose states hold NumPy's RNG state as a pickled array
+    wa = torch.load(a / "checkpoint" / "state.pt", weights_only=False)["agent"]["loss"]
+    wb = torch.load(b / "checkpoint" / "state.pt", weights_only=False)["agent"]["loss"]
+    table = "evaluation/table.json"
+    return {
+        "e_p log": (a / "fixation_error.csv").read_bytes()
+        == (b / "fixation_error.csv").read_bytes(),
+        "weights": wa.keys() == wb.keys()
+        and all(torch.equal(wa[k], wb[k]) for k in wa),
+        "table": json.loads((a / table).read_text())
+        == json.loads((b / table).read_text()),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--base", type=Path, required=True, help="the other checkout")
+    p.add_argument("--cache", default=os.environ.get("FIXRL_CACHE", ""))
+    a = p.parse_args()
+    if not (a.base / "recipes" / "ddpg_filtered.py").is_file():
+        raise SystemExit(f"--base {a.base} is not a fixrl checkout")
+    result = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = a.cache or str(Path(tmp) / "cache")
+        for i, (case, options) in enumerate(CASES.items()):
+            runs = [Path(tmp) / f"{i}_{name}" for name in ("base", "here")]
+            run(a.base, options, runs[0], cache)
+            run(ROOT, options, runs[1], cache)
+            result[case] = same(*runs)
+    print(json.dumps(result))
+    if not all(all(v.values()) for v in result.values()):
+        raise SystemExit("the runs differ")
+
+
+if __name__ == "__main__":
+    main()
