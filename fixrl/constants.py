@@ -1,7 +1,10 @@
 """The paper's numbers that several layers share, defined once (imports nothing).
 
-Every module that needs one of these imports it from here, so that a change is one
-line and reading this file shows the setting of Table I and SII at a glance.
+The sizes, N_eps and the step bound live here because the env, the transforms, the
+models and the learner all need them. Numbers of one part only stay beside it, with
+their Table I or section reference: N_gp and the filter threshold in
+``fixrl.transforms.gp_filter``, N_b and the other learner settings in
+``fixrl.training.learner_config.LearnerConfig``.
 """
 
 FULL_IMAGE_SIZE = 200

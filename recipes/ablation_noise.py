@@ -36,7 +36,7 @@ from fixrl.options import (
     Range,
     check_fields,
 )
-from fixrl.training.ablation_report import export_run, finished, write_report
+from fixrl.training.ablation_report import export_run, write_report
 from fixrl.training.config import build_config, dataclass_parser
 from fixrl.training.impulse_report import write_impulse_report
 from fixrl.training.learner_config import (
@@ -46,6 +46,7 @@ from fixrl.training.learner_config import (
     parse_learner_args,
 )
 from fixrl.training.learner_config import PRESETS as LEARNER_PRESETS
+from fixrl.training.run_folder import ERRORS_CSV, METRICS_DIR, TRAIN_LOG, RunFolder
 from fixrl.training.sweep import Job, forwarded_env, run_local, run_ray
 
 LEARNER = Path(__file__).resolve().parent / "ddpg_filtered.py"
@@ -229,8 +230,8 @@ class AblationConfig:
 
 PRESETS = {
     "quick": {"learner_preset": "quick"},
-    # the controlled impulse study at about a third of N_tot (issue 15: "a budget that
-    # fits"); 52,500 = 5 checkpoints of 10,500 steps
+    # the controlled impulse study at about a third of N_tot, so that its 19 runs fit
+    # in a few days on 2 cores; 52,500 = 5 checkpoints of 10,500 steps
     "impulse": {
         "cases": IMPULSE_STUDY,
         "seeds": (0,),
@@ -291,13 +292,13 @@ def learner_argv(cfg: AblationConfig, case: str, seed: int, run_dir: Path) -> li
 
 def run_action(run_dir: Path, expected: dict) -> str:
     """'done', 'resume' or 'new' for a run folder; refuses one with other options."""
-    saved_file = run_dir / "config.json"
-    if not saved_file.exists():
+    run = RunFolder(run_dir)
+    if not run.config.exists():
         return "new"
     # an option the learner did not have yet when the run started had its default
     saved = {
         **json.loads(json.dumps(dataclasses.asdict(LearnerConfig()))),
-        **json.loads(saved_file.read_text()),
+        **run.read_config(),
     }
     changed = {
         k for k in expected if k not in RUNTIME_OPTIONS and saved.get(k) != expected[k]
@@ -310,22 +311,17 @@ def run_action(run_dir: Path, expected: dict) -> str:
             f"{run_dir} was run with other options ({diff}); use another "
             "--sweep-dir or delete that run folder"
         )
-    evaluation = run_dir / "evaluation"
-    finished = all(
-        (evaluation / f).exists()
-        for f in ("table.json", "errors_train.csv", "errors_test.csv")
-    )
-    if finished and not changed:
+    if run.finished() and not changed:
         return "done"
-    if (run_dir / "checkpoint" / "manifest.json").exists():
+    if run.has_checkpoint():
         return "resume"  # also re-evaluates a finished run whose evaluation changed
     return "new"
 
 
 def clear_partial(run_dir: Path) -> None:
     """A run killed before its first checkpoint restarts: drop its appended logs."""
-    (run_dir / "fixation_error.csv").unlink(missing_ok=True)
-    shutil.rmtree(run_dir / "metrics", ignore_errors=True)
+    (run_dir / ERRORS_CSV).unlink(missing_ok=True)
+    shutil.rmtree(run_dir / METRICS_DIR, ignore_errors=True)
 
 
 def case_seed_map(cfg: AblationConfig) -> dict[str, tuple[int, ...]]:
@@ -382,7 +378,7 @@ def launch(cfg: AblationConfig, runs: list[Run]) -> list[dict]:
                 cwd=str(Path.cwd()),
                 env=env,
                 command=(sys.executable, str(LEARNER), *run.argv, *resume),
-                log=str(run.run_dir / "train.log"),
+                log=str(run.run_dir / TRAIN_LOG),
             )
         )
     if not jobs:
@@ -455,7 +451,7 @@ def main(cfg: AblationConfig) -> dict:
     if cfg.export_dir:
         for run in runs:
             if (
-                finished(run.run_dir)
+                RunFolder(run.run_dir).finished()
                 and run.run_dir.parent != Path(cfg.export_dir).resolve()
             ):
                 export_run(run.run_dir, Path(cfg.export_dir))

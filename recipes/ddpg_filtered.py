@@ -58,6 +58,7 @@ from fixrl.training.reward_env import (
     build_env,
     make_gp_filter,
 )
+from fixrl.training.run_folder import RunFolder
 from fixrl.training.run_state import RunState
 
 
@@ -67,7 +68,8 @@ def main(cfg: LearnerConfig) -> dict:
         cfg = with_policy_settings(cfg, policy_settings_of(Path(cfg.checkpoint)))
     torch.set_num_threads(cfg.threads)
     run_dir = run_dir_of(cfg)
-    if not (cfg.resume or cfg.eval_only) and (run_dir / "checkpoint").exists():
+    folder = RunFolder(run_dir)
+    if not (cfg.resume or cfg.eval_only) and folder.checkpoint.exists():
         raise FileExistsError(
             f"{run_dir} already holds a run with a checkpoint: pass --resume to "
             "continue it, or choose another --run-dir"
@@ -76,7 +78,7 @@ def main(cfg: LearnerConfig) -> dict:
     record_start(run_dir)  # commit, versions, command line, cores: one entry a start
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
     if not cfg.eval_only:
-        save_config(cfg, run_dir / "config.json")
+        save_config(cfg, folder.config)
 
     # 1. seeds: Python, NumPy, torch here; each env gets its own seeded generator
     seed_everything(cfg.seed)
@@ -131,7 +133,8 @@ def train(
     buffer.append_transform(QuantizeGray())
     # the GP outlier filter of lines 3 and 16 (None for the supervised reward)
     gp_filter = make_gp_filter(cfg)
-    state = RunState(run_dir / "checkpoint", fingerprint(cfg), agent, buffer, gp_filter)
+    folder = RunFolder(run_dir)
+    state = RunState(folder.checkpoint, fingerprint(cfg), agent, buffer, gp_filter)
     if cfg.resume and state.restore():  # the latest (or previous) checkpoint
         print(f"resumed {run_dir} at step {state.step} (buffer {len(buffer)})")
     logs.truncate(state.step)  # every CSV back to the checkpoint

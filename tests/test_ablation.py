@@ -167,6 +167,8 @@ def test_run_action_new_resume_done(tmp_path):
     (tmp_path / "evaluation").mkdir()
     for name in ("table.json", "errors_train.csv", "errors_test.csv"):
         (tmp_path / "evaluation" / name).write_text("")
+    assert ablation_noise.run_action(tmp_path, cfg) == "resume"  # no e_p log
+    (tmp_path / "fixation_error.csv").write_text("step,fixation_error_px\n1,3.0\n")
     assert ablation_noise.run_action(tmp_path, cfg) == "done"
     assert ablation_noise.run_action(tmp_path, {**cfg, "eval_episodes": 9}) == "resume"
 

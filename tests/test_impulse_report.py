@@ -21,6 +21,7 @@ def _run(root: Path, name: str, config: dict, errors: list[float], scalars: dict
     cfg = {"seed": 0, "total_steps": 350, "detection": "exact", **config}
     (run / "config.json").write_text(json.dumps(cfg))
     (run / "fixation_error.csv").write_text("step,fixation_error_px\n1,9.0\n")
+    (run / "evaluation" / "table.json").write_text("{}")
     for object_set in ("train", "test"):
         (run / "evaluation" / f"errors_{object_set}.csv").write_text(
             "fixation_error_px\n" + "\n".join(map(str, errors)) + "\n"

@@ -133,3 +133,21 @@ def test_steps_until_the_greedy_curve_stays_below():
     assert steps_until_stays_below(steps, np.array([4, 4, 4, 4, 4]), 5.0) == 1000
     assert steps_until_stays_below(steps, np.array([4, 4, 4, 4, 6]), 5.0) is None
     assert steps_until_stays_below(steps[:0], np.array([]), 5.0) is None
+
+
+def test_run_folder_says_when_a_run_is_finished(tmp_path):
+    """One definition of "finished": the per-step e_p log (plain or gzipped) and
+    Algorithm 2's table and errors on both sets; a missing piece says no."""
+    from fixrl.training.run_folder import RunFolder
+
+    run = RunFolder(tmp_path / "run")
+    run.evaluation.mkdir(parents=True)
+    for name in ("table.json", "errors_train.csv", "errors_test.csv"):
+        (run.evaluation / name).write_text("x\n")
+    assert not run.finished()  # no per-step log yet
+    (run.path / "fixation_error.csv.gz").write_bytes(b"")
+    assert run.finished() and run.curve.name == "fixation_error.csv.gz"
+    (run.path / "fixation_error.csv").write_text("step,fixation_error_px\n")
+    assert run.curve.name == "fixation_error.csv"  # the live file wins
+    run.errors("test").unlink()
+    assert not run.finished() and not run.has_checkpoint()

@@ -35,6 +35,14 @@ from fixrl.training.greedy_curve import (
     steps_until_stays_below,
 )
 from fixrl.training.provenance import markdown_lines, read_provenance
+from fixrl.training.run_folder import (
+    CONFIG,
+    EVALUATION,
+    LEARNING_CURVE_PNG,
+    PROVENANCE,
+    TRAIN_LOG,
+    RunFolder,
+)
 
 SETS, STATS = ("train", "test"), ("mean", "median", "std")
 SHARE_PX = (5.0, 10.0)
@@ -59,22 +67,16 @@ BOOTSTRAP_REPLICATES, CI_LEVEL = 2000, 0.95
 
 
 def curve_file(run_dir: Path) -> Path:
-    """The run's per-step e_p file: ``fixation_error.csv``, or the gzip copy
-    ``fixation_error.csv.gz`` kept in ``docs/results/`` (NumPy reads either)."""
-    plain = run_dir / "fixation_error.csv"
-    packed = plain.with_name(plain.name + ".gz")
-    return packed if packed.exists() and not plain.exists() else plain
+    """The run's per-step e_p file (``RunFolder.curve``)."""
+    return RunFolder(run_dir).curve
 
 
 def finished(run_dir: Path) -> bool:
-    ev = run_dir / "evaluation"
-    return (
-        all((ev / f).exists() for f in ("errors_train.csv", "errors_test.csv"))
-        and curve_file(run_dir).exists()
-    )
+    """``RunFolder.finished``: trained and evaluated on both sets."""
+    return RunFolder(run_dir).finished()
 
 
-EXPORTED = ("config.json", "provenance.json", "train.log", "fig8_learning_curve.png")
+EXPORTED = (CONFIG, PROVENANCE, TRAIN_LOG, LEARNING_CURVE_PNG)
 """Files of a run folder that ``export_run`` copies as they are (beside the gzipped
 per-step e_p, the evaluation without its video, and the metric scalars)."""
 
@@ -99,14 +101,14 @@ def export_run(run_dir: Path, dest: Path) -> Path:
         with open(source, "rb") as f, gzip.GzipFile(target, "wb", mtime=0) as g:
             shutil.copyfileobj(f, g)
     shutil.copytree(
-        run_dir / "evaluation",
-        out / "evaluation",
+        run_dir / EVALUATION,
+        out / EVALUATION,
         ignore=shutil.ignore_patterns("*.gif"),
         dirs_exist_ok=True,
     )
-    scalars = run_dir / "metrics" / "scalars"
+    scalars = RunFolder(run_dir).scalars
     if scalars.is_dir():
-        shutil.copytree(scalars, out / "metrics" / "scalars", dirs_exist_ok=True)
+        shutil.copytree(scalars, RunFolder(out).scalars, dirs_exist_ok=True)
     return out
 
 
@@ -118,9 +120,7 @@ def load_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def load_errors(run_dir: Path, object_set: str) -> np.ndarray:
-    return np.loadtxt(
-        run_dir / "evaluation" / f"errors_{object_set}.csv", skiprows=1, ndmin=1
-    )
+    return np.loadtxt(RunFolder(run_dir).errors(object_set), skiprows=1, ndmin=1)
 
 
 def table_ii(runs: dict[str, list[Path]]) -> dict:
@@ -257,7 +257,7 @@ def per_object_table(runs: dict[str, list[Path]]) -> dict:
     for case, dirs in runs.items():
         loaded = [
             json.loads(f.read_text())
-            for f in (d / "evaluation" / "per_object.json" for d in dirs)
+            for f in (RunFolder(d).per_object for d in dirs)
             if f.exists()
         ]
         for object_set in SETS:
@@ -435,7 +435,7 @@ def budget(runs: dict[str, list[Path]]) -> dict:
     its runs actually used, read from their folders, against the paper's budget."""
     cases = {}
     for case, dirs in runs.items():
-        configs = [json.loads((d / "config.json").read_text()) for d in dirs]
+        configs = [RunFolder(d).read_config() for d in dirs]
         cases[case] = {
             "seeds": len(dirs),
             "total_steps": sorted({c["total_steps"] for c in configs}),

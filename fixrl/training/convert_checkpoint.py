@@ -31,6 +31,7 @@ from fixrl.training.checkpoint import (
 )
 from fixrl.training.learner_config import load_learner_config
 from fixrl.training.policy_file import policy_settings
+from fixrl.training.run_folder import CONFIG
 
 
 def safe_numpy_state(legacy: tuple) -> dict:
@@ -61,7 +62,7 @@ def convert(folder: Path) -> dict:
     torch.save(state, tmp)
     load_state(tmp)  # anything else unsafe is refused before the file is replaced
     tmp.replace(folder / STATE)
-    config = folder.parent / "config.json"
+    config = folder.parent / CONFIG
     if "policy" not in manifest and config.is_file():
         manifest["policy"] = policy_settings(load_learner_config(config))
     manifest["files"] = checksums(folder)

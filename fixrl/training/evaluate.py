@@ -32,6 +32,7 @@ from fixrl.training.evaluation import (
 )
 from fixrl.training.learner_config import LearnerConfig
 from fixrl.training.reward_env import build_env
+from fixrl.training.run_folder import PER_OBJECT, RunFolder
 from fixrl.training.video import record_episodes
 
 EVAL_SEED_OFFSET = 10_000
@@ -54,9 +55,9 @@ def evaluate_and_report(
         label = Path(object_set).stem
         results[label] = errors
         per_object[label] = per_object_stats(errors, names)
-    out = Path(run_dir) / "evaluation"
+    out = RunFolder(run_dir).evaluation
     table = write_eval_report(out, results, label=cfg.reward)
-    (out / "per_object.json").write_text(json.dumps(per_object, indent=2) + "\n")
+    (out / PER_OBJECT).write_text(json.dumps(per_object, indent=2) + "\n")
     print((out / "table.md").read_text())
     if cfg.video_episodes:
         env = build_env(

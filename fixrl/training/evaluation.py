@@ -13,6 +13,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from fixrl import keys
+from fixrl.training.run_folder import TABLE, errors_file
 
 
 @torch.no_grad()
@@ -112,9 +113,9 @@ def write_eval_report(
     table = {name: fixation_stats(err) for name, err in results.items()}
     for name, err in results.items():
         np.savetxt(
-            out_dir / f"errors_{name}.csv", err, header="fixation_error_px", comments=""
+            out_dir / errors_file(name), err, header="fixation_error_px", comments=""
         )
-    (out_dir / "table.json").write_text(json.dumps(table, indent=2) + "\n")
+    (out_dir / TABLE).write_text(json.dumps(table, indent=2) + "\n")
     lines = [
         f"| statistic (px) | {' | '.join(f'{n} set' for n in table)} |",
         "|---|" + "---|" * len(table),

@@ -25,8 +25,9 @@ from fixrl.training.checkpoint import rng_state, set_rng_state
 from fixrl.training.evaluation import episode_seeds, run_test_episodes
 from fixrl.training.learner_config import LearnerConfig
 from fixrl.training.learning_curve import read_scalar_csv
-from fixrl.training.logs import GREEDY_KEY, METRICS_DIR
+from fixrl.training.logs import GREEDY_KEY
 from fixrl.training.reward_env import build_env
+from fixrl.training.run_folder import RunFolder
 
 GREEDY_SEED_OFFSET = 30_000
 """Placements from ``cfg.seed + GREEDY_SEED_OFFSET``: neither training's episodes nor
@@ -79,9 +80,7 @@ class GreedyCurve:
 
 def read_greedy_curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """(steps, mean greedy e_p) of a run; empty arrays when it logged none."""
-    return read_scalar_csv(
-        Path(run_dir) / METRICS_DIR / "scalars" / f"{GREEDY_KEY}.csv"
-    )
+    return read_scalar_csv(RunFolder(run_dir).scalar(GREEDY_KEY))
 
 
 def steps_until_stays_below(

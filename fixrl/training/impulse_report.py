@@ -1,4 +1,4 @@
-"""The controlled impulse study's report (issue 15, beyond the paper).
+"""The controlled impulse study's report (beyond the paper).
 
 Runs of the learner with ``--detection exact --impulse-rate R [--impulse-run-length
 L]`` learn from the true projection corrupted by ``ImpulseNoise`` at a known rate, so
@@ -40,7 +40,7 @@ from fixrl.training.ablation_report import (
     percentile_interval,
 )
 from fixrl.training.evaluation import fixation_stats
-from fixrl.training.logs import METRICS_DIR
+from fixrl.training.run_folder import RunFolder
 
 RULES = ("noisy", "filtered", "two_step")
 FILTER_METRICS = ("filter_precision", "filter_recall", "transitions_filtered_out")
@@ -58,7 +58,7 @@ def corrupted_share(rate: float, n_cameras: int = 2) -> float:
 
 def _scalar(run_dir: Path, name: str) -> np.ndarray | None:
     """The values of a logged scalar in step order; None when it was not logged."""
-    path = run_dir / METRICS_DIR / "scalars" / f"{name}.csv"
+    path = RunFolder(run_dir).scalar(name)
     if not path.exists():
         return None
     data = np.loadtxt(path, delimiter=",", ndmin=2)
@@ -82,7 +82,7 @@ def study_run(run_dir: Path) -> dict | None:
     """The study's description of a finished run; None for any other run."""
     if not finished(run_dir):
         return None
-    cfg = json.loads((run_dir / "config.json").read_text())
+    cfg = RunFolder(run_dir).read_config()
     weak = cfg.get("reward") in ("noisy", "filtered")
     if cfg.get("detection") != "exact" or not weak:
         return None
@@ -371,7 +371,7 @@ def impulse_markdown(study: dict) -> str:
     t = study["targets"]
     lines += [
         "",
-        "Targets (issue 15) at the paper's 3 % of the samples, "
+        "The study's targets at the paper's 3 % of the samples, "
         f"{_rate_label(t['rate'])} isolated impulses per camera (and read at 3 % per "
         f"camera too): noisy / filtered >= {t['noisy_over_filtered']}, and the "
         f"filter's recall >= {t['recall']} at precision >= {t['precision']}. Rates are "

@@ -16,12 +16,15 @@ import numpy as np
 from torchrl.record.loggers import CSVLogger, WandbLogger
 
 from fixrl.training.learning_curve import plot_learning_curve
+from fixrl.training.run_folder import (
+    ERRORS_CSV,
+    LEARNING_CURVE_PNG,
+    METRICS_DIR,
+    WANDB_ID_FILE,
+    RunFolder,
+)
 
-ERRORS_CSV = "fixation_error.csv"  # e_p at every training step
 GREEDY_KEY = "greedy_fixation_error_px"  # mean greedy e_p during training
-METRICS_DIR = "metrics"  # CSVLogger's folder: metrics/scalars/<name>.csv
-WANDB_ID_FILE = "wandb_run_id"
-LEARNING_CURVE_PNG = "fig8_learning_curve.png"
 
 
 def truncate_csv(path: Path, step: int) -> int:
@@ -113,7 +116,7 @@ class Logs:
         """Fig. 8 of this run so far, as ``fig8_learning_curve.png`` in the run."""
         self._ep_file.flush()
         out = self.run_dir / LEARNING_CURVE_PNG
-        greedy = self.run_dir / METRICS_DIR / "scalars" / f"{GREEDY_KEY}.csv"
+        greedy = RunFolder(self.run_dir).scalar(GREEDY_KEY)
         plot_learning_curve(
             self.run_dir / ERRORS_CSV, episode_steps, out, title, greedy_csv=greedy
         )

@@ -32,6 +32,7 @@ from fixrl.training.checkpoint import (
     read_manifest,
 )
 from fixrl.training.learner_config import LearnerConfig, load_learner_config
+from fixrl.training.run_folder import CONFIG
 
 POLICY_FORMAT = "fixrl-policy"
 POLICY_VERSION = 1
@@ -53,8 +54,8 @@ def policy_settings_of(path: Path) -> dict:
         settings = _read_policy_file(path)["settings"]
     elif (path / MANIFEST).is_file() and "policy" in read_manifest(path):
         settings = read_manifest(path)["policy"]
-    elif (path.parent / "config.json").is_file():  # a converted 0.1 checkpoint
-        settings = policy_settings(load_learner_config(path.parent / "config.json"))
+    elif (path.parent / CONFIG).is_file():  # a converted 0.1 checkpoint
+        settings = policy_settings(load_learner_config(path.parent / CONFIG))
     else:
         raise CheckpointError(
             f"{path} is neither a policy file nor a run's checkpoint folder that "

@@ -18,7 +18,8 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-PROVENANCE = "provenance.json"
+from fixrl.training.run_folder import PROVENANCE
+
 PACKAGES = ("fixrl", "torch", "torchrl", "tensordict", "mujoco", "gpytorch", "numpy")
 
 
