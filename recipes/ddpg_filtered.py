@@ -182,6 +182,7 @@ def train(
             for sample in draw.split(cfg.batch_size):
                 updates.append(agent.update(sample))
             agent.eval_mode()
+        agent.step_noise(n)  # the exploration schedule (constant: the paper's)
         collector.update_policy_weights_()
         state.step += n
 
@@ -195,6 +196,7 @@ def train(
             # this process's rate: a resumed run's earlier steps took other time
             elapsed = max(time.time() - t0, 1e-9)
             metrics["steps_per_s"] = (state.step - first_step) / elapsed
+            metrics["exploration_std"] = agent.exploration_std
             logs.scalars(metrics, state.step)
             updates = []
         if greedy.due(state.step, n):  # restores the RNG streams it touches

@@ -23,6 +23,8 @@ BAD = {
     "episode_steps": 0,
     "batch_size": 1,
     "exploration_std": math.nan,
+    "exploration_std_end": -0.1,
+    "exploration_decay_steps": 0,
     "max_step_rad": 0.0,
     "gamma": 1.5,
     "target_update_every": 0,

@@ -386,3 +386,45 @@ def test_parallel_and_serial_evaluation_agree(full_run):
         assert np.array_equal(serial[s][0], parallel[s][0])
         assert serial[s][1] == parallel[s][1]
     assert not np.array_equal(serial["train"][0], serial["test"][0])
+
+
+def test_the_noise_schedule_decays_linearly_then_holds(transitions):
+    """exploration_std decays from its start to exploration_std_end over
+    exploration_decay_steps env steps, then stays; None keeps it constant."""
+    _, spec = transitions
+    cfg = learner_config(
+        "tiny", exploration_std_end=0.002, exploration_decay_steps=1000
+    )
+    agent = Agent(cfg, spec)
+    seen = [agent.exploration_std]
+    for steps in (500, 500, 100):
+        agent.step_noise(steps)
+        seen.append(agent.exploration_std)
+    assert seen == pytest.approx([0.02, 0.011, 0.002, 0.002], abs=1e-6)
+    constant = Agent(learner_config("tiny"), spec)
+    constant.step_noise(1000)
+    assert constant.exploration_std == pytest.approx(0.02)
+
+
+def test_a_noise_schedule_is_restored_exactly_on_resume(cache, tmp_path):
+    """A run with a decaying noise, stopped after its first checkpoint and resumed,
+    ends with the uninterrupted run's e_p log, noise std log and weights."""
+    opts = dict(
+        exploration_std_end=0.005,
+        exploration_decay_steps=350,
+        eval_episodes=1,
+        video_episodes=0,
+        greedy_eval_every=0,
+    )
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    ddpg_filtered.main(tiny(whole, **opts))
+    assert ddpg_filtered.main(tiny(split, stop_after=175, **opts)) == {}
+    ddpg_filtered.main(tiny(split, resume=True, **opts))
+    for name in ("fixation_error.csv", "metrics/scalars/exploration_std.csv"):
+        assert (split / name).read_text() == (whole / name).read_text(), name
+    assert _same_weights(_weights(split), _weights(whole))
+    stds = [
+        float(r.split(",")[1])
+        for r in (whole / "metrics/scalars/exploration_std.csv").read_text().split()
+    ]
+    assert stds[0] < 0.02 and stds[-1] == pytest.approx(0.005, abs=1e-6)

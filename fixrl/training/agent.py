@@ -44,11 +44,20 @@ class Agent:
             self.actor_net, in_keys=list(OBS_KEYS), out_keys=[keys.ACTION]
         )
         self.critic = ValueOperator(self.critic_net, in_keys=[*OBS_KEYS, keys.ACTION])
-        # constant zero-mean Gaussian noise (Algorithm 1, line 9), clamped to the spec
+        # zero-mean Gaussian noise (Algorithm 1, line 9), clamped to the spec: constant
+        # (the paper's) or, beyond it, std * sigma with sigma decaying linearly from 1
+        # to exploration_std_end / std (``step_noise``)
+        end = cfg.exploration_std_end
+        ratio = (
+            1.0
+            if end is None or cfg.exploration_std == 0
+            else end / cfg.exploration_std
+        )
         self.noise = AdditiveGaussianModule(
             action_spec,
             sigma_init=1.0,
-            sigma_end=1.0,
+            sigma_end=float(ratio),
+            annealing_num_steps=cfg.exploration_decay_steps,
             mean=0.0,
             std=cfg.exploration_std,
             action_key=keys.ACTION,
@@ -120,9 +129,20 @@ class Agent:
             "q_value": out["pred_value"].mean().item(),
         }
 
+    def step_noise(self, steps: int) -> None:
+        """Advance the noise schedule by ``steps`` env steps (no-op when constant)."""
+        if self.cfg.exploration_std_end is not None:
+            self.noise.step(steps)
+
+    @property
+    def exploration_std(self) -> float:
+        """The noise std of the next step (rad)."""
+        return float(self.noise.std * self.noise.sigma)
+
     def state_dict(self) -> dict:
         return {
             "loss": self.loss.state_dict(),
+            "noise": self.noise.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "actor_opt": self.actor_opt.state_dict(),
             "updater": self.updater.state_dict(),
@@ -135,3 +155,5 @@ class Agent:
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.updater.load_state_dict(state["updater"])
         self.n_updates = state["n_updates"]
+        if "noise" in state:  # checkpoints before the schedule had a constant noise
+            self.noise.load_state_dict(state["noise"])

@@ -59,6 +59,12 @@ class LearnerConfig:
     exploration_std: NonNegativeFloat = 0.02
     """Std of the constant zero-mean Gaussian exploration noise, in radians per joint
     step; the paper's epsilon = 0.02 has no unit (see docs/learner.md)."""
+    exploration_std_end: NonNegativeFloat | None = None
+    """Beyond the paper: the std the noise decays to, linearly over
+    exploration_decay_steps env steps, then holds (<= exploration_std; None: constant,
+    the paper's)."""
+    exploration_decay_steps: PositiveInt = 100_000
+    """Env steps of the linear decay to exploration_std_end."""
     max_step_rad: Annotated[float, Range(0, math.pi, low_open=True)] = MAX_STEP_RAD
     """Bound of each action component |Delta J_i| (rad)."""
     gamma: Annotated[float, Range(0, 1, high_open=True)] = 0.5
@@ -241,7 +247,9 @@ EVAL_OPTIONS = frozenset({"eval_episodes", "video_episodes", "eval_sets"})
 """Options of Algorithm 2 only: changing them re-evaluates a run, never retrains it."""
 
 
-LATER_OPTIONS = frozenset({"filter_two_step"})
+LATER_OPTIONS = frozenset(
+    {"filter_two_step", "exploration_std_end", "exploration_decay_steps"}
+)
 """Options added after checkpoints of this format were first written: the
 fingerprint leaves them out while they have their default, so that such a run, made
 before the option existed (and so with its default), still resumes."""
@@ -280,6 +288,12 @@ def validate(cfg: LearnerConfig) -> None:
         raise ValueError(
             "reward_median_window must be 0 (off) or >= 2, got 1 "
             "(--reward-median-window)"
+        )
+    end = cfg.exploration_std_end
+    if end is not None and end > cfg.exploration_std:
+        raise ValueError(
+            f"exploration_std_end={end} must not exceed exploration_std="
+            f"{cfg.exploration_std}: the noise decays (--exploration-std-end)"
         )
     if cfg.batch_size > cfg.buffer_size:
         raise ValueError(
