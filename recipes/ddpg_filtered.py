@@ -44,6 +44,7 @@ from fixrl.training.learner_config import (
     validate,
 )
 from fixrl.training.logs import Logs
+from fixrl.training.n_step import NStepReturns
 from fixrl.training.policy_file import (
     export_policy,
     load_policy,
@@ -133,6 +134,7 @@ def train(
     buffer.append_transform(QuantizeGray())
     # the GP outlier filter of lines 3 and 16 (None for the supervised reward)
     gp_filter = make_gp_filter(cfg)
+    n_step = NStepReturns(cfg.n_step, cfg.gamma) if cfg.n_step > 1 else None
     folder = RunFolder(run_dir)
     state = RunState(folder.checkpoint, fingerprint(cfg), agent, buffer, gp_filter)
     if cfg.resume and state.restore():  # the latest (or previous) checkpoint
@@ -163,8 +165,10 @@ def train(
             batch.set(("next", keys.INLIER), inlier)
         else:
             gp_filter(batch)
-        # lines 11-13: store the transitions that pass (the buffer drops the rest)
-        buffer.extend(batch.select(*STORED_KEYS, strict=False).reshape(-1))
+        # lines 11-13: store the transitions that pass (the buffer drops the rest),
+        # as n-step transitions when asked (beyond the paper)
+        stored = batch.select(*STORED_KEYS, strict=False).reshape(-1)
+        buffer.extend(n_step(stored) if n_step is not None else stored)
         # line 16: train the GP on the first N_gp transitions
         if gp_filter is not None and gp_filter.fit_due:
             gp_filter.fit()

@@ -27,6 +27,7 @@ BAD = {
     "exploration_decay_steps": 0,
     "max_step_rad": 0.0,
     "gamma": 1.5,
+    "n_step": 0,
     "target_update_every": 0,
     "critic_lr": 0.0,
     "actor_lr": -1e-4,

@@ -162,7 +162,7 @@ def _transitions(n: int = 8, size: int = 16) -> TensorDict:
     )
 
 
-def _losses_and_grads(loss_class, shared: bool, batch_norm: str):
+def _losses_and_grads(loss_class, shared: bool, batch_norm: str, n_step=False):
     torch.manual_seed(0)
     keys_in = ["gray_left", "gray_right", "joints"]
     net = NetConfig(image_size=16, channels=(4, 4), hidden=16, batch_norm=batch_norm)
@@ -176,7 +176,10 @@ def _losses_and_grads(loss_class, shared: bool, batch_norm: str):
         for p in loss.target_value_network_params.values(True, True):
             if p.is_floating_point():
                 p.add_(0.01 * torch.randn_like(p))
-    out = loss(_transitions())
+    batch = _transitions()
+    if n_step:  # n-step transitions: TorchRL's TD0 reads gamma ** steps_to_next_obs
+        batch.set("steps_to_next_obs", (torch.arange(8) % 3 + 1.0).reshape(8, 1))
+    out = loss(batch)
     grads = {}
     for name in ("loss_value", "loss_actor"):
         for p in (*critic_net.parameters(), *actor_net.parameters()):
@@ -202,6 +205,16 @@ def test_trunk_sharing_loss_equals_ddpg_loss(shared, batch_norm):
             torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-6)
     n_critic = len(list(_critic_params(shared, batch_norm)))
     assert all(not g.any() for g in grads["loss_actor"][:n_critic])
+
+
+def test_trunk_sharing_loss_discounts_n_step_transitions_as_torchrl():
+    """With steps_to_next_obs k in the batch, eq. 3's target is r + gamma^k Q_T, as
+    TorchRL's DDPGLoss (TD0 estimator) computes it."""
+    ref, _ = _losses_and_grads(DDPGLoss, True, "none", n_step=True)
+    out, _ = _losses_and_grads(TrunkSharingDDPGLoss, True, "none", n_step=True)
+    one, _ = _losses_and_grads(TrunkSharingDDPGLoss, True, "none")
+    torch.testing.assert_close(out["target_value"], ref["target_value"])
+    assert not torch.allclose(out["target_value"], one["target_value"])
 
 
 def _critic_params(shared, batch_norm):

@@ -406,10 +406,12 @@ def test_the_noise_schedule_decays_linearly_then_holds(transitions):
     assert constant.exploration_std == pytest.approx(0.02)
 
 
-def test_a_noise_schedule_is_restored_exactly_on_resume(cache, tmp_path):
-    """A run with a decaying noise, stopped after its first checkpoint and resumed,
-    ends with the uninterrupted run's e_p log, noise std log and weights."""
+def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
+    """A run with a decaying noise and 3-step returns, stopped after its first
+    checkpoint and resumed, ends with the uninterrupted run's e_p log, noise std log
+    and weights; its buffer holds 3-step transitions."""
     opts = dict(
+        n_step=3,
         exploration_std_end=0.005,
         exploration_decay_steps=350,
         eval_episodes=1,
@@ -428,3 +430,5 @@ def test_a_noise_schedule_is_restored_exactly_on_resume(cache, tmp_path):
         for r in (whole / "metrics/scalars/exploration_std.csv").read_text().split()
     ]
     assert stds[0] < 0.02 and stds[-1] == pytest.approx(0.005, abs=1e-6)
+    steps = _stored(whole, tiny(whole, **opts)).get("steps_to_next_obs")
+    assert set(steps.reshape(-1).tolist()) == {1.0, 2.0, 3.0}

@@ -101,3 +101,66 @@ def test_a_float_gray_checkpoint_buffer_is_refused_on_resume():
     check_quantized_storage(make_filtered_buffer(5), "ckpt")  # empty: nothing to check
     with pytest.raises(ValueError, match="fresh --run-dir"):
         check_quantized_storage(filled(False), "ckpt")
+
+
+def _stream(rewards, dones, inliers):
+    """One-step transitions as the learner stores them (images left out)."""
+    from tensordict import TensorDict
+
+    from fixrl import keys
+
+    n = len(rewards)
+    col = lambda v, dtype: torch.tensor(v, dtype=dtype).reshape(n, 1)  # noqa: E731
+    return TensorDict(
+        {
+            keys.JOINTS: torch.arange(n, dtype=torch.float32).reshape(n, 1),
+            "next": {
+                keys.JOINTS: torch.arange(1, n + 1, dtype=torch.float32).reshape(n, 1),
+                keys.REWARD: col(rewards, torch.float32),
+                "done": col(dones, torch.bool),
+                keys.INLIER: col(inliers, torch.bool),
+            },
+        },
+        batch_size=[n],
+    )
+
+
+def test_n_step_targets_equal_a_hand_computation():
+    """3-step returns with gamma 0.5 on two batches with an episode end inside the
+    first: sums, next states, horizons and inlier flags by hand; the last steps of a
+    batch wait for the next one."""
+    from fixrl import keys
+    from fixrl.training.n_step import STEPS_KEY, NStepReturns
+
+    n_step = NStepReturns(3, 0.5)
+    first = n_step(_stream([1, 2, 3, 4, 5, 6], [0, 0, 1, 0, 0, 0], [1, 1, 1, 1, 0, 1]))
+    # t=0: 1 + 2/2 + 3/4; t=1: 2 + 3/2 (the episode ends at t=2); t=2: 3;
+    # t=3: 4 + 5/2 + 6/4, with the flagged t=4 inside; t=4, 5 wait
+    assert first.get(("next", keys.REWARD)).reshape(-1).tolist() == [2.75, 3.5, 3, 8]
+    assert first.get(STEPS_KEY).reshape(-1).tolist() == [3, 2, 1, 3]
+    assert first.get(("next", keys.JOINTS)).reshape(-1).tolist() == [3, 3, 3, 6]
+    assert first.get(("next", keys.INLIER)).reshape(-1).tolist() == [1, 1, 1, 0]
+    assert first.get(keys.JOINTS).reshape(-1).tolist() == [0, 1, 2, 3]
+    second = n_step(_stream([7, 8], [0, 1], [1, 1]))
+    # t=4: 5 + 6/2 + 7/4 (flagged); t=5: 6 + 7/2 + 8/4; then 7 + 8/2 and 8, ending
+    assert second.get(("next", keys.REWARD)).reshape(-1).tolist() == [
+        9.75,
+        11.5,
+        11.0,
+        8.0,
+    ]
+    assert second.get(STEPS_KEY).reshape(-1).tolist() == [3, 3, 2, 1]
+    assert second.get(("next", keys.INLIER)).reshape(-1).tolist() == [0, 1, 1, 1]
+    assert n_step.pending is None  # nothing waits at an episode end
+
+
+def test_n_step_of_one_is_the_one_step_transition():
+    from fixrl import keys
+    from fixrl.training.n_step import NStepReturns
+
+    stream = _stream([1, 2, 3], [0, 0, 1], [1, 0, 1])
+    out = NStepReturns(1, 0.5)(stream)
+    assert out.get(("next", keys.REWARD)).reshape(-1).tolist() == [1, 2, 3]
+    assert out.get(("next", keys.INLIER)).reshape(-1).tolist() == [1, 0, 1]
+    with pytest.raises(ValueError, match="n must be an integer >= 1"):
+        NStepReturns(0, 0.5)

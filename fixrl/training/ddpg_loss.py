@@ -76,6 +76,9 @@ class TrunkSharingDDPGLoss(DDPGLoss):
                     next_value = critic(*next_obs, next_action)
             not_terminated = (~nxt.get(self.tensor_keys.terminated)).float()
             gamma = self.value_estimator.gamma
+            steps = tensordict.get("steps_to_next_obs", None)  # n-step transitions
+            if steps is not None:
+                gamma = gamma ** steps.reshape(not_terminated.shape)
             target = nxt.get(self.tensor_keys.reward) + gamma * not_terminated * (
                 next_value
             )

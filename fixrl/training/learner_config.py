@@ -70,6 +70,10 @@ class LearnerConfig:
     gamma: Annotated[float, Range(0, 1, high_open=True)] = 0.5
     """Discount factor (not given in the paper; 0.5 learnt faster than 0.9 in the
     quick supervised comparison of docs/learner.md)."""
+    n_step: PositiveInt = 1
+    """Beyond the paper: n-step returns (1: the paper's one-step target of eq. 3);
+    an n-step transition is kept only when its n one-step transitions are
+    inliers (fixrl.training.n_step)."""
     target_update_every: PositiveInt = 100
     """K: the target Q_T copies Q_phi every K updates (not given in the paper)."""
     critic_lr: PositiveFloat = 1e-3
@@ -248,7 +252,7 @@ EVAL_OPTIONS = frozenset({"eval_episodes", "video_episodes", "eval_sets"})
 
 
 LATER_OPTIONS = frozenset(
-    {"filter_two_step", "exploration_std_end", "exploration_decay_steps"}
+    {"filter_two_step", "exploration_std_end", "exploration_decay_steps", "n_step"}
 )
 """Options added after checkpoints of this format were first written: the
 fingerprint leaves them out while they have their default, so that such a run, made
@@ -294,6 +298,11 @@ def validate(cfg: LearnerConfig) -> None:
         raise ValueError(
             f"exploration_std_end={end} must not exceed exploration_std="
             f"{cfg.exploration_std}: the noise decays (--exploration-std-end)"
+        )
+    if cfg.n_step > cfg.episode_steps:
+        raise ValueError(
+            f"n_step={cfg.n_step} must not exceed episode_steps={cfg.episode_steps}: "
+            "a window never crosses an episode (--n-step)"
         )
     if cfg.batch_size > cfg.buffer_size:
         raise ValueError(
