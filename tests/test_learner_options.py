@@ -59,6 +59,7 @@ BAD = {
     "device": "gpu",
     "threads": 0,
     "batch_norm": "some",
+    "trunk": "resnet",
     "shared_trunk": "true",
     "collector": "ray",
     "run_dir": 5,

@@ -279,3 +279,43 @@ def test_batch_norm_placement(batch_norm, n_2d, n_1d):
 def test_batch_norm_choice_is_checked():
     with pytest.raises(ValueError, match="batch_norm must be one of"):
         NetConfig(batch_norm="conv")
+
+
+def test_spatial_softmax_returns_the_coordinates_of_a_blob():
+    """A sharp Gaussian blob at a known pixel gives its (x, y) in [-1, 1]; two
+    channels, two blobs."""
+    from fixrl.models.keypoints import SpatialSoftmax
+
+    h, w = 25, 40
+    rows, cols = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    maps = torch.stack(
+        [
+            -((rows - r) ** 2 + (cols - c) ** 2).float() / 2.0
+            for r, c in ((5, 30), (20, 4))
+        ]
+    )[None]  # (1, 2, H, W): log-blobs, so the softmax is the blob itself
+    xy = SpatialSoftmax()(maps).reshape(2, 2)
+    expected = torch.tensor([[30 / (w - 1), 5 / (h - 1)], [4 / (w - 1), 20 / (h - 1)]])
+    torch.testing.assert_close(xy, 2 * expected - 1, atol=1e-3, rtol=0)
+
+
+def test_keypoint_trunk_serves_the_actor_and_critic():
+    """--trunk keypoints: 4 coordinates per keypoint (x, y per camera); the actor
+    and critic run on it and the shared trunk still gets no actor gradient."""
+    from fixrl.models.keypoints import KeypointTrunk
+
+    net = NetConfig(image_size=16, channels=(4, 6), hidden=16, trunk="keypoints")
+    critic = FixationCritic(0.1, net)
+    actor = FixationActor(0.1, net, trunk=critic.trunk)
+    assert isinstance(critic.trunk, KeypointTrunk) and critic.trunk.out_features == 24
+    left, right = torch.rand(5, 1, 16, 16), torch.rand(5, 1, 16, 16)
+    joints = torch.rand(5, 3)
+    action = actor(left, right, joints)
+    assert action.shape == (5, 3) and critic(left, right, joints, action).shape == (
+        5,
+        1,
+    )
+    action.sum().backward()
+    assert all(p.grad is None for p in critic.trunk.parameters())
+    with pytest.raises(ValueError, match="trunk must be one of"):
+        NetConfig(trunk="resnet")

@@ -23,9 +23,12 @@ from torch import nn
 
 from fixrl.constants import GRAY_SIZE
 from fixrl.models.inverting_gradients import InvertingGradients
+from fixrl.models.keypoints import KeypointTrunk
 
 BatchNormPlacement = Literal["all", "head", "none"]
 BATCH_NORM_CHOICES: tuple[str, ...] = get_args(BatchNormPlacement)
+TrunkKind = Literal["conv", "keypoints"]
+TRUNK_CHOICES: tuple[str, ...] = get_args(TrunkKind)
 
 
 @dataclass(frozen=True)
@@ -43,8 +46,16 @@ class NetConfig:
     batch_norm: str = "all"
     """Where BatchNorm goes: 'all' (after each convolution and the heads' first
     layer), 'head' (the heads' first layer only) or 'none'."""
+    trunk: str = "conv"
+    """'conv': stride-2 convolutions, flattened (``ConvTrunk``); 'keypoints': per
+    camera, convolutions and a spatial softmax (``KeypointTrunk``, beyond the
+    paper)."""
 
     def __post_init__(self):
+        if self.trunk not in TRUNK_CHOICES:
+            raise ValueError(
+                f"trunk must be one of {TRUNK_CHOICES}, got {self.trunk!r}"
+            )
         if self.batch_norm not in BATCH_NORM_CHOICES:
             raise ValueError(
                 f"batch_norm must be one of {BATCH_NORM_CHOICES}, got "
@@ -74,6 +85,11 @@ class ConvTrunk(nn.Module):
         x = torch.cat([left, right], dim=-3)
         batch = x.shape[:-3]
         return self.net(x.reshape(-1, *x.shape[-3:])).reshape(*batch, -1)
+
+
+def make_trunk(cfg: NetConfig) -> nn.Module:
+    """The trunk of ``cfg.trunk``: ``ConvTrunk`` or ``KeypointTrunk``."""
+    return KeypointTrunk(cfg) if cfg.trunk == "keypoints" else ConvTrunk(cfg)
 
 
 def mlp_head(
@@ -111,7 +127,7 @@ class FixationActor(nn.Module):
         self.bound = bound
         # a given trunk (the critic's) is shared and read with its gradient stopped
         self.shared_trunk = trunk is not None
-        self.trunk = trunk if trunk is not None else ConvTrunk(cfg)
+        self.trunk = trunk if trunk is not None else make_trunk(cfg)
         self.head = mlp_head(
             self.trunk.out_features + n_joints,
             cfg.hidden,
@@ -146,7 +162,7 @@ class FixationCritic(nn.Module):
         super().__init__()
         cfg = cfg or NetConfig()
         self.bound = bound
-        self.trunk = ConvTrunk(cfg)
+        self.trunk = make_trunk(cfg)
         self.head = mlp_head(
             self.trunk.out_features + 2 * n_joints,
             cfg.hidden,

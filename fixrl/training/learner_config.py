@@ -157,6 +157,10 @@ class LearnerConfig:
     the heads' first layer: the paper's), 'head' (the heads' first layer only) or
     'none' (default: at N_b = 16 its train/eval mismatch moved the greedy policy's
     fixed point by ~8 px, docs/learner.md)."""
+    trunk: Literal["conv", "keypoints"] = "conv"
+    """Beyond the paper: the convolutional trunk of pi and Q, 'conv' (stride-2
+    convolutions, flattened) or 'keypoints' (per camera, a spatial softmax: the
+    expected image position of each feature map; fixrl.models.keypoints)."""
     shared_trunk: bool = True
     """Beyond the paper: pi reads Q's convolutional trunk (its features with the
     gradient stopped) instead of training its own from dQ/da alone (docs/learner.md);
@@ -252,7 +256,13 @@ EVAL_OPTIONS = frozenset({"eval_episodes", "video_episodes", "eval_sets"})
 
 
 LATER_OPTIONS = frozenset(
-    {"filter_two_step", "exploration_std_end", "exploration_decay_steps", "n_step"}
+    {
+        "filter_two_step",
+        "exploration_std_end",
+        "exploration_decay_steps",
+        "n_step",
+        "trunk",
+    }
 )
 """Options added after checkpoints of this format were first written: the
 fingerprint leaves them out while they have their default, so that such a run, made

@@ -36,9 +36,11 @@ from fixrl.training.run_folder import CONFIG
 
 POLICY_FORMAT = "fixrl-policy"
 POLICY_VERSION = 1
-POLICY_OPTIONS = ("image_size", "max_step_rad", "batch_norm", "shared_trunk")
+POLICY_OPTIONS = ("image_size", "max_step_rad", "batch_norm", "trunk", "shared_trunk")
 """Learner options that shape pi's network or its input: the camera image side, the
-action bound, BatchNorm's placement and whether pi reads Q's trunk."""
+action bound, BatchNorm's placement, the trunk and whether pi reads Q's trunk."""
+LATER_POLICY_OPTIONS = {"trunk": "conv"}
+"""Options added after policies were first recorded, with the value those had."""
 
 
 def policy_settings(cfg: LearnerConfig) -> dict:
@@ -61,6 +63,7 @@ def policy_settings_of(path: Path) -> dict:
             f"{path} is neither a policy file nor a run's checkpoint folder that "
             f"records its network settings (its {MANIFEST} or the run's config.json)"
         )
+    settings = {**LATER_POLICY_OPTIONS, **settings}
     if sorted(settings) != sorted(POLICY_OPTIONS):
         raise CheckpointError(
             f"{path} records the network settings {sorted(settings)}, expected "
