@@ -73,20 +73,15 @@ def to_gray_batch(images: np.ndarray, size: int = GRAY_SIZE) -> np.ndarray:
     return to_small_batch(images, size, "gray")[..., 0, :, :]
 
 
-class DownsampleGray(ObservationTransform):
-    """Per camera, uint8 (..., H, W, 3) pixels -> float32 (..., C, size, size), [0, 1].
+class _Downsample(ObservationTransform):
+    """Per camera, uint8 (..., H, W, 3) pixels -> float32 (..., C, size, size), [0, 1]
+    (OpenCV area interpolation): the shared body of ``DownsampleGray`` (C = 1) and
+    ``DownsampleColor`` (C = 3). Works in ``reset`` and ``step`` of a
+    ``TransformedEnv`` and, in ``forward`` (a replay buffer's transform), on the root
+    and on the ``"next"`` entry."""
 
-    Keyword Args:
-        in_keys: the RGB images, default ``(PIXELS_LEFT, PIXELS_RIGHT)``.
-        out_keys: the small images, default ``(GRAY_LEFT, GRAY_RIGHT)`` for gray and
-            ``(COLOR_LEFT, COLOR_RIGHT)`` for rgb.
-        size: side of the output images (50 in the paper).
-        mode: ``"gray"`` (C = 1, the paper's) or ``"rgb"`` (C = 3, the colour
-            detector's input; ``DownsampleColor``).
-
-    Works in ``reset`` and ``step`` of a ``TransformedEnv`` and, in ``forward`` (a
-    replay buffer's transform), on the root and on the ``"next"`` entry.
-    """
+    mode = "gray"
+    default_out_keys = (keys.GRAY_LEFT, keys.GRAY_RIGHT)
 
     def __init__(
         self,
@@ -94,15 +89,8 @@ class DownsampleGray(ObservationTransform):
         in_keys: Sequence = (keys.PIXELS_LEFT, keys.PIXELS_RIGHT),
         out_keys: Sequence | None = None,
         size: int = GRAY_SIZE,
-        mode: str = "gray",
     ):
-        check_detector_input(mode)
-        if out_keys is None:
-            out_keys = (
-                (keys.GRAY_LEFT, keys.GRAY_RIGHT)
-                if mode == "gray"
-                else (keys.COLOR_LEFT, keys.COLOR_RIGHT)
-            )
+        out_keys = self.default_out_keys if out_keys is None else out_keys
         if len(in_keys) != len(out_keys):
             raise ValueError(
                 f"in_keys {in_keys} and out_keys {out_keys} differ in length"
@@ -110,7 +98,7 @@ class DownsampleGray(ObservationTransform):
         if size < 1:
             raise ValueError(f"size must be >= 1 px, got {size}")
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
-        self.size, self.mode = int(size), mode
+        self.size = int(size)
 
     def _apply_transform(self, pixels: torch.Tensor) -> torch.Tensor:
         if pixels.dtype != torch.uint8 or pixels.shape[-1] != 3:
@@ -131,9 +119,23 @@ class DownsampleGray(ObservationTransform):
         return observation_spec
 
 
-class DownsampleColor(DownsampleGray):
-    """``DownsampleGray(mode="rgb")``: float32 (..., 3, size, size) colour images for
-    the colour anomaly detector, under ``(COLOR_LEFT, COLOR_RIGHT)`` by default."""
+class DownsampleGray(_Downsample):
+    """Per camera, RGB pixels -> float32 (..., 1, size, size) gray images in [0, 1]
+    (SII-C1a: the 50 x 50 gray images the networks and the paper's detector read),
+    under ``(GRAY_LEFT, GRAY_RIGHT)`` by default.
 
-    def __init__(self, **kwargs):
-        super().__init__(mode="rgb", **kwargs)
+    Keyword Args:
+        in_keys: the RGB images, default ``(PIXELS_LEFT, PIXELS_RIGHT)``.
+        out_keys: the gray images, default ``(GRAY_LEFT, GRAY_RIGHT)``.
+        size: side of the output images (50 in the paper).
+    """
+
+
+class DownsampleColor(_Downsample):
+    """Per camera, RGB pixels -> float32 (..., 3, size, size) colour images in [0, 1]
+    for the colour anomaly detector (beyond the paper), under
+    ``(COLOR_LEFT, COLOR_RIGHT)`` by default; the keyword arguments of
+    ``DownsampleGray``."""
+
+    mode = "rgb"
+    default_out_keys = (keys.COLOR_LEFT, keys.COLOR_RIGHT)
