@@ -121,7 +121,7 @@ class StereoFixationEnv(EnvBase):
     def _observation(self, truncated: bool) -> TensorDict:
         """Observation, privileged truth and done flags, built in one go on the env's
         device: ``EnvBase.step`` copies a device-less TensorDict with ``.to(device)``
-        (0.25 ms per step here) and each later ``set`` is validated again."""
+        (a measurable share of a step) and each later ``set`` is validated again."""
         left, right = self.sim.render()
         uv_l, uv_r, in_view = self.sim.projections_px()
         dev, f32 = self.device, torch.float32

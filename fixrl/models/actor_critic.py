@@ -5,7 +5,8 @@ and SIII-B: a convolutional trunk with batch normalization over the two camera
 images, the camera coordinates q (and, for Q, the action a) joined after the trunk,
 then fully connected layers. The two 50 x 50 grayscale images are stacked as the two
 channels of one input, so that the first layer sees the stereo disparity directly.
-Sizes were chosen to keep a DDPG update at N_b = 16 well under 10 ms on 2 CPU cores.
+Sizes were chosen to keep a DDPG update at N_b = 16 cheap on 2 CPU cores
+(``benchmarks/bench_train.py``).
 
 ``NetConfig.batch_norm`` defaults to the paper's BatchNorm everywhere; the learner's
 recipe turns it off (``--batch-norm none``) and lets pi read Q's trunk

@@ -66,8 +66,8 @@ class PretrainConfig:
     seed: Annotated[int, Range(0, 2**32 - 1)] = 0
     """Seeds the split, the initialisation and the batch order."""
     threads: PositiveInt = 1
-    """torch intra-op threads. 1: on the shared 2-core machine, 2 threads collapsed to
-    72 s an epoch while another job held a core (1 thread: about 6 s)."""
+    """torch intra-op threads. 1: on a shared 2-core machine two threads collapse
+    when another job holds a core (docs/reward.md)."""
     cache: str | Path | None = None
     """Cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``)."""
     progress: bool = True

@@ -77,7 +77,7 @@ class Agent:
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.updater = HardUpdateEvery(self.loss, every=cfg.target_update_every)
         # fused Adam: one kernel per step instead of a dozen per parameter (the
-        # for-each Adam cost 0.7 ms per step at these sizes, fused 0.2 ms)
+        # for-each Adam cost several times more per step at these sizes)
         self.critic_opt = torch.optim.Adam(
             self.loss.value_network_params.values(True, True),
             lr=cfg.critic_lr,

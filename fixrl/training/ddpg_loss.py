@@ -19,10 +19,9 @@ the optimizers and checkpoints see no difference; the losses and gradients equal
 ``DDPGLoss``'s up to float rounding (``tests/test_learner_parts.py``). With BatchNorm
 (the paper's ``--batch-norm all``) the training-mode outputs are the same, but the
 running statistics see s once per update instead of three times. A trunk of pi's own
-(``--shared-trunk false``) still runs once on s for pi. Inside the synchronous training
-loop an update costs 7.5 instead of 11.6 ms (``benchmarks/bench_train.py``,
-``docs/results/bench_train.json``). No priority (``td_error``) is written back to the
-batch: T_buf samples uniformly.
+(``--shared-trunk false``) still runs once on s for pi. Its speed-up is measured by
+``benchmarks/bench_train.py`` (``docs/results/bench_train.json``, docs/learner.md).
+No priority (``td_error``) is written back to the batch: T_buf samples uniformly.
 """
 
 from __future__ import annotations

@@ -141,8 +141,8 @@ class TrainEnvMaker:
     render_threads: int | None = None
     """Mesa llvmpipe rasterizer threads (``LP_NUM_THREADS``) of the process that
     calls this; set before its first GL context. 1 in an async worker: a second
-    render thread steals the learner's core (async training 56 -> 60 it/s here),
-    although alone two threads render faster."""
+    render thread steals the learner's core (async training was faster with one,
+    docs/learner.md), although alone two threads render faster."""
 
     def __call__(self) -> TransformedEnv:
         if self.render_threads is not None:

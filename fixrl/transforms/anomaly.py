@@ -294,6 +294,6 @@ def channel_error(image: torch.Tensor, reconstruction: torch.Tensor) -> torch.Te
     diff = image - reconstruction
     if diff.shape[-3] == 1:
         return diff.abs_().squeeze(-3)
-    # not linalg.vector_norm(dim=-3): its strided reduction took 1.8 ms on
-    # (2, 3, 50, 50) maps, this 0.06 ms
+    # not linalg.vector_norm(dim=-3): its strided reduction was ~30x slower on
+    # (2, 3, 50, 50) maps
     return diff.square_().sum(-3).sqrt_()
