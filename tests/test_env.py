@@ -184,7 +184,6 @@ def test_serial_env():
     )
 
 
-@pytest.mark.slow  # ~8 s alone (spawned workers import torch); in the default suite
 def test_parallel_env():
     """Two spawned workers (one renderer each, created lazily) roll out a batch of 2."""
     make = functools.partial(StereoFixationEnv, "all", image_size=SIZE)

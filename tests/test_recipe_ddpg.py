@@ -326,7 +326,6 @@ def test_one_update_per_env_step_after_learning_starts(cache, tmp_path):
     assert state["agent"]["updater"]["n_copies"] == expected // cfg.target_update_every
 
 
-@pytest.mark.slow
 def test_a_short_supervised_run_learns(cache, tmp_path):
     """A short supervised run on the tiny scene ends with a final e_p well below the
     do-nothing policy's on its training objects, and below it on the unseen test
