@@ -11,7 +11,7 @@ from torchrl.envs.utils import step_mdp
 
 from fixrl import keys
 from fixrl.envs import GYM_ID, StereoFixationEnv
-from fixrl.gym_task import StereoFixationTask
+from fixrl.gym_task import INFO_KEYS, StereoFixationTask
 from fixrl.pretrain import load_autoencoders, load_background
 from fixrl.training.learner_config import learner_config
 from fixrl.training.reward_env import build_env
@@ -312,15 +312,6 @@ LEARNER_CASES = {
         reward="noisy", detection="exact", impulse_rate=0.3, reward_median_window=3
     ),
 }
-INFO_TERMS = {
-    "reward_left": keys.REWARD_LEFT,
-    "reward_right": keys.REWARD_RIGHT,
-    "reward_vergence": keys.REWARD_VERGENCE,
-    "detection_left": keys.DETECTION_LEFT,
-    "detection_right": keys.DETECTION_RIGHT,
-    "detection_change_px": keys.DETECTION_CHANGE_PX,
-    "fixation_error_px": keys.FIXATION_ERROR_PX,
-}
 
 
 @pytest.mark.parametrize("case", sorted(LEARNER_CASES))
@@ -356,7 +347,7 @@ def test_the_task_steps_the_learners_env(case, weak_task, monkeypatch):
         td = learner.step(td)
         nxt = td.get("next")
         assert reward == nxt.get(keys.REWARD).item()
-        for name, key in INFO_TERMS.items():
+        for name, key in INFO_KEYS.items():  # what the task copies into info
             if key in nxt.keys(True):
                 theirs = nxt.get(key).numpy()
                 assert np.array_equal(
