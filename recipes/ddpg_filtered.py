@@ -87,7 +87,8 @@ def main(cfg: LearnerConfig) -> dict:
     # 2. env + reward transforms (the reward case is a choice of transforms); it
     # gives the action spec and, for a weak reward, loads (or pretrains) the
     # autoencoders once, for the collector's envs
-    env = build_env(cfg, object_set="train", seed=cfg.seed, training=True)
+    # (--eval-only needs only the spec: no reward stack, so no autoencoders to load)
+    env = build_env(cfg, object_set="train", seed=cfg.seed, training=not cfg.eval_only)
     make_env = TrainEnvMaker(cfg, seed=cfg.seed, autoencoders=autoencoders_of(env))
 
     # 3. networks, DDPGLoss, target updater, optimizers, exploration noise; seeded
