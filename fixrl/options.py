@@ -64,6 +64,18 @@ def base_type(tp):
     return tp
 
 
+def field_ranges(cls: type) -> dict[str, Range]:
+    """The ``Range`` each field of a dataclass declares in its type (``--help``)."""
+    out = {}
+    for name, hint in typing.get_type_hints(cls, include_extras=True).items():
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):
+            hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        found = [m for m in getattr(hint, "__metadata__", ()) if isinstance(m, Range)]
+        if found:
+            out[name] = found[0]
+    return out
+
+
 def check_fields(cfg) -> None:
     """Raise a ``ValueError`` naming the option, its value and what it must be, for
     the first field of a dataclass instance with a value of the wrong type, outside

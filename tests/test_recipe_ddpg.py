@@ -195,7 +195,8 @@ def test_bad_options_fail_clearly(tmp_path):
 
 
 def test_help_lists_the_choices():
-    """``--help`` shows each Literal option's choices (from the typed config)."""
+    """``--help`` shows each Literal option's choices and each numeric option's
+    range (from the typed config)."""
     out = subprocess.run(
         [sys.executable, str(ROOT / "recipes" / "ddpg_filtered.py"), "--help"],
         capture_output=True,
@@ -204,6 +205,9 @@ def test_help_lists_the_choices():
     ).stdout
     assert "{filtered,noisy,supervised}" in out
     assert "{gray,rgb}" in out
+    text = " ".join(out.split())  # argparse wraps the help text
+    assert "(default: 0.5; range [0, 1))" in text  # --gamma
+    assert "(default: 150000; range [1, inf))" in text  # --total-steps
 
 
 def test_eval_only_on_a_checkpoint_and_any_object_set(full_run, tmp_path):

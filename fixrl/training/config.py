@@ -18,7 +18,7 @@ import textwrap
 import typing
 from pathlib import Path
 
-from fixrl.options import base_type
+from fixrl.options import base_type, field_ranges
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -49,16 +49,17 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     """One ``--field-name`` option per dataclass field, help from its docstring."""
     docs = field_docs(cls)
     hints = typing.get_type_hints(cls)
+    ranges = field_ranges(cls)
     for field in dataclasses.fields(cls):
         tp = base_type(hints[field.name])
         flag = "--" + field.name.replace("_", "-")
+        within = f"; range {ranges[field.name]}" if field.name in ranges else ""
+        text = f"{docs.get(field.name, '')} (default: {field.default!r}{within})"
         kwargs: dict = {
             "dest": field.name,
             "default": argparse.SUPPRESS,
             # argparse %-formats help texts: a literal "30 %" must be escaped
-            "help": f"{docs.get(field.name, '')} (default: {field.default!r})".replace(
-                "%", "%%"
-            ),
+            "help": text.replace("%", "%%"),
         }
         if typing.get_origin(tp) is typing.Literal:
             kwargs.update(choices=typing.get_args(tp), type=str)
