@@ -29,6 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fixrl.training.learning_curve import read_scalar_csv
+from fixrl.training.run_folder import RunFolder
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -48,8 +51,7 @@ def run(steps: int, every: int, reward: str, folder: Path) -> dict:
     out = subprocess.run(cmd, capture_output=True, text=True, env=os.environ.copy())
     if out.returncode:
         raise RuntimeError(out.stdout[-2000:] + out.stderr[-2000:])
-    spent = folder / "metrics" / "scalars" / "greedy_eval_s.csv"
-    evals = [float(r.split(",")[1]) for r in spent.read_text().split()] if every else []
+    evals = read_scalar_csv(RunFolder(folder).scalar("greedy_eval_s"))[1].tolist()
     return {
         "train_s": train_seconds(out.stdout),
         "greedy_s": sum(evals),

@@ -28,10 +28,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from fixrl import keys
 from fixrl.constants import FULL_IMAGE_SIZE
-from fixrl.training.agent import Agent
 from fixrl.training.evaluation import episode_seeds
 from fixrl.training.learner_config import load_learner_config
-from fixrl.training.policy_file import load_policy
+from fixrl.training.policy_file import agent_for
 from fixrl.training.reward_env import build_env
 
 CENTRE = FULL_IMAGE_SIZE / 2.0
@@ -106,11 +105,7 @@ def main() -> None:
     cfg = load_learner_config(a.config or a.checkpoint.parent / "config.json")
     # episodes as long as asked (the env truncates at episode_steps)
     cfg = dataclasses.replace(cfg, episode_steps=a.steps, progress=False)
-    spec_env = build_env(cfg, object_set="train", seed=0, training=False)
-    agent = Agent(cfg, spec_env.action_spec)
-    spec_env.close()
-    load_policy(agent, a.checkpoint)
-    agent.eval_mode()
+    agent = agent_for(a.checkpoint, cfg)
     result: dict = {"checkpoint": str(a.checkpoint), "steps": a.steps, "sets": {}}
     for object_set in a.sets:
         rows = episodes(cfg, agent.actor, object_set, a.episodes, a.steps)

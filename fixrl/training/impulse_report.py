@@ -40,6 +40,7 @@ from fixrl.training.ablation_report import (
     percentile_interval,
 )
 from fixrl.training.evaluation import fixation_stats
+from fixrl.training.learning_curve import read_scalar_csv
 from fixrl.training.run_folder import RunFolder
 
 RULES = ("noisy", "filtered", "two_step")
@@ -58,11 +59,8 @@ def corrupted_share(rate: float, n_cameras: int = 2) -> float:
 
 def _scalar(run_dir: Path, name: str) -> np.ndarray | None:
     """The values of a logged scalar in step order; None when it was not logged."""
-    path = RunFolder(run_dir).scalar(name)
-    if not path.exists():
-        return None
-    data = np.loadtxt(path, delimiter=",", ndmin=2)
-    return data[:, 1] if data.size else None
+    _, values = read_scalar_csv(RunFolder(run_dir).scalar(name))
+    return values if values.size else None
 
 
 def _last_scalar(run_dir: Path, name: str) -> float | None:

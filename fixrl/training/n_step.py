@@ -38,7 +38,7 @@ class NStepReturns:
         """The n-step transitions whose windows ``batch`` completes, in time order.
         ``batch``: one env's consecutive transitions, flat (T,)."""
         td = batch if self.pending is None else torch.cat([self.pending, batch])
-        done = td.get(("next", "done")).reshape(-1)
+        done = td.get(("next", "done")).reshape(-1).tolist()
         starts, lengths = [], []
         for t in range(td.shape[0]):
             k = 0

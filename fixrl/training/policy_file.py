@@ -130,6 +130,17 @@ def load_policy(agent: Agent, path: Path) -> None:
         ) from None
 
 
+def agent_for(path: Path, cfg: LearnerConfig | None = None) -> Agent:
+    """An agent with the network of the policy at ``path`` (``cfg``'s other options,
+    default the learner's) and its weights, in eval mode."""
+    cfg = dataclasses.replace(cfg or LearnerConfig(), **policy_settings_of(path))
+    bound = cfg.max_step_rad
+    agent = Agent(cfg, Bounded(-bound, bound, (3,), dtype=torch.float32))
+    load_policy(agent, path)
+    agent.eval_mode()
+    return agent
+
+
 def _read_policy_file(path: Path) -> dict:
     payload = load_state(path)
     if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
@@ -153,11 +164,7 @@ def main(argv: list[str] | None = None) -> Path:
     parser.add_argument("checkpoint", type=Path, help="a run's checkpoint folder")
     parser.add_argument("out", type=Path, help="the policy file to write")
     args = parser.parse_args(argv)
-    cfg = dataclasses.replace(LearnerConfig(), **policy_settings_of(args.checkpoint))
-    bound = cfg.max_step_rad
-    agent = Agent(cfg, Bounded(-bound, bound, (3,), dtype=torch.float32))
-    load_policy(agent, args.checkpoint)
-    out = export_policy(agent, args.out)
+    out = export_policy(agent_for(args.checkpoint), args.out)
     print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB)")
     return out
 
