@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fixrl.training.agent import Agent
-from fixrl.training.evaluate import evaluate_policy
-from fixrl.training.learner_config import learner_config
+from fixrl.config.learner import learner_config
+from fixrl.ddpg.agent import Agent
+from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.policy_file import (
     load_policy,
     policy_settings_of,

@@ -49,7 +49,7 @@ WARMUP_UPDATES = 100
 
 def bench_config(collector: str, steps: int, run_dir: str):
     """The default filtered learner, shortened: GP fitted when updates begin."""
-    from fixrl.training.learner_config import learner_config
+    from fixrl.config.learner import learner_config
 
     return learner_config(
         total_steps=500 + WARMUP_UPDATES + steps,
@@ -67,7 +67,7 @@ def bench_config(collector: str, steps: int, run_dir: str):
 def recipe_rate(root: str, collector: str, steps: int) -> tuple[float, float]:
     """Iterations/s of ``root``'s recipe loop (``train``) from the 100th update, and
     the mean time of one update (ms) inside it."""
-    from fixrl.training.agent import Agent
+    from fixrl.ddpg.agent import Agent
     from fixrl.training.logs import Logs
     from fixrl.training.reward_env import TrainEnvMaker, autoencoders_of, build_env
 

@@ -4,7 +4,7 @@ The sizes, N_eps and the step bound live here because the env, the transforms, t
 models and the learner all need them. Numbers of one part only stay beside it, with
 their Table I or section reference: N_gp and the filter threshold in
 ``fixrl.transforms.gp_filter``, N_b and the other learner settings in
-``fixrl.training.learner_config.LearnerConfig``.
+``fixrl.config.learner.LearnerConfig``.
 """
 
 FULL_IMAGE_SIZE = 200

@@ -13,7 +13,7 @@ Each (case, seed) is one run of ``recipes/ddpg_filtered.py`` in its own folder
 ``<sweep_dir>/<case>_s<seed>``, launched as a subprocess (a crash fails that run
 only; its output goes to ``train.log`` there). Rerunning the same command skips the
 finished runs (evaluation present, same options) and resumes the unfinished ones
-from their checkpoint. The report (``fixrl.training.ablation_report``) reads only
+from their checkpoint. The report (``fixrl.experiments.report``) reads only
 the run folders, wherever the runs ran.
 """
 
@@ -28,6 +28,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
+from fixrl.cli import build_config, dataclass_parser
+from fixrl.config.learner import (
+    EVAL_OPTIONS,
+    RUNTIME_OPTIONS,
+    LearnerConfig,
+    parse_learner_args,
+)
+from fixrl.config.learner import PRESETS as LEARNER_PRESETS
+from fixrl.experiments.impulse_report import write_impulse_report
+from fixrl.experiments.report import export_run, write_report
+from fixrl.experiments.sweep import Job, forwarded_env, run_local, run_ray
 from fixrl.options import (
     NON_EMPTY,
     NonNegativeInt,
@@ -36,18 +47,7 @@ from fixrl.options import (
     Range,
     check_fields,
 )
-from fixrl.training.ablation_report import export_run, write_report
-from fixrl.training.config import build_config, dataclass_parser
-from fixrl.training.impulse_report import write_impulse_report
-from fixrl.training.learner_config import (
-    EVAL_OPTIONS,
-    RUNTIME_OPTIONS,
-    LearnerConfig,
-    parse_learner_args,
-)
-from fixrl.training.learner_config import PRESETS as LEARNER_PRESETS
 from fixrl.training.run_folder import ERRORS_CSV, METRICS_DIR, TRAIN_LOG, RunFolder
-from fixrl.training.sweep import Job, forwarded_env, run_local, run_ray
 
 LEARNER = Path(__file__).resolve().parent / "ddpg_filtered.py"
 # the paper's detector (SII-C1a): gray input, refined KDE argmax, no background floor
@@ -167,7 +167,7 @@ IMPULSE_STUDY = (
 have seeds 0-2, the others seed 0), the paper's 3 % of the samples first:
 isolated impulses at every rate for noisy and filtered, and for the two-step test where
 it can differ (at 0 it is the paper's test; at 30 % the fit breaks for both,
-``benchmarks/filter_impulses.py``), and persistent ones at 10 %, where the two-step
+``studies/filter_impulses.py``), and persistent ones at 10 %, where the two-step
 test cannot help."""
 
 

@@ -12,8 +12,8 @@ Assembled from TorchRL: the env and its reward transforms in one ``Compose``
 (``fixrl.training.reward_env``), a ``Collector`` (or ``AsyncCollector``), the GP
 outlier filter (``GPOutlierFilter``) and the filtered ``TensorDictReplayBuffer``,
 ``DDPGLoss`` with a target for Q only and a hard target update
-(``fixrl.training.agent``), ``AdditiveGaussianModule`` exploration, offline wandb
-and CSV logs. The options are ``fixrl.training.learner_config.LearnerConfig``
+(``fixrl.ddpg.agent``), ``AdditiveGaussianModule`` exploration, offline wandb
+and CSV logs. The options are ``fixrl.config.learner.LearnerConfig``
 (``--help``). Everything a run writes lands in its run folder.
 """
 
@@ -31,11 +31,8 @@ from torchrl.collectors import AsyncCollector, Collector
 from tqdm import tqdm
 
 from fixrl import keys
-from fixrl.training.agent import Agent
-from fixrl.training.config import save_config
-from fixrl.training.evaluate import evaluate_and_report
-from fixrl.training.greedy_curve import GreedyCurve
-from fixrl.training.learner_config import (
+from fixrl.cli import save_config
+from fixrl.config.learner import (
     LearnerConfig,
     fingerprint,
     parse_learner_args,
@@ -43,8 +40,12 @@ from fixrl.training.learner_config import (
     seed_everything,
     validate,
 )
+from fixrl.ddpg.agent import Agent
+from fixrl.ddpg.n_step import NStepReturns
+from fixrl.ddpg.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer
+from fixrl.evaluation.greedy_curve import GreedyCurve
+from fixrl.evaluation.parallel import evaluate_and_report
 from fixrl.training.logs import Logs
-from fixrl.training.n_step import NStepReturns
 from fixrl.training.policy_file import (
     export_policy,
     load_policy,
@@ -52,7 +53,6 @@ from fixrl.training.policy_file import (
     with_policy_settings,
 )
 from fixrl.training.provenance import record_start
-from fixrl.training.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer
 from fixrl.training.reward_env import (
     TrainEnvMaker,
     autoencoders_of,

@@ -28,6 +28,6 @@ python recipes/ablation_noise.py --preset impulse --report-only --sweep-dir "$ST
 python recipes/ablation_noise.py --preset impulse --report-only \
     --sweep-dir docs/results/impulse_study/runs \
     --report-dir docs/results/impulse_study/report
-python benchmarks/detector_vs_policy.py \
+python studies/detector_vs_policy.py \
     --runs docs/results/table2/filtered_s0 docs/results/table2/filtered_s1 \
     docs/results/table2/filtered_s2 --out docs/results/table2/detector_vs_policy

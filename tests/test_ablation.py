@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from conftest import load_recipe
 
-from fixrl.training import ablation_report
-from fixrl.training.agent import Agent
-from fixrl.training.learner_config import parse_learner_args, validate
+from fixrl.config.learner import parse_learner_args, validate
+from fixrl.ddpg.agent import Agent
+from fixrl.experiments import report as ablation_report
 from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.reward_median import RewardMedianFilter

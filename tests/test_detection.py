@@ -175,7 +175,7 @@ def test_end_to_end_tiny_autoencoder_detects_better_than_chance(tmp_path):
 
 
 def test_spearman_is_the_rank_correlation_with_mean_ranks_for_ties():
-    from fixrl.training.detection_stats import spearman
+    from fixrl.experiments.detection_stats import spearman
 
     assert spearman([1, 2, 3, 4], [10, 20, 30, 400]) == pytest.approx(1.0)
     assert spearman([1, 2, 3, 4], [4, 3, 2, 1]) == pytest.approx(-1.0)

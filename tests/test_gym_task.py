@@ -10,10 +10,10 @@ from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from fixrl import keys
+from fixrl.config.learner import learner_config
 from fixrl.envs import GYM_ID, StereoFixationEnv
 from fixrl.gym_task import INFO_KEYS, StereoFixationTask
 from fixrl.pretrain import load_autoencoders, load_background
-from fixrl.training.learner_config import learner_config
 from fixrl.training.reward_env import build_env
 from fixrl.transforms import (
     AnomalyDetection,

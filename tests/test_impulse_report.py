@@ -7,8 +7,8 @@ import pytest
 from conftest import load_recipe
 
 from fixrl import keys
-from fixrl.training.impulse_report import impulse_study, write_impulse_report
-from fixrl.training.learner_config import parse_learner_args
+from fixrl.config.learner import parse_learner_args
+from fixrl.experiments.impulse_report import impulse_study, write_impulse_report
 from fixrl.training.reward_env import build_env, make_gp_filter
 
 ablation_noise = load_recipe("ablation_noise")

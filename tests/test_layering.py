@@ -1,4 +1,5 @@
-"""fixrl's imports run one way: envs <- transforms/models <- pretrain/training.
+"""fixrl's imports run one way: envs <- transforms/models <- pretrain/config <- ddpg
+<- training <- evaluation <- experiments.
 
 Every ``import fixrl.X`` / ``from fixrl.X import`` in a module (also inside
 functions) must name a package of the same or a lower layer."""
@@ -14,12 +15,17 @@ LAYER = {
     "keys": 0,
     "assets": 0,
     "options": 0,
+    "cli": 0,
     "envs": 1,
     "transforms": 2,
     "models": 2,
     "pretrain": 3,
-    "training": 3,
+    "config": 3,
     "gym_task": 3,  # the gymnasium task: the transforms + pretraining behind gym
+    "ddpg": 4,
+    "training": 5,
+    "evaluation": 6,
+    "experiments": 7,
 }
 
 

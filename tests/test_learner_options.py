@@ -7,13 +7,13 @@ import math
 import pytest
 from conftest import load_recipe
 
-from fixrl.options import Range
-from fixrl.training.learner_config import (
+from fixrl.config.learner import (
     LearnerConfig,
     learner_config,
     parse_learner_args,
     validate,
 )
+from fixrl.options import Range
 
 ddpg_filtered = load_recipe("ddpg_filtered")
 

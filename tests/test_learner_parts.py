@@ -8,19 +8,19 @@ from tensordict.nn import TensorDictModule
 from torchrl.modules import ValueOperator
 from torchrl.objectives import DDPGLoss
 
+from fixrl.ddpg.loss import TrunkSharingDDPGLoss
+from fixrl.ddpg.target_update import HardUpdateEvery
+from fixrl.evaluation.episodes import (
+    error_cdf,
+    fixation_stats,
+    per_object_stats,
+)
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
 from fixrl.models.inverting_gradients import (
     InvertingGradients,
     inverting_gradient_scale,
 )
-from fixrl.training.ddpg_loss import TrunkSharingDDPGLoss
-from fixrl.training.evaluation import (
-    error_cdf,
-    fixation_stats,
-    per_object_stats,
-    steps_to_reach,
-)
-from fixrl.training.target_update import HardUpdateEvery
+from fixrl.training.learning_curve import steps_to_reach
 
 LOW, HIGH = -0.1, 0.1
 

@@ -17,13 +17,13 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from fixrl import keys
-from fixrl.training.agent import OBS_KEYS, Agent
+from fixrl.config.learner import learner_config, parse_learner_args
+from fixrl.ddpg.agent import OBS_KEYS, Agent
+from fixrl.ddpg.replay import STORED_KEYS, make_filtered_buffer
+from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.checkpoint import read_manifest
-from fixrl.training.evaluate import evaluate_policy
-from fixrl.training.learner_config import learner_config, parse_learner_args
 from fixrl.training.policy_file import load_policy
 from fixrl.training.provenance import read_provenance
-from fixrl.training.replay import STORED_KEYS, make_filtered_buffer
 from fixrl.training.reward_env import build_env
 
 ddpg_filtered = load_recipe("ddpg_filtered")
@@ -357,12 +357,12 @@ def test_a_short_supervised_run_learns(cache, tmp_path):
 
 
 def test_diagnose_policy_on_a_checkpoint(full_run, tmp_path):
-    """benchmarks/diagnose_policy.py reads a run's checkpoint and config."""
+    """studies/diagnose_policy.py reads a run's checkpoint and config."""
     run, _ = full_run
     out = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "benchmarks" / "diagnose_policy.py"),
+            str(ROOT / "studies" / "diagnose_policy.py"),
             *("--checkpoint", str(run / "checkpoint"), "--episodes", "3"),
             *("--out", str(tmp_path / "diagnosis.json")),
         ],

@@ -5,7 +5,7 @@ import torch
 from tensordict import TensorDict
 
 from fixrl import keys
-from fixrl.training.replay import make_filtered_buffer
+from fixrl.ddpg.replay import make_filtered_buffer
 
 
 def transitions(n: int, *, start: int = 0, outlier_every: int = 4) -> TensorDict:
@@ -69,7 +69,7 @@ def test_bad_storage_names_the_choices():
 def test_gray_images_are_stored_as_uint8_and_sampled_as_float():
     """QuantizeGray: the storage holds uint8 (a quarter of float32's bytes), samples
     come back as float in [0, 1] within half a gray level of what was added."""
-    from fixrl.training.replay import QuantizeGray
+    from fixrl.ddpg.replay import QuantizeGray
 
     rb = make_filtered_buffer(20, batch_size=8)
     rb.append_transform(QuantizeGray())
@@ -86,7 +86,7 @@ def test_gray_images_are_stored_as_uint8_and_sampled_as_float():
 
 def test_a_float_gray_checkpoint_buffer_is_refused_on_resume():
     """A buffer holding float32 gray images (the old checkpoints) fails clearly."""
-    from fixrl.training.replay import QuantizeGray, check_quantized_storage
+    from fixrl.ddpg.replay import QuantizeGray, check_quantized_storage
 
     def filled(transform: bool):
         rb = make_filtered_buffer(20, batch_size=4)
@@ -130,7 +130,7 @@ def test_n_step_targets_equal_a_hand_computation():
     first: sums, next states, horizons and inlier flags by hand; the last steps of a
     batch wait for the next one."""
     from fixrl import keys
-    from fixrl.training.n_step import STEPS_KEY, NStepReturns
+    from fixrl.ddpg.n_step import STEPS_KEY, NStepReturns
 
     n_step = NStepReturns(3, 0.5)
     first = n_step(_stream([1, 2, 3, 4, 5, 6], [0, 0, 1, 0, 0, 0], [1, 1, 1, 1, 0, 1]))
@@ -156,7 +156,7 @@ def test_n_step_targets_equal_a_hand_computation():
 
 def test_n_step_of_one_is_the_one_step_transition():
     from fixrl import keys
-    from fixrl.training.n_step import NStepReturns
+    from fixrl.ddpg.n_step import NStepReturns
 
     stream = _stream([1, 2, 3], [0, 0, 1], [1, 0, 1])
     out = NStepReturns(1, 0.5)(stream)

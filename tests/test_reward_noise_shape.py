@@ -1,4 +1,4 @@
-"""benchmarks/reward_noise_shape.py: isolated impulses scale the expected reward by
+"""studies/reward_noise_shape.py: isolated impulses scale the expected reward by
 1 - rho (the measured explanation of the controlled study), the detector's noise does
 not (its committed exploration stream)."""
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "studies"))
 STREAM = ROOT / "docs" / "results" / "filter_report" / "stream" / "stream.npz"
 
 import reward_noise_shape as shape  # noqa: E402
@@ -35,7 +35,7 @@ def test_isolated_impulses_make_the_expected_reward_affine_with_slope_1_minus_ra
 
 
 def _script(*args: str) -> subprocess.CompletedProcess:
-    script = ROOT / "benchmarks" / "reward_noise_shape.py"
+    script = ROOT / "studies" / "reward_noise_shape.py"
     return subprocess.run(
         [sys.executable, str(script), *args], capture_output=True, text=True
     )

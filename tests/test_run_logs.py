@@ -126,7 +126,7 @@ def test_missing_latest_falls_back_and_mismatch_does_not(tmp_path):
 
 def test_steps_until_the_greedy_curve_stays_below():
     """The first logged step from which no later value is above the threshold."""
-    from fixrl.training.greedy_curve import steps_until_stays_below
+    from fixrl.evaluation.greedy_curve import steps_until_stays_below
 
     steps = np.array([1000, 2000, 3000, 4000, 5000])
     assert steps_until_stays_below(steps, np.array([9, 4, 6, 5, 3]), 5.0) == 4000

@@ -12,8 +12,9 @@ import pytest
 import torch
 from conftest import load_recipe
 
+from fixrl.config.learner import learner_config, parse_learner_args
+from fixrl.ddpg.agent import Agent
 from fixrl.training import convert_checkpoint
-from fixrl.training.agent import Agent
 from fixrl.training.checkpoint import (
     MANIFEST,
     STATE,
@@ -24,7 +25,6 @@ from fixrl.training.checkpoint import (
     load_state,
     numpy_rng_state,
 )
-from fixrl.training.learner_config import learner_config, parse_learner_args
 from fixrl.training.policy_file import load_policy, policy_settings_of
 
 ddpg_filtered = load_recipe("ddpg_filtered")
@@ -102,7 +102,7 @@ def test_a_crafted_checkpoint_is_refused_and_runs_nothing(run, tmp_path, file):
 
 
 def _rb(cfg):
-    from fixrl.training.replay import make_filtered_buffer
+    from fixrl.ddpg.replay import make_filtered_buffer
 
     return make_filtered_buffer(cfg.buffer_size, cfg.batch_size)
 

@@ -1,1 +1,2 @@
-"""Code shared by the recipes: replay buffer, checkpoints, evaluation, updates."""
+"""One training run: the env with its reward, run state, checkpoints, logs, the
+learning curve, the run folder, provenance and policy files."""

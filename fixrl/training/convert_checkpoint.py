@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fixrl.config.learner import load_learner_config
 from fixrl.training.checkpoint import (
     MANIFEST,
     STATE,
@@ -29,7 +30,6 @@ from fixrl.training.checkpoint import (
     load_state,
     verify_checkpoint,
 )
-from fixrl.training.learner_config import load_learner_config
 from fixrl.training.policy_file import policy_settings
 from fixrl.training.run_folder import CONFIG
 

@@ -23,7 +23,8 @@ from pathlib import Path
 import torch
 from torchrl.data import Bounded
 
-from fixrl.training.agent import Agent
+from fixrl.config.learner import LearnerConfig, load_learner_config
+from fixrl.ddpg.agent import Agent
 from fixrl.training.checkpoint import (
     MANIFEST,
     CheckpointError,
@@ -31,7 +32,6 @@ from fixrl.training.checkpoint import (
     load_state,
     read_manifest,
 )
-from fixrl.training.learner_config import LearnerConfig, load_learner_config
 from fixrl.training.run_folder import CONFIG
 
 POLICY_FORMAT = "fixrl-policy"

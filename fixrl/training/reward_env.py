@@ -22,9 +22,9 @@ from torchrl.envs import (
 )
 
 from fixrl import keys
+from fixrl.config.learner import LearnerConfig
 from fixrl.envs import StereoFixationEnv
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
-from fixrl.training.learner_config import LearnerConfig
 from fixrl.transforms import AnomalyDetection, DownsampleGray
 from fixrl.transforms.gp_filter import GPOutlierFilter
 from fixrl.transforms.pipeline import (

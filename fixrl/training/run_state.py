@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from fixrl.training.agent import Agent
+from fixrl.ddpg.agent import Agent
+from fixrl.ddpg.replay import FilteredReplayBuffer, check_quantized_storage
 from fixrl.training.checkpoint import (
     resume_checkpoint,
     rng_state,
@@ -21,7 +22,6 @@ from fixrl.training.checkpoint import (
     set_rng_state,
 )
 from fixrl.training.policy_file import policy_settings
-from fixrl.training.replay import FilteredReplayBuffer, check_quantized_storage
 from fixrl.transforms.gp_filter import GPOutlierFilter
 
 

@@ -4,7 +4,7 @@ cond = (t < N_gp) or (|Delta Det - f(||Delta q||_2)| < th): every transition is 
 while fewer than N_gp have been seen; after the N_gp-th the GP f is fitted once
 (line 16) and from then on a transition is an inlier iff, for *every* camera, its
 Delta Det is within th px of f. The decision is the boolean key ``inlier``; the
-filtered replay buffer (``fixrl.training.replay``) drops the rest before storage.
+filtered replay buffer (``fixrl.ddpg.replay``) drops the rest before storage.
 
 Beyond the paper, the two-step test (``two_step=True``): an isolated impulse in the
 detection at t makes both Delta Det(t-1 -> t) and Delta Det(t -> t+1) contradict the

@@ -7,7 +7,7 @@ P_pr - P_I, 200 x 200 frame) into a systematic part (its mean over episodes) and
 scatter (its standard deviation), and records how the error evolves over an episode
 and how far the policy still moves the joints at its fixed point.
 
-    python benchmarks/precision_diagnosis.py --checkpoint runs/x/checkpoint \
+    python studies/precision_diagnosis.py --checkpoint runs/x/checkpoint \
         [--episodes 100] [--steps 70] [--out docs/results/precision/<name>.json]
 
 Prints one JSON line with the headline figures.
@@ -27,9 +27,9 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from fixrl import keys
+from fixrl.config.learner import load_learner_config
 from fixrl.constants import FULL_IMAGE_SIZE
-from fixrl.training.evaluation import episode_seeds
-from fixrl.training.learner_config import load_learner_config
+from fixrl.evaluation.episodes import episode_seeds
 from fixrl.training.policy_file import agent_for
 from fixrl.training.reward_env import build_env
 

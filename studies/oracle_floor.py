@@ -1,6 +1,6 @@
 """Oracle coverage: the floor of e_p (eq. 11) over random placements.
 
-    python benchmarks/oracle_floor.py [--n 2000] [--seed 0]
+    python studies/oracle_floor.py [--n 2000] [--seed 0]
 
 For ``n`` random placements of each set (training and test), the head is moved to
 the exact inverse-kinematics configuration (``fixrl.envs.geometry.fixating_joints``)

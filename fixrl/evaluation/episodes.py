@@ -81,25 +81,6 @@ def error_cdf(errors: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     return e, 100.0 * np.arange(1, e.size + 1) / e.size
 
 
-def steps_to_reach(
-    steps: np.ndarray, errors: np.ndarray, threshold: float, alpha: float = 0.01
-) -> int | None:
-    """First step at which the exponentially smoothed e_p curve is <= threshold."""
-    smooth = exponential_smoothing(errors, alpha)
-    below = np.nonzero(smooth <= threshold)[0]
-    return int(steps[below[0]]) if below.size else None
-
-
-def exponential_smoothing(values: np.ndarray, alpha: float = 0.01) -> np.ndarray:
-    """s_t = alpha x_t + (1 - alpha) s_{t-1}, as for the curves of Fig. 8."""
-    out = np.empty(len(values))
-    s = float(values[0]) if len(values) else 0.0
-    for i, v in enumerate(values):
-        s = alpha * float(v) + (1 - alpha) * s
-        out[i] = s
-    return out
-
-
 def write_eval_report(
     out_dir: Path, results: dict[str, np.ndarray], label: str
 ) -> dict:

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 from tensordict.nn import TensorDictModuleBase
 
+from fixrl.config.learner import LearnerConfig
+from fixrl.evaluation.episodes import episode_seeds, run_test_episodes
 from fixrl.training.checkpoint import rng_state, set_rng_state
-from fixrl.training.evaluation import episode_seeds, run_test_episodes
-from fixrl.training.learner_config import LearnerConfig
 from fixrl.training.learning_curve import read_scalar_csv
 from fixrl.training.logs import GREEDY_KEY
 from fixrl.training.reward_env import build_env

@@ -1,7 +1,7 @@
 """Detection-noise study (Fig. 6): random exploration on the training set, detection
 error ||P_O^c - P_pr^c|| against the exact projection, its histogram, impulse rate.
 
-    python benchmarks/detection_noise.py [--episodes 40] [--seed 0] \
+    python studies/detection_noise.py [--episodes 40] [--seed 0] \
         [--refine-steps 3] [--out runs/detection_noise]
 
 Writes into ``--out``: ``error_over_time.png``, ``error_histogram.png``,
@@ -33,8 +33,8 @@ from tqdm.auto import tqdm  # noqa: E402
 
 from fixrl import keys  # noqa: E402
 from fixrl.envs import StereoFixationEnv  # noqa: E402
+from fixrl.experiments.detection_stats import IMPULSE_PX, error_stats  # noqa: E402
 from fixrl.pretrain import load_detector  # noqa: E402
-from fixrl.training.detection_stats import IMPULSE_PX, error_stats  # noqa: E402
 from fixrl.transforms import DownsampleGray  # noqa: E402
 from fixrl.transforms.anomaly import REFINE_BANDWIDTH, REFINE_STEPS  # noqa: E402
 

@@ -1,13 +1,13 @@
 """Does the weak-reward policy's error follow its detector's error, object by object?
 
-    python benchmarks/detector_vs_policy.py \
+    python studies/detector_vs_policy.py \
         --runs docs/results/table2/filtered_s0 [more run folders] \
         [--study docs/results/detection/study.json] [--variant rgb-blob-floor] \
         [--states near] [--out docs/results/table2/detector_vs_policy]
 
 Per object: the policy's mean final e_p (Algorithm 2's ``per_object.json`` of each
 run, in the run folder or its ``evaluation/``, averaged over the runs) against the
-detector's median error on that object (``benchmarks/detection_study.py``'s
+detector's median error on that object (``studies/detection_study.py``'s
 ``study.json``: variant ``--variant``, camera-states ``--states``: ``near`` = object
 near the image centre, where a fixating policy ends; ``explore`` = random
 exploration). Spearman's rank correlation over the training objects, the test objects
@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fixrl.training.detection_stats import spearman  # noqa: E402
+from fixrl.experiments.detection_stats import spearman  # noqa: E402
 
 SETS = ("train", "test")
 

@@ -1,7 +1,7 @@
 """Table II rows and per-object errors of full runs side by side: the colour detector's
 filtered runs against the gray detector's and the supervised reward (issue 12).
 
-    python benchmarks/compare_detectors.py \
+    python studies/compare_detectors.py \
         --runs "colour (rgb, blob, floor)=runs/full_rgb_s0" \
                "gray (paper's detector)=docs/results/full_filtered" \
         --supervised docs/results/ablation_full/report.json \

@@ -16,10 +16,10 @@ from torchrl.data import TensorSpec
 from torchrl.modules import AdditiveGaussianModule, ValueOperator
 
 from fixrl import keys
+from fixrl.config.learner import LearnerConfig
+from fixrl.ddpg.loss import TrunkSharingDDPGLoss
+from fixrl.ddpg.target_update import HardUpdateEvery
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
-from fixrl.training.ddpg_loss import TrunkSharingDDPGLoss
-from fixrl.training.learner_config import LearnerConfig
-from fixrl.training.target_update import HardUpdateEvery
 
 OBS_KEYS = (keys.GRAY_LEFT, keys.GRAY_RIGHT, keys.JOINTS)
 """What pi and Q read: the two 50 x 50 gray images and the joints (Fig. 3)."""

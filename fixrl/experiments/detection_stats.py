@@ -1,6 +1,6 @@
 """Statistics of a detector's errors against the true projection (Fig. 6).
 
-Shared by the detection benchmarks (``benchmarks/detection_noise.py``,
+Shared by the detection benchmarks (``studies/detection_noise.py``,
 ``detection_study.py``, ``filter_report.py``) so that they count impulses alike.
 """
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fixrl.training.evaluation import (
+from fixrl.evaluation.episodes import (
     error_cdf,
 )
-from fixrl.training.table2_stats import SETS, load_errors
+from fixrl.experiments.table2_stats import SETS, load_errors
 
 MAX_PLOT_POINTS = 2000
 

@@ -20,21 +20,9 @@ import json
 import shutil
 from pathlib import Path
 
-from fixrl.training.evaluation import (
-    steps_to_reach,
-)
-from fixrl.training.provenance import markdown_lines, read_provenance
-from fixrl.training.run_folder import (
-    CONFIG,
-    EVALUATION,
-    LEARNING_CURVE_PNG,
-    PROVENANCE,
-    TRAIN_LOG,
-    RunFolder,
-)
-from fixrl.training.table2_figures import plot_fig8, plot_fig9, plot_per_object
-from fixrl.training.table2_markdown import budget_line, report_markdown, write_table
-from fixrl.training.table2_stats import (
+from fixrl.experiments.table2_figures import plot_fig8, plot_fig9, plot_per_object
+from fixrl.experiments.table2_markdown import budget_line, report_markdown, write_table
+from fixrl.experiments.table2_stats import (
     BOOTSTRAP_REPLICATES,
     CI_LEVEL,
     SETS,
@@ -50,6 +38,16 @@ from fixrl.training.table2_stats import (
     per_object_table,
     percentile_interval,
     table_ii,
+)
+from fixrl.training.learning_curve import steps_to_reach
+from fixrl.training.provenance import markdown_lines, read_provenance
+from fixrl.training.run_folder import (
+    CONFIG,
+    EVALUATION,
+    LEARNING_CURVE_PNG,
+    PROVENANCE,
+    TRAIN_LOG,
+    RunFolder,
 )
 
 

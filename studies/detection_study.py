@@ -4,7 +4,7 @@ for each detector input (gray: the paper's; rgb) and centre estimate (kde: the r
 argmax of eqs. 5-6; blob: the centroid of the blob around it), and whether the error
 peak tells a seen object from an empty view (a confidence signal).
 
-    python benchmarks/detection_study.py [--inputs gray rgb] [--centers kde blob] \
+    python studies/detection_study.py [--inputs gray rgb] [--centers kde blob] \
         [--placements 30] [--episodes 40] [--empty-views 400] [--seed 0] \
         [--out docs/results/detection]
 
@@ -42,8 +42,8 @@ from tqdm.auto import tqdm
 
 from fixrl import keys
 from fixrl.envs import StereoHeadSim
+from fixrl.experiments.detection_stats import IMPULSE_PX, error_stats
 from fixrl.pretrain import load_detector
-from fixrl.training.detection_stats import IMPULSE_PX, error_stats
 from fixrl.transforms import AnomalyDetection, DownsampleColor, DownsampleGray
 
 NEAR_RAD = 0.05  # near fixation: oracle joints +- this, per joint

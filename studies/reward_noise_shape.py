@@ -1,6 +1,6 @@
 """What the detection noise does to the expected reward (issue 15's controlled study).
 
-    python benchmarks/reward_noise_shape.py
+    python studies/reward_noise_shape.py
         [--stream docs/results/filter_report/stream/stream.npz]
         [--rates 0.015 0.03 0.1 0.3] [--bins 10] [--seed 0]
         [--out docs/results/impulse_study/reward_shape]
@@ -10,7 +10,7 @@ pair, so a reward noise hurts the greedy policy through E[r~ | r], the expected 
 reward (eq. 7 on the detection) given the exact one (eq. 9 on the true projection),
 and only through the variance otherwise. This script measures that function per
 camera-state on the detector's committed exploration stream (the states of
-``benchmarks/detection_noise.py``, the paper's gray detector) for two noises:
+``studies/detection_noise.py``, the paper's gray detector) for two noises:
 
 - ``detector``: the stream's own detections, at the states that end a transition after
   the filter's fit (``make_gp_filter`` of the default ``LearnerConfig``, fitted on the
@@ -46,9 +46,9 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from fixrl import keys  # noqa: E402
+from fixrl.config.learner import LearnerConfig  # noqa: E402
 from fixrl.constants import FULL_IMAGE_SIZE  # noqa: E402
-from fixrl.training.detection_stats import spearman  # noqa: E402
-from fixrl.training.learner_config import LearnerConfig  # noqa: E402
+from fixrl.experiments.detection_stats import spearman  # noqa: E402
 from fixrl.training.reward_env import make_gp_filter  # noqa: E402
 from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange  # noqa: E402
 from fixrl.transforms.impulse_noise import ImpulseNoise  # noqa: E402
@@ -212,7 +212,7 @@ def main() -> None:
     if not path.is_file():
         raise SystemExit(
             f"no stream at {path}: pass --stream, or make one with "
-            "python benchmarks/filter_report.py --generate"
+            "python studies/filter_report.py --generate"
         )
     if args.bins < 2:
         raise SystemExit(f"--bins must be >= 2, got {args.bins}")

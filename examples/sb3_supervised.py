@@ -1,8 +1,8 @@
 """An outside learner on the gymnasium task: Stable-Baselines3 SAC or TD3, supervised.
 
     pip install -e ".[sb3]"
-    python benchmarks/sb3_supervised.py           # SAC, 48 px, 10,000 steps, ~15 min
-    python benchmarks/sb3_supervised.py --algo td3 --steps 12000
+    python examples/sb3_supervised.py           # SAC, 48 px, 10,000 steps, ~15 min
+    python examples/sb3_supervised.py --algo td3 --steps 12000
 
 Trains through ``gymnasium.make("fixrl/StereoFixation-v0", reward="supervised")``
 only (what a new SB3 user writes: SB3's defaults but gamma, the batch and the buffer
@@ -29,7 +29,7 @@ import torch
 
 import fixrl.envs  # noqa: F401  (registers fixrl/StereoFixation-v0)
 from fixrl.envs import GYM_ID
-from fixrl.training.evaluation import fixation_stats
+from fixrl.evaluation.episodes import fixation_stats
 
 
 def final_errors(env, act, n_episodes: int, seed: int) -> np.ndarray:
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> dict:
         }
         env.close()
     report = {
-        "command": "python benchmarks/sb3_supervised.py "
+        "command": "python examples/sb3_supervised.py "
         + " ".join(argv or sys.argv[1:]),
         "algo": args.algo,
         "sb3": importlib.metadata.version("stable-baselines3"),

@@ -1,6 +1,6 @@
 """The GP filter against impulses at a known rate (issue 15's controlled study).
 
-    python benchmarks/filter_impulses.py [--rates 0 0.015 0.03 0.1 0.3]
+    python studies/filter_impulses.py [--rates 0 0.015 0.03 0.1 0.3]
         [--run-lengths 1 5] [--steps 4000] [--action-scales 1.0 0.3] [--seed 0]
         [--out docs/results/impulse_study/filter]
 
@@ -41,7 +41,7 @@ from tensordict import TensorDictBase  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from fixrl import keys  # noqa: E402
-from fixrl.training.learner_config import LearnerConfig  # noqa: E402
+from fixrl.config.learner import LearnerConfig  # noqa: E402
 from fixrl.training.reward_env import build_env, make_gp_filter  # noqa: E402
 
 RULES = {"paper": False, "two_step": True}  # the filter's test -> filter_two_step
@@ -179,7 +179,7 @@ def main() -> None:
         rows.append(row)
         tqdm.write(json.dumps(row))
     report = {
-        "command": "python benchmarks/filter_impulses.py "
+        "command": "python studies/filter_impulses.py "
         + " ".join(
             f"--{k.replace('_', '-')} "
             + (" ".join(map(str, v)) if isinstance(v, list) else str(v))

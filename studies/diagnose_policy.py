@@ -1,6 +1,6 @@
 """Why does a greedy policy stop short of the object? Diagnostics of its end states.
 
-    python benchmarks/diagnose_policy.py --checkpoint runs/x/checkpoint --episodes 16
+    python studies/diagnose_policy.py --checkpoint runs/x/checkpoint --episodes 16
 
 Runs greedy episodes of N_eps steps (Algorithm 2) and, at each episode's end state s,
 compares the policy's step pi(s) with the oracle's a* (the exact fixating joints minus
@@ -30,8 +30,8 @@ import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from fixrl import keys  # noqa: E402
-from fixrl.training.agent import OBS_KEYS, Agent
-from fixrl.training.learner_config import load_learner_config
+from fixrl.config.learner import load_learner_config
+from fixrl.ddpg.agent import OBS_KEYS, Agent
 from fixrl.training.policy_file import load_policy
 from fixrl.training.reward_env import build_env
 

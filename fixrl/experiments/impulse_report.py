@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fixrl.training.ablation_report import (
+from fixrl.evaluation.episodes import fixation_stats
+from fixrl.experiments.report import (
     CI_LEVEL,
     SETS,
     bootstrap_means,
@@ -39,7 +40,6 @@ from fixrl.training.ablation_report import (
     load_errors,
     percentile_interval,
 )
-from fixrl.training.evaluation import fixation_stats
 from fixrl.training.learning_curve import read_scalar_csv
 from fixrl.training.run_folder import RunFolder
 
@@ -379,7 +379,7 @@ def impulse_markdown(study: dict) -> str:
         "An isolated impulse does not depend on the state, so the expected noisy "
         "reward is an affine function of the exact one, (1 - rho) r + rho E[r_imp], "
         "for every object: it keeps the ranking of actions, and the filter can lower "
-        "only the reward's variance (measured by `benchmarks/reward_noise_shape.py`, "
+        "only the reward's variance (measured by `studies/reward_noise_shape.py`, "
         "docs/ablation.md).",
         "",
     ]

@@ -1,7 +1,7 @@
 """SIGKILL a recipe run at random steps, resume it each time, check its logs.
 
-    python benchmarks/kill_resume.py                 # tiny preset, 3 kills, seed 0
-    python benchmarks/kill_resume.py --kills 5 --seed 1 --run-dir runs/kill_resume
+    python scripts/kill_resume.py                 # tiny preset, 3 kills, seed 0
+    python scripts/kill_resume.py --kills 5 --seed 1 --run-dir runs/kill_resume
 
 Each kill comes when the per-step e_p file reaches a step drawn uniformly from the
 steps left (so a kill may land before a checkpoint, between two, or while one is

@@ -1,7 +1,7 @@
 """Table II's statistics from run folders: per-case means over seeds, bootstrap
 intervals over seeds then episodes, the findings and their verdicts, the budget used.
 
-Pure functions of run folders (``RunFolder``); ``fixrl.training.ablation_report``
+Pure functions of run folders (``RunFolder``); ``fixrl.experiments.report``
 assembles them with the figures and the Markdown into the sweep's report.
 """
 
@@ -12,17 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fixrl.training.evaluation import (
-    exponential_smoothing,
-    fixation_stats,
-)
-from fixrl.training.greedy_curve import (
+from fixrl.evaluation.episodes import fixation_stats
+from fixrl.evaluation.greedy_curve import (
     read_greedy_curve,
     steps_until_stays_below,
 )
-from fixrl.training.run_folder import (
-    RunFolder,
-)
+from fixrl.training.learning_curve import exponential_smoothing
+from fixrl.training.run_folder import RunFolder
 
 SETS, STATS = ("train", "test"), ("mean", "median", "std")
 SHARE_PX = (5.0, 10.0)

@@ -1,10 +1,10 @@
 """The GP outlier filter on the real detection stream (SII-C3, Fig. 6).
 
-    python benchmarks/filter_report.py [--stream runs/detection_noise/stream.npz]
+    python studies/filter_report.py [--stream runs/detection_noise/stream.npz]
         [--generate --episodes 60] [--n-gp 1000] [--threshold-px 10] [--trim 0]
         [--out runs/filter_report]
 
-Reads the random-exploration stream of ``benchmarks/detection_noise.py`` (one row per
+Reads the random-exploration stream of ``studies/detection_noise.py`` (one row per
 visited state; ``--generate`` runs that exploration first, which needs the pretrained
 autoencoders of ``python -m fixrl.pretrain``), turns consecutive states of an episode
 into transitions, feeds them in time order through ``DetectionChange`` +
@@ -33,7 +33,7 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from fixrl import keys  # noqa: E402
-from fixrl.training.detection_stats import IMPULSE_PX
+from fixrl.experiments.detection_stats import IMPULSE_PX
 from fixrl.transforms.detection_change import (  # noqa: E402
     CAMERA_JOINTS,
     DetectionChange,
@@ -197,7 +197,7 @@ def main() -> None:
     if not stream_path.exists():
         if not a.generate:
             sys.exit(
-                f"no stream at {stream_path}: run benchmarks/detection_noise.py "
+                f"no stream at {stream_path}: run studies/detection_noise.py "
                 "or pass --generate"
             )
         generate(stream_path, a.episodes, a.seed)

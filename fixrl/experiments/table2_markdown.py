@@ -7,10 +7,10 @@ import csv
 import json
 from pathlib import Path
 
-from fixrl.training.greedy_curve import (
+from fixrl.evaluation.greedy_curve import (
     STAY_BELOW_PX,
 )
-from fixrl.training.table2_stats import (
+from fixrl.experiments.table2_stats import (
     CI_LEVEL,
     LABELS,
     PAPER_TABLE_II,

@@ -23,6 +23,7 @@ from typing import Annotated, Literal
 import numpy as np
 import torch
 
+from fixrl.cli import build_config, dataclass_parser
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
 from fixrl.options import (
@@ -34,7 +35,6 @@ from fixrl.options import (
     Range,
     check_fields,
 )
-from fixrl.training.config import build_config, dataclass_parser
 from fixrl.transforms.anomaly import DetectorCenter
 from fixrl.transforms.gp_fit import GPLikelihood
 from fixrl.transforms.grayscale import DetectorInput
@@ -73,7 +73,7 @@ class LearnerConfig:
     n_step: PositiveInt = 1
     """Beyond the paper: n-step returns (1: the paper's one-step target of eq. 3);
     an n-step transition is kept only when its n one-step transitions are
-    inliers (fixrl.training.n_step)."""
+    inliers (fixrl.ddpg.n_step)."""
     target_update_every: PositiveInt = 100
     """K: the target Q_T copies Q_phi every K updates (not given in the paper)."""
     critic_lr: PositiveFloat = 1e-3
@@ -138,7 +138,7 @@ class LearnerConfig:
     process). Each episode has its own seed: the errors do not depend on it."""
     greedy_eval_every: NonNegativeInt = 5000
     """Steps between greedy evaluations during training (and one at the last step),
-    the learning curve of the policy itself (0: off; fixrl.training.greedy_curve)."""
+    the learning curve of the policy itself (0: off; fixrl.evaluation.greedy_curve)."""
     greedy_eval_episodes: PositiveInt = 10
     """Greedy episodes of each evaluation during training, on fixed placements of
     the training objects."""

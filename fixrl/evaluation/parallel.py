@@ -24,16 +24,16 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 from tqdm import tqdm
 
-from fixrl.training.evaluation import (
+from fixrl.config.learner import LearnerConfig
+from fixrl.evaluation.episodes import (
     episode_seeds,
     per_object_stats,
     run_test_episodes,
     write_eval_report,
 )
-from fixrl.training.learner_config import LearnerConfig
+from fixrl.evaluation.video import record_episodes
 from fixrl.training.reward_env import build_env
 from fixrl.training.run_folder import PER_OBJECT, RunFolder
-from fixrl.training.video import record_episodes
 
 EVAL_SEED_OFFSET = 10_000
 """Set i is evaluated from seed ``cfg.seed + EVAL_SEED_OFFSET + i``: episodes that

@@ -1,0 +1,2 @@
+"""DDPG (SII-B) from TorchRL components: the agent, its loss, the hard target
+update, the filtered replay buffer and n-step returns."""
