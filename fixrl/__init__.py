@@ -10,4 +10,4 @@ import os
 # the first `import mujoco`; a user's own choice is respected.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

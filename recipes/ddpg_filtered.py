@@ -31,12 +31,12 @@ from torchrl.collectors import AsyncCollector, Collector
 from tqdm import tqdm
 
 from fixrl import keys
-from fixrl.cli import save_config
 from fixrl.config.learner import (
     LearnerConfig,
     fingerprint,
     parse_learner_args,
     run_dir_of,
+    save_learner_config,
     seed_everything,
     validate,
 )
@@ -79,7 +79,7 @@ def main(cfg: LearnerConfig) -> dict:
     record_start(run_dir)  # commit, versions, command line, cores: one entry a start
     print(json.dumps(dataclasses.asdict(cfg), indent=2))
     if not cfg.eval_only:
-        save_config(cfg, folder.config)
+        save_learner_config(cfg, folder.config)
 
     # 1. seeds: Python, NumPy, torch here; each env gets its own seeded generator
     seed_everything(cfg.seed)

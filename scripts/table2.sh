@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 15's experiments, in the order they run, one job at a time, resumable: rerun
+# The Table II and impulse-study experiments, in the order they run, one job at a time, resumable: rerun
 # this script after an interruption and every finished run is skipped, every other
 # run resumes from its last checkpoint (about 11 h of training on 2 CPU cores).
 #   1. Table II at the defaults: noisy, filtered, supervised x seeds 0-2, 150,000

@@ -1,4 +1,4 @@
-"""recipes/ablation_noise.py: a tiny sweep, its report, a no-op rerun, on Ray."""
+"""recipes/ablation.py: a tiny sweep, its report, a no-op rerun, on Ray."""
 
 import csv
 import json
@@ -8,8 +8,15 @@ from pathlib import Path
 import pytest
 from conftest import load_recipe
 
-from fixrl.config.learner import parse_learner_args, validate
+from fixrl.cli import build_config
+from fixrl.config.learner import (
+    LearnerConfig,
+    parse_learner_args,
+    save_learner_config,
+    validate,
+)
 from fixrl.ddpg.agent import Agent
+from fixrl.experiments import ablation
 from fixrl.experiments import report as ablation_report
 from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
@@ -30,11 +37,11 @@ REPORT_FILES = (
 )
 
 
-def tiny(sweep: Path, **overrides) -> ablation_noise.AblationConfig:
-    return ablation_noise.build_config(
-        ablation_noise.AblationConfig,
+def tiny(sweep: Path, **overrides) -> ablation.AblationConfig:
+    return build_config(
+        ablation.AblationConfig,
         {"preset": "tiny", "sweep_dir": str(sweep), "cases": CASES, **overrides},
-        ablation_noise.PRESETS,
+        ablation.PRESETS,
     )
 
 
@@ -153,43 +160,43 @@ def test_ray_sweep_gives_the_same_report_structure(sweep, tmp_path):
 
 def test_run_action_new_resume_done(tmp_path):
     """A run folder is 'new' (no checkpoint), 'resume' (checkpoint) or 'done'."""
-    argv = ablation_noise.learner_argv(tiny(tmp_path), "filtered", 0, tmp_path)
+    argv = ablation.learner_argv(tiny(tmp_path), "filtered", 0, tmp_path)
     cfg = json.loads(json.dumps(parse_learner_args(argv).__dict__))
-    assert ablation_noise.run_action(tmp_path, cfg) == "new"
+    assert ablation.run_action(tmp_path, cfg) == "new"
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     (tmp_path / "fixation_error.csv").write_text("step,fixation_error_px\n1,3.0\n")
-    assert ablation_noise.run_action(tmp_path, cfg) == "new"
-    ablation_noise.clear_partial(tmp_path)  # what a launch does first
+    assert ablation.run_action(tmp_path, cfg) == "new"
+    ablation.clear_partial(tmp_path)  # what a launch does first
     assert not (tmp_path / "fixation_error.csv").exists()
     (tmp_path / "checkpoint").mkdir()
     (tmp_path / "checkpoint" / "manifest.json").write_text("{}")
-    assert ablation_noise.run_action(tmp_path, cfg) == "resume"
+    assert ablation.run_action(tmp_path, cfg) == "resume"
     (tmp_path / "evaluation").mkdir()
     for name in ("table.json", "errors_train.csv", "errors_test.csv"):
         (tmp_path / "evaluation" / name).write_text("")
-    assert ablation_noise.run_action(tmp_path, cfg) == "resume"  # no e_p log
+    assert ablation.run_action(tmp_path, cfg) == "resume"  # no e_p log
     (tmp_path / "fixation_error.csv").write_text("step,fixation_error_px\n1,3.0\n")
-    assert ablation_noise.run_action(tmp_path, cfg) == "done"
-    assert ablation_noise.run_action(tmp_path, {**cfg, "eval_episodes": 9}) == "resume"
+    assert ablation.run_action(tmp_path, cfg) == "done"
+    assert ablation.run_action(tmp_path, {**cfg, "eval_episodes": 9}) == "resume"
 
 
 def test_cli_passes_unknown_options_to_the_learner_and_checks_cases():
     """Unknown options join the preset's learner_args; a bad case names the choices."""
-    cfg = ablation_noise.parse_args(["--preset", "tiny", "--batch-size", "8"])
+    cfg = ablation.parse_args(["--preset", "tiny", "--batch-size", "8"])
     assert cfg.learner_args == "--video-episodes 0 --wandb false --batch-size 8"
-    assert ablation_noise.learner_argv(cfg, "huber", 1, Path("x"))[-2:] == [
+    assert ablation.learner_argv(cfg, "huber", 1, Path("x"))[-2:] == [
         "--critic-loss",
         "smooth_l1",
     ]
     with pytest.raises(ValueError, match="median_reward"):
-        ablation_noise.main(ablation_noise.parse_args(["--cases", "magic"]))
+        ablation_noise.main(ablation.parse_args(["--cases", "magic"]))
 
 
 def test_extra_cases_wire_the_learner(sweep):
     """paper_filter, trimmed, huber, median_reward set the filter, loss and reward."""
 
     def learner(case):
-        argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
+        argv = ablation.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
         return parse_learner_args(argv)
 
     cases = ("filtered", "paper_filter", "trimmed", "median_reward")
@@ -220,7 +227,7 @@ def test_paper_and_impulse_cases_wire_the_learner():
     the exact projection with ImpulseNoise at the case's rate and run length."""
 
     def learner(case):
-        argv = ablation_noise.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
+        argv = ablation.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
         return parse_learner_args(argv)
 
     paper = learner("paper")
@@ -238,7 +245,7 @@ def test_paper_and_impulse_cases_wire_the_learner():
     assert (noise.rate, noise.run_length) == (0.1, 5)
     assert env.rollout(3)["next", "reward"].shape == (3, 1)
     env.close()
-    assert "impulse0_run5_noisy" not in ablation_noise.CASES  # rate 0: one case
+    assert "impulse0_run5_noisy" not in ablation.CASES  # rate 0: one case
     with pytest.raises(ValueError, match="has none"):
         validate(
             parse_learner_args(["--reward", "supervised", "--impulse-rate", "0.1"])
@@ -246,14 +253,17 @@ def test_paper_and_impulse_cases_wire_the_learner():
 
 
 def _fake_runs(root: Path, errors: dict[str, list[list[float]]]) -> dict:
-    """Run folders with only evaluation/errors_{train,test}.csv, per case and seed."""
+    """Run folders with a config and evaluation/errors_{train,test}.csv only, per
+    case and seed."""
     runs = {}
     for case, seeds in errors.items():
         runs[case] = []
         for i, e in enumerate(seeds):
             ev = root / f"{case}_s{i}" / "evaluation"
             ev.mkdir(parents=True)
-            (ev.parent / "config.json").write_text(json.dumps({"total_steps": 350}))
+            save_learner_config(
+                LearnerConfig(total_steps=350, seed=i), ev.parent / "config.json"
+            )
             for object_set in ("train", "test"):
                 (ev / f"errors_{object_set}.csv").write_text(
                     "fixation_error_px\n" + "\n".join(map(str, e)) + "\n"
@@ -386,7 +396,7 @@ def test_export_copies_what_the_report_reads(sweep, tmp_path):
 def test_case_seeds_give_one_case_its_own_seeds(tmp_path):
     """--case-seeds paper=0: the paper's configuration at one seed beside 3-seed cases;
     a malformed entry names the form."""
-    cfg = ablation_noise.parse_args(
+    cfg = ablation.parse_args(
         [
             "--cases",
             "noisy",
@@ -397,12 +407,11 @@ def test_case_seeds_give_one_case_its_own_seeds(tmp_path):
             str(tmp_path),
         ]
     )
-    names = [run.run_dir.name for run in ablation_noise.plan(cfg)]
+    names = [run.run_dir.name for run in ablation.plan(cfg)]
     assert names == ["noisy_s0", "noisy_s1", "noisy_s2", "paper_s0"]
     for bad in ("paper", "paper=x", "magic=0", "paper=0,0"):
-        cfg = ablation_noise.parse_args(["--cases", "paper", "--case-seeds", bad])
         with pytest.raises(ValueError, match="case=seed"):
-            ablation_noise.validate(cfg)
+            ablation.parse_args(["--cases", "paper", "--case-seeds", bad])
 
 
 def test_a_verdict_follows_the_intervals_not_the_point_estimates():

@@ -1,4 +1,4 @@
-"""Tests of the colour detector and the blob centre (issue 12): a luminance-matched
+"""Tests of the colour detector and the blob centre: a luminance-matched
 object, the rgb path end to end, wrong-input errors, the centre of a ring."""
 
 import json

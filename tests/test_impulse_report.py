@@ -4,22 +4,25 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import load_recipe
 
 from fixrl import keys
-from fixrl.config.learner import parse_learner_args
+from fixrl.cli import build_config
+from fixrl.config.learner import (
+    LearnerConfig,
+    parse_learner_args,
+    save_learner_config,
+)
+from fixrl.experiments import ablation
 from fixrl.experiments.impulse_report import impulse_study, write_impulse_report
 from fixrl.training.reward_env import build_env, make_gp_filter
-
-ablation_noise = load_recipe("ablation_noise")
 
 
 def _run(root: Path, name: str, config: dict, errors: list[float], scalars: dict):
     """A finished run folder: config, per-step e_p, evaluation, metric scalars."""
     run = root / name
     (run / "evaluation").mkdir(parents=True)
-    cfg = {"seed": 0, "total_steps": 350, "detection": "exact", **config}
-    (run / "config.json").write_text(json.dumps(cfg))
+    cfg = LearnerConfig(**{"total_steps": 350, "detection": "exact", **config})
+    save_learner_config(cfg, run / "config.json")
     (run / "fixation_error.csv").write_text("step,fixation_error_px\n1,9.0\n")
     (run / "evaluation" / "table.json").write_text("{}")
     for object_set in ("train", "test"):
@@ -118,14 +121,12 @@ def test_the_report_reads_each_runs_own_config(tmp_path):
 
 def test_the_two_step_case_and_the_impulse_preset_wire_the_learner():
     def learner(case):
-        cfg = ablation_noise.build_config(
-            ablation_noise.AblationConfig,
+        cfg = build_config(
+            ablation.AblationConfig,
             {"preset": "impulse", "sweep_dir": "unused"},
-            ablation_noise.PRESETS,
+            ablation.PRESETS,
         )
-        return cfg, parse_learner_args(
-            ablation_noise.learner_argv(cfg, case, 0, Path("x"))
-        )
+        return cfg, parse_learner_args(ablation.learner_argv(cfg, case, 0, Path("x")))
 
     study, two_step = learner("impulse3_twostep")
     assert (two_step.reward, two_step.detection, two_step.impulse_rate) == (
@@ -142,15 +143,15 @@ def test_the_two_step_case_and_the_impulse_preset_wire_the_learner():
     )
     assert len(study.cases) == 15 and "impulse30_twostep" not in study.cases
     assert study.seeds == (0,) and "impulse0_twostep" not in study.cases
-    runs = {(r.case, r.seed) for r in ablation_noise.plan(study)}
+    runs = {(r.case, r.seed) for r in ablation.plan(study)}
     assert len(runs) == 19  # seeds 0-2 for noisy and filtered at the paper's rate
     assert {s for c, s in runs if c == "impulse1p5_filtered"} == {0, 1, 2}
     assert {s for c, s in runs if c == "impulse1p5_twostep"} == {0}
-    subset = ablation_noise.parse_args(
+    subset = ablation.parse_args(
         ["--preset", "impulse", "--cases", "impulse1p5_noisy", "impulse3_noisy"]
     )
     assert subset.case_seeds == ("impulse1p5_noisy=0,1,2",)  # follows --cases
-    assert all(c in ablation_noise.CASES for c in study.cases)
+    assert all(c in ablation.CASES for c in study.cases)
     _, paper_test = learner("impulse3_filtered")
     assert not paper_test.filter_two_step
     env = build_env(two_step, object_set="train", seed=0, training=True)

@@ -24,6 +24,12 @@ import numpy as np
 import torch
 
 from fixrl.cli import build_config, dataclass_parser
+from fixrl.config.migrate import (
+    ADDED_AFTER_FINGERPRINT,
+    BEFORE,
+    CONFIG_VERSION,
+    migrate,
+)
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
 from fixrl.options import (
@@ -255,28 +261,17 @@ EVAL_OPTIONS = frozenset({"eval_episodes", "video_episodes", "eval_sets"})
 """Options of Algorithm 2 only: changing them re-evaluates a run, never retrains it."""
 
 
-LATER_OPTIONS = frozenset(
-    {
-        "filter_two_step",
-        "exploration_std_end",
-        "exploration_decay_steps",
-        "n_step",
-        "trunk",
-    }
-)
-"""Options added after checkpoints of this format were first written: the
-fingerprint leaves them out while they have their default, so that such a run, made
-before the option existed (and so with its default), still resumes."""
+LEARNER_FIELDS = frozenset(f.name for f in dataclasses.fields(LearnerConfig))
 
 
 def fingerprint(cfg: LearnerConfig) -> str:
-    """Hash of the options that must not change across a resume."""
+    """Hash of the options that must not change across a resume (an option added
+    after the hash's format is left out while it has the value runs had before it)."""
     volatile = RUNTIME_OPTIONS | EVAL_OPTIONS
-    defaults = dataclasses.asdict(LearnerConfig())
     stable = {
         k: v
         for k, v in dataclasses.asdict(cfg).items()
-        if k not in volatile and not (k in LATER_OPTIONS and v == defaults[k])
+        if k not in volatile and not (k in ADDED_AFTER_FINGERPRINT and v == BEFORE[k])
     }
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -383,13 +378,12 @@ def learner_config(preset: str | None = None, **overrides) -> LearnerConfig:
 
 
 def load_learner_config(path: str | Path) -> LearnerConfig:
-    """The ``LearnerConfig`` of a run folder's ``config.json``. Options unknown to
-    this release are ignored and missing ones take their defaults, except that runs
-    from before ``batch_norm``/``shared_trunk`` had BatchNorm everywhere (or in the
-    heads only) and two trunks."""
-    values = json.loads(Path(path).read_text())
-    if "batch_norm" not in values:
-        values["batch_norm"] = "all" if values.pop("conv_batch_norm", True) else "head"
-    values.setdefault("shared_trunk", False)
-    known = {f.name for f in dataclasses.fields(LearnerConfig)}
-    return build_config(LearnerConfig, {k: v for k, v in values.items() if k in known})
+    """The ``LearnerConfig`` of a saved ``config.json`` of any release (``migrate``)."""
+    values = migrate(json.loads(Path(path).read_text()), LEARNER_FIELDS)
+    return build_config(LearnerConfig, values)
+
+
+def save_learner_config(cfg: LearnerConfig, path: Path) -> None:
+    """Write ``config.json``: ``config_version`` and every option."""
+    values = {"config_version": CONFIG_VERSION, **dataclasses.asdict(cfg)}
+    path.write_text(json.dumps(values, indent=2, default=str) + "\n")

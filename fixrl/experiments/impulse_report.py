@@ -46,7 +46,7 @@ from fixrl.training.run_folder import RunFolder
 RULES = ("noisy", "filtered", "two_step")
 FILTER_METRICS = ("filter_precision", "filter_recall", "transitions_filtered_out")
 TARGETS = {"noisy_over_filtered": 1.5, "recall": 0.8, "precision": 0.5, "rate": 0.015}
-"""Issue 15's targets at "3 %" isolated impulses, the paper's figure: 3 % of the
+"""The study's targets at "3 %" isolated impulses, the paper's figure: 3 % of the
 samples, i.e. 1.5 % per camera (``corrupted_share``); the study also runs 3 % per
 camera."""
 
@@ -81,13 +81,13 @@ def study_run(run_dir: Path) -> dict | None:
     if not finished(run_dir):
         return None
     cfg = RunFolder(run_dir).read_config()
-    weak = cfg.get("reward") in ("noisy", "filtered")
-    if cfg.get("detection") != "exact" or not weak:
+    weak = cfg["reward"] in ("noisy", "filtered")
+    if cfg["detection"] != "exact" or not weak:
         return None
     if cfg["reward"] == "noisy":
         rule = "noisy"
     else:
-        rule = "two_step" if cfg.get("filter_two_step") else "filtered"
+        rule = "two_step" if cfg["filter_two_step"] else "filtered"
     return {
         "run": run_dir.name,
         "dir": run_dir,

@@ -29,7 +29,6 @@ from fixrl.transforms import AnomalyDetection, DownsampleGray
 from fixrl.transforms.gp_filter import GPOutlierFilter
 from fixrl.transforms.pipeline import (
     RewardSpec,
-    detector_transforms,
     reward_transforms,
 )
 
@@ -81,13 +80,7 @@ def build_env(
             dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
         transforms += [RewardSum(), ExcludeTransform(*dropped)]
     elif detect:  # the detections alone, for the evaluation video
-        transforms += detector_transforms(
-            aes,
-            cfg.detector_input,
-            center=cfg.detector_center,
-            background=floor,
-            gray_present=True,
-        )
+        transforms += spec.detector(aes, background=floor, gray_present=True)
     return TransformedEnv(base, Compose(*transforms))
 
 

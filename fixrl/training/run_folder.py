@@ -21,6 +21,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from fixrl.config.learner import LEARNER_FIELDS
+from fixrl.config.migrate import migrate
+
 CONFIG = "config.json"
 PROVENANCE = "provenance.json"
 ERRORS_CSV = "fixation_error.csv"
@@ -105,5 +108,6 @@ class RunFolder:
         return evaluated and self.curve.exists()
 
     def read_config(self) -> dict:
-        """The run's ``config.json`` as saved (older runs lack later options)."""
-        return json.loads(self.config.read_text())
+        """The run's options, migrated to today's fields: a run saved by an older
+        release reads with the values it ran with (``fixrl.config.migrate``)."""
+        return migrate(json.loads(self.config.read_text()), LEARNER_FIELDS)

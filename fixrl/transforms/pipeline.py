@@ -60,6 +60,18 @@ class RewardSpec:
     def needs_autoencoders(self) -> bool:
         return self.weak and self.detection == "autoencoder"
 
+    def detector(
+        self, autoencoders, *, background=None, gray_present: bool = False
+    ) -> list[Transform]:
+        """``detector_transforms`` with this spec's input and centre estimate."""
+        return detector_transforms(
+            autoencoders,
+            self.detector_input,
+            center=self.detector_center,
+            background=background,
+            gray_present=gray_present,
+        )
+
 
 def detector_transforms(
     autoencoders,
@@ -109,12 +121,8 @@ def reward_transforms(
                     "the weak reward with detection='autoencoder' needs the scene's "
                     "pretrained autoencoders (python -m fixrl.pretrain)"
                 )
-            transforms += detector_transforms(
-                autoencoders,
-                spec.detector_input,
-                center=spec.detector_center,
-                background=background,
-                gray_present=gray_present,
+            transforms += spec.detector(
+                autoencoders, background=background, gray_present=gray_present
             )
         if spec.detection == "exact" or spec.impulse_rate > 0:
             # beyond the paper: impulses at a known rate on the exact (or detected) P_O

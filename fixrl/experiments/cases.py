@@ -1,0 +1,126 @@
+"""The cases of the noise ablation: each a name and the learner options it adds.
+
+The paper's three reward cases (SIII-C: r_w, r_wf, r_s), the variants beyond it
+(the literal filter of Algorithm 1, the paper's own configuration, the gray
+detector, ...) and the controlled impulse study (``impulse<pct>[_run5]_<rule>``).
+"""
+
+from __future__ import annotations
+
+# the paper's detector (SII-C1a): gray input, refined KDE argmax, no background floor
+PAPER_DETECTOR = (
+    "--detector-input",
+    "gray",
+    "--detector-center",
+    "kde",
+    "--detector-floor",
+    "false",
+)
+# the literal rule of Algorithm 1: one Gaussian GP on the whole ||Delta q||
+PAPER_FILTER = ("--filter-per-camera", "false", "--gp-likelihood", "gaussian")
+# case -> learner options; the first three are the paper's r_w, r_wf and r_s
+REWARD_CASES = {
+    "noisy": ("--reward", "noisy"),
+    "filtered": ("--reward", "filtered"),
+    "supervised": ("--reward", "supervised"),
+    "paper_filter": ("--reward", "filtered", *PAPER_FILTER),
+    "trimmed": (
+        "--reward",
+        "filtered",
+        "--gp-likelihood",
+        "gaussian",
+        "--filter-trim",
+        "2",
+    ),
+    "huber": ("--reward", "filtered", "--critic-loss", "smooth_l1"),
+    "median_reward": ("--reward", "noisy", "--reward-median-window", "3"),
+    # the paper's gray detector (SII-C1a) with the refined KDE argmax, beside the
+    # colour default
+    "filtered_gray": ("--reward", "filtered", *PAPER_DETECTOR),
+    "noisy_gray": ("--reward", "noisy", *PAPER_DETECTOR),
+    # the paper's own configuration: its detector, Algorithm 1's literal filter
+    # (one Gaussian GP, RBF kernel, on the whole ||Delta q||), BatchNorm, two trunks
+    "paper": (
+        "--reward",
+        "filtered",
+        *PAPER_DETECTOR,
+        *PAPER_FILTER,
+        "--batch-norm",
+        "all",
+        "--shared-trunk",
+        "false",
+    ),
+}
+IMPULSE_RATES = (0.0, 0.015, 0.03, 0.1, 0.3)
+"""The controlled impulse study's rates, per camera. A transition's reward is corrupted
+when either camera's detection is, 1 - (1 - rate)^2 of them: 1.5 % per camera is the
+paper's "about 3 % of the samples" (SII-C3), 3 % per camera about 6 %."""
+PERSISTENT_RUN = 5
+"""Steps a persistent impulse holds its wrong position."""
+
+
+IMPULSE_RULES = {
+    "noisy": ("noisy", False),
+    "filtered": ("filtered", False),
+    "twostep": ("filtered", True),
+}
+"""The study's rules: reward case and the filter's two-step test (beyond the paper)."""
+
+
+def impulse_case(
+    reward: str, rate: float, run_length: int = 1, two_step: bool = False
+) -> tuple[str, ...]:
+    """Learner options of the controlled study: the exact detection with impulses at
+    ``rate`` (isolated, or held ``run_length`` steps), ``reward`` noisy or filtered,
+    the filter's two-step test on or off."""
+    return (
+        "--reward",
+        reward,
+        "--detection",
+        "exact",
+        "--impulse-rate",
+        str(rate),
+        "--impulse-run-length",
+        str(run_length),
+        "--filter-two-step",
+        str(two_step).lower(),
+    )
+
+
+def impulse_name(rule: str, rate: float, run_length: int = 1) -> str:
+    """impulse<percent>[_run<L>]_<rule>, e.g. impulse3_noisy, impulse1p5_twostep,
+    impulse10_run5_filtered."""
+    run_tag = "" if run_length == 1 else f"_run{run_length}"
+    percent = f"{rate * 100:g}".replace(".", "p")
+    return f"impulse{percent}{run_tag}_{rule}"
+
+
+def impulse_cases() -> dict[str, tuple[str, ...]]:
+    """Every case of the controlled study: each rule at each rate, isolated, and
+    persistent at the non-zero rates."""
+    return {
+        impulse_name(rule, rate, run): impulse_case(reward, rate, run, two_step)
+        for rate in IMPULSE_RATES
+        for run in ((1, PERSISTENT_RUN) if rate else (1,))
+        for rule, (reward, two_step) in IMPULSE_RULES.items()
+    }
+
+
+CASES = {**REWARD_CASES, **impulse_cases()}
+"""Every case the sweep knows: its name -> the learner options it adds."""
+IMPULSE_STUDY = (
+    *(impulse_name(rule, 0.015) for rule in IMPULSE_RULES),
+    impulse_name("noisy", 0.0),
+    impulse_name("filtered", 0.0),
+    *(impulse_name(rule, rate) for rate in (0.03, 0.1) for rule in IMPULSE_RULES),
+    impulse_name("noisy", 0.3),
+    impulse_name("filtered", 0.3),
+    impulse_name("noisy", 0.1, PERSISTENT_RUN),
+    impulse_name("filtered", 0.1, PERSISTENT_RUN),
+)
+"""The cases of ``--preset impulse`` (15 cases; 19 runs: noisy and filtered at 1.5 %
+have seeds 0-2, the others seed 0), the paper's 3 % of the samples first:
+isolated impulses at every rate for noisy and filtered, and for the two-step test where
+it can differ (at 0 it is the paper's test; at 30 % the fit breaks for both,
+``studies/filter_impulses.py``), and persistent ones at 10 %, where the two-step
+test cannot help."""

@@ -1,0 +1,112 @@
+"""Every figure of the README is its committed artifact's, as written there."""
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+README = (ROOT / "README.md").read_text()
+
+
+def _json(path: str) -> dict:
+    return json.loads((RESULTS / path).read_text())
+
+
+def _claims() -> list[tuple[str, str]]:
+    """(README text, where it comes from) for every figure the README quotes."""
+    out = []
+    report = _json("table2/report/report.json")
+    table = report["table"]
+    for case in ("noisy", "filtered", "supervised"):
+        train, test = table["train"][case], table["test"][case]
+        out.append(
+            (
+                f"{train['mean']:.2f} ± {train['mean_sd']:.2f} [",
+                f"table2 report: train {case}",
+            )
+        )
+        out.append(
+            (
+                f"{test['mean']:.2f} ± {test['mean_sd']:.2f} [",
+                f"table2 report: test {case}",
+            )
+        )
+    paper = (table["train"]["paper"]["mean"], table["test"]["paper"]["mean"])
+    out.append((f"| {paper[0]:.2f} | {paper[1]:.2f} |", "table2 report: paper row"))
+    for check in report["findings"]:
+        for label, ratio in check["ratios"].items():
+            lo, hi = check["ci"][label]
+            if label.startswith(("train: f", "test: f", "train: n", "test: n")):
+                out.append(
+                    (f"{ratio:.2f} [{lo:.2f}, {hi:.2f}]", f"table2 finding {label}")
+                )
+    out.append(
+        (
+            "supervised's interval, [{:.2f}, {:.2f}]".format(
+                *report["findings"][2]["ci"]["supervised: test/train"]
+            ),
+            "table2 finding supervised: test/train",
+        )
+    )
+    train = _json("bench_train.json")
+    out.append(
+        (
+            f"{train['recipe_async_iter_per_s']:.1f} (sync "
+            f"{train['recipe_sync_iter_per_s']:.1f})",
+            "bench_train.json",
+        )
+    )
+    greedy = _json("bench_greedy_eval.json")
+    out.append((f"+{100 * greedy['cost']:.1f} % training time", "bench_greedy_eval"))
+    out.append((f"{greedy['greedy_s_per_eval']:.1f} s each", "bench_greedy_eval"))
+    evaluation = _json("bench_eval.json")["median_seconds"]
+    out.append(
+        (
+            f"{evaluation['parallel']:.1f} s vs {evaluation['serial']:.1f} s",
+            "bench_eval.json",
+        )
+    )
+    near = _json("detection/study.json")["variants"]
+    gray, colour = (
+        near["gray-kde"]["near"]["all"],
+        near["rgb-blob-floor"]["near"]["all"],
+    )
+    out.append((f"median error {colour['median_px']:.2f} px", "detection study"))
+    out.append((f"{100 * colour['impulse_rate']:.1f} % impulses", "detection study"))
+    out.append(
+        (
+            f"{gray['median_px']:.2f} px and {100 * gray['impulse_rate']:.1f} %",
+            "detection study",
+        )
+    )
+    run = RESULTS / "precision" / "greedy_baseline_s0"
+    with open(run / "metrics" / "scalars" / "greedy_fixation_error_px.csv") as f:
+        greedy_curve = {int(s): float(v) for s, v in csv.reader(f)}
+    out.append((f"{greedy_curve[10_000]:.1f} px at 10,000 steps", "precision run"))
+    final = json.loads((run / "evaluation" / "table.json").read_text())
+    out.append(
+        (
+            f"{final['train']['mean']:.2f} / {final['test']['mean']:.2f} px at the end",
+            "precision run",
+        )
+    )
+    return out
+
+
+@pytest.mark.parametrize(("text", "source"), _claims())
+def test_the_readme_quotes_the_artifact(text, source):
+    assert text in " ".join(README.split()), f"{source}: {text!r} not in README.md"
+
+
+def test_the_impulse_study_figures_are_the_reports():
+    """The README's impulse-study ratios, with their intervals, are in its report."""
+    study = " ".join(
+        (RESULTS / "impulse_study/report/impulse_study.md").read_text().split()
+    )
+    section = README[README.index("A controlled study") :].split("\n\n")[0]
+    quoted = re.findall(r"\d+\.\d\d \[\d+\.\d\d, \d+\.\d\d\]", section)
+    assert quoted and all(q in study for q in quoted), quoted
