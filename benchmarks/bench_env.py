@@ -21,19 +21,35 @@ import os
 # mujoco.Renderer picks its GL backend at `import mujoco`, which sorts before fixrl
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torchrl.envs import EnvBase  # noqa: E402
 
+from fixrl.cli import parse  # noqa: E402
 from fixrl.envs import StereoFixationEnv  # noqa: E402
 from fixrl.envs.scene import HEAD_GROUP, OBJECT_GROUP  # noqa: E402
 from fixrl.envs.simulator import CAMERAS, JOINT_NAMES  # noqa: E402
+from fixrl.options import PositiveInt  # noqa: E402
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``benchmarks/bench_env.py``."""
+
+    steps: PositiveInt = 500
+    """Steps per repeat."""
+    repeats: PositiveInt = 11
+    """Repeats (median)."""
+    image_size: PositiveInt = 200
+    """Camera image side (px)."""
+    threads: PositiveInt = 1
+    """torch threads."""
 
 
 def bench_env_steps(env: EnvBase, n: int, *, warmup: int = 20) -> float:
@@ -87,12 +103,7 @@ def bench_bare_steps(
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=500, help="steps per repeat")
-    parser.add_argument("--repeats", type=int, default=11, help="repeats (median)")
-    parser.add_argument("--image-size", type=int, default=200)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    args = parser.parse_args(argv)
+    args = parse(Options, argv, description=__doc__.split("\n\n")[0])
     torch.set_num_threads(args.threads)
     env = StereoFixationEnv("train", seed=0, image_size=args.image_size)
     env_rates, bare_rates = [], []

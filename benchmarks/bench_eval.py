@@ -12,19 +12,22 @@ two agree episode by episode (they must: each episode has its own seed).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
 
+from fixrl.cli import parse
 from fixrl.config.learner import learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.evaluation.parallel import evaluate_policy
+from fixrl.options import PositiveInt, Range
 from fixrl.training.policy_file import (
     load_policy,
     policy_settings_of,
@@ -33,19 +36,24 @@ from fixrl.training.policy_file import (
 from fixrl.training.reward_env import build_env
 
 
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``benchmarks/bench_eval.py``."""
+
+    episodes: PositiveInt = 100
+    """Episodes per object set."""
+    workers: Annotated[int, Range(2)] = os.cpu_count() or 2
+    """Worker processes of the parallel evaluation (default: the CPU cores)."""
+    repeats: PositiveInt = 3
+    """Serial and parallel evaluations, alternating (medians)."""
+    checkpoint: str = ""
+    """A run's checkpoint folder or policy file ('': the untrained policy)."""
+    out: str = "docs/results/bench_eval.json"
+    """The JSON result."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=100, help="per object set")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 2)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--checkpoint", default="", help="a run's policy (default: init)")
-    p.add_argument("--out", default="docs/results/bench_eval.json")
-    a = p.parse_args()
-    if a.episodes < 1 or a.workers < 2 or a.repeats < 1:
-        raise SystemExit(
-            f"need --episodes >= 1, --workers >= 2, --repeats >= 1; got "
-            f"{a.episodes}, {a.workers}, {a.repeats}"
-        )
+    a = parse(Options, description=__doc__.splitlines()[0])
     torch.set_num_threads(1)
     cfg = learner_config(eval_episodes=a.episodes, progress=False)
     if a.checkpoint:  # the policy's own network settings

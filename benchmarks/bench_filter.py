@@ -11,19 +11,40 @@ Targets (issue 4): fit <= 10 s, overhead <= 0.2 ms per transition.
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import time
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict
 
 from fixrl import keys
+from fixrl.cli import parse
+from fixrl.options import NonNegativeInt, PositiveInt
 from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter
+from fixrl.transforms.gp_fit import GPLikelihood
 
 PX_PER_RAD = 190.0  # about the focal length of the 200 x 200 cameras
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``benchmarks/bench_filter.py``."""
+
+    repeats: PositiveInt = 5
+    """Repeats of each measurement (median)."""
+    n_gp: PositiveInt = 1000
+    """N_gp: transitions the GP is fitted on."""
+    threads: PositiveInt = 1
+    """torch threads."""
+    seed: NonNegativeInt = 0
+    """Seed of the random transitions."""
+    likelihood: GPLikelihood = "gaussian"
+    """GP likelihood: 'gaussian' (the paper's) or 'student_t' (robust fit)."""
+    per_camera: bool = False
+    """Each camera's own joints' step (the learner's default)."""
 
 
 def transitions(n: int, gen: torch.Generator) -> TensorDict:
@@ -57,22 +78,7 @@ def median_s(fn, repeats: int, inner: int = 1) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--n-gp", type=int, default=1000)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--likelihood", default="gaussian", choices=("gaussian", "student_t")
-    )
-    p.add_argument(
-        "--per-camera",
-        action="store_true",
-        help="each camera's own joints' step (the learner's default)",
-    )
-    a = p.parse_args()
+    a = parse(Options, description=__doc__)
     torch.set_num_threads(a.threads)
     gen = torch.Generator().manual_seed(a.seed)
     change = DetectionChange(camera_joints=CAMERA_JOINTS if a.per_camera else None)

@@ -17,7 +17,6 @@ the measured cost is an upper bound of a full run's.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -25,14 +24,34 @@ import re
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from fixrl.cli import parse
+from fixrl.config.learner import RewardCase
+from fixrl.options import PositiveInt
 from fixrl.training.learning_curve import read_scalar_csv
 from fixrl.training.run_folder import RunFolder
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``benchmarks/bench_greedy_eval.py``."""
+
+    steps: PositiveInt = 10_500
+    """Training steps of each run."""
+    every: PositiveInt = 5000
+    """Steps between greedy evaluations of the runs with them."""
+    reward: RewardCase = "supervised"
+    """The learner's reward case."""
+    repeats: PositiveInt = 2
+    """Runs with and without greedy evaluations, alternating (medians)."""
+    out: str = "docs/results/bench_greedy_eval.json"
+    """The JSON result."""
 
 
 def train_seconds(log: str) -> float:
@@ -60,15 +79,7 @@ def run(steps: int, every: int, reward: str, folder: Path) -> dict:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=10_500)
-    p.add_argument("--every", type=int, default=5000)
-    p.add_argument("--reward", default="supervised")
-    p.add_argument("--repeats", type=int, default=2)
-    p.add_argument("--out", default="docs/results/bench_greedy_eval.json")
-    a = p.parse_args()
-    if a.steps < 1 or a.every < 1 or a.repeats < 1:
-        raise SystemExit(f"need positive --steps/--every/--repeats, got {vars(a)}")
+    a = parse(Options, description=__doc__.splitlines()[0])
     runs: dict[str, list[dict]] = {"with": [], "without": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(a.repeats):

@@ -3,7 +3,7 @@ AnomalyDetection + FixationReward + VergencePenalty, both cameras), against the 
 env step.
 
     python benchmarks/bench_reward.py [--repeats 7] [--steps 200] [--threads 1]
-        [--no-stacked] [--refine-steps 3] [--detector-input gray|rgb]
+        [--stacked false] [--refine-steps 3] [--detector-input gray|rgb]
         [--center kde|blob] [--out FILE.json]
 
 With ``--detector-input rgb`` the stack holds both downsamplings: the policy's gray
@@ -16,17 +16,19 @@ randomly initialised ones of the same size with ``--random-weights`` (same cost)
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from torchrl.envs import Compose
 
+from fixrl.cli import parse
 from fixrl.envs import StereoFixationEnv
 from fixrl.models import TiedAutoencoder
+from fixrl.options import NonNegativeInt, PositiveInt
 from fixrl.pretrain import load_autoencoders, load_background
 from fixrl.transforms import (
     AnomalyDetection,
@@ -35,8 +37,34 @@ from fixrl.transforms import (
     FixationReward,
     VergencePenalty,
 )
-from fixrl.transforms.anomaly import CENTERS, REFINE_STEPS
-from fixrl.transforms.grayscale import CHANNELS, DETECTOR_INPUTS
+from fixrl.transforms.anomaly import REFINE_STEPS, DetectorCenter
+from fixrl.transforms.grayscale import CHANNELS, DetectorInput
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``benchmarks/bench_reward.py``."""
+
+    repeats: PositiveInt = 7
+    """Repeats of each measurement (median)."""
+    steps: PositiveInt = 200
+    """Transformed observations per repeat."""
+    threads: PositiveInt = 1
+    """torch threads."""
+    random_weights: bool = False
+    """Randomly initialised autoencoders of the same size (same cost)."""
+    stacked: bool = True
+    """Both cameras in one autoencoder call (false: one call per camera)."""
+    refine_steps: NonNegativeInt = REFINE_STEPS
+    """Mean-shift steps after the argmax (0: eq. 6 literally)."""
+    detector_input: DetectorInput = "gray"
+    """What the detector reads: 'gray' or 'rgb'."""
+    center: DetectorCenter = "kde"
+    """The detection: 'kde' (the refined argmax) or 'blob' (the blob's centroid)."""
+    floor: bool = False
+    """Detect above the background floor."""
+    out: str = ""
+    """Also write the JSON line to this file ('': none)."""
 
 
 def _median_ms(fn, steps: int, repeats: int) -> float:
@@ -51,24 +79,7 @@ def _median_ms(fn, steps: int, repeats: int) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--repeats", type=int, default=7)
-    p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
-    p.add_argument("--random-weights", action="store_true")
-    p.add_argument(
-        "--no-stacked", action="store_true", help="one autoencoder call per camera"
-    )
-    p.add_argument(
-        "--refine-steps", type=int, default=REFINE_STEPS, help="0: eq. 6 literally"
-    )
-    p.add_argument("--detector-input", choices=DETECTOR_INPUTS, default="gray")
-    p.add_argument("--center", choices=CENTERS, default="kde")
-    p.add_argument("--floor", action="store_true", help="the background floor")
-    p.add_argument("--out", default="", help="also write the JSON line to this file")
-    a = p.parse_args()
+    a = parse(Options, description=__doc__)
     torch.set_num_threads(a.threads)
     env = StereoFixationEnv("train", seed=0)
     channels = CHANNELS[a.detector_input]
@@ -83,7 +94,7 @@ def main() -> None:
         *colour,
         AnomalyDetection(
             aes,
-            stacked=not a.no_stacked,
+            stacked=a.stacked,
             refine_steps=a.refine_steps,
             center=a.center,
             background=load_background(
@@ -135,7 +146,7 @@ def main() -> None:
             "repeats": a.repeats,
             "steps": a.steps,
             "random_weights": a.random_weights,
-            "stacked": not a.no_stacked,
+            "stacked": a.stacked,
             "refine_steps": a.refine_steps,
         }
     )

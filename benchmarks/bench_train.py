@@ -28,7 +28,6 @@ Timing starts at the 100th update, after the GP fit (N_gp = learning_starts here
 
 from __future__ import annotations
 
-import argparse
 import copy
 import importlib.util
 import json
@@ -38,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,28 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 WARMUP_UPDATES = 100
+CHILD = "--child"
+"""First argument of a child process (``recipe_rate_in``): ``--child ROOT COLLECTOR
+STEPS``, read by position: that process imports ROOT's own ``fixrl``, which may
+predate ``fixrl.cli``."""
+
+if sys.argv[1:2] != [CHILD]:
+    from fixrl.cli import parse, usage_error
+    from fixrl.options import PositiveInt
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``benchmarks/bench_train.py``."""
+
+    steps: PositiveInt = 1500
+    """Timed iterations of each loop (after the GP fit and the warm-up updates)."""
+    repeats: PositiveInt = 3
+    """Runs of each loop, alternating (medians)."""
+    baseline_root: str | None = None
+    """Another checkout whose recipe is the baseline."""
+    out: str | None = None
+    """Write the JSON result here too."""
 
 
 def bench_config(collector: str, steps: int, run_dir: str):
@@ -107,8 +129,8 @@ def recipe_rate(root: str, collector: str, steps: int) -> tuple[float, float]:
 def recipe_rate_in(root: str, collector: str, steps: int) -> tuple[float, float]:
     """``recipe_rate`` in a fresh process that imports ``root``'s own ``fixrl``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(root)]
-    cmd += ["--collector", collector, "--steps", str(steps)]
+    cmd = [sys.executable, str(Path(__file__).resolve()), CHILD, str(root)]
+    cmd += [collector, str(steps)]
     out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
     rate, update_ms = json.loads(out.stdout.strip().splitlines()[-1])
     return rate, update_ms
@@ -255,21 +277,11 @@ def bare_loop(steps: int) -> tuple[float, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=1500)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument(
-        "--baseline-root", help="another checkout whose recipe is the baseline"
-    )
-    parser.add_argument("--out", help="write the JSON result here too")
-    parser.add_argument("--child", help=argparse.SUPPRESS)
-    parser.add_argument("--collector", default="async", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.child:  # one recipe_rate in this process (see recipe_rate_in)
-        print(json.dumps(recipe_rate(args.child, args.collector, args.steps)))
-        return
+    args = parse(Options, description=__doc__.splitlines()[0])
     if args.baseline_root and not (Path(args.baseline_root) / "recipes").is_dir():
-        parser.error(f"--baseline-root {args.baseline_root} has no recipes/ folder")
+        usage_error(
+            Options, f"--baseline-root {args.baseline_root} has no recipes/ folder"
+        )
     # serial loops first, then the asynchronous ones, baseline beside each
     loops = {"recipe_sync": lambda: recipe_rate_in(str(ROOT), "sync", args.steps)}
     if args.baseline_root:
@@ -308,4 +320,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:2] == [CHILD]:  # one recipe_rate in this process
+        root, collector, steps = sys.argv[2:]
+        print(json.dumps(recipe_rate(root, collector, int(steps))))
+    else:
+        main()

@@ -14,22 +14,63 @@ JSON (default ``docs/results/sb3/<algo>_supervised.json``); docs/gymnasium.md.
 
 from __future__ import annotations
 
-import argparse
 import importlib.metadata
 import json
 import os
 import platform
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import gymnasium
 import numpy as np
 import torch
 
 import fixrl.envs  # noqa: F401  (registers fixrl/StereoFixation-v0)
+from fixrl.cli import parse
 from fixrl.envs import GYM_ID
 from fixrl.evaluation.episodes import fixation_stats
+from fixrl.options import (
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Range,
+)
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``examples/sb3_supervised.py``."""
+
+    algo: Literal["sac", "td3"] = "sac"
+    """The SB3 learner."""
+    steps: PositiveInt = 10_000
+    """Env steps (= updates)."""
+    image_size: Annotated[int, Range(36)] = 48
+    """Camera image side, >= 36 (NatureCNN)."""
+    learning_starts: NonNegativeInt = 1000
+    """Env steps before the updates start."""
+    batch_size: PositiveInt = 32
+    """Transitions per update."""
+    gamma: Annotated[float, Range(0, 1)] = 0.5
+    """Discount factor (the recipe's gamma)."""
+    lr: PositiveFloat = 3e-4
+    """Adam learning rate, actor and critic."""
+    noise_std: NonNegativeFloat = 0.02
+    """TD3's Gaussian action noise, rad."""
+    share_features: bool = False
+    """One CNN for pi and Q (SB3's share_features_extractor)."""
+    eval_episodes: PositiveInt = 50
+    """Greedy episodes per object set."""
+    seed: NonNegativeInt = 0
+    """Seed of SB3 and of the random policy."""
+    threads: PositiveInt = 1
+    """torch threads."""
+    out: str = ""
+    """The JSON report ('': docs/results/sb3/<algo>_supervised.json)."""
 
 
 def final_errors(env, act, n_episodes: int, seed: int) -> np.ndarray:
@@ -74,27 +115,7 @@ def make_model(algo: str, env, args):
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--algo", default="sac", choices=("sac", "td3"))
-    p.add_argument("--steps", type=int, default=10_000, help="env steps (= updates)")
-    p.add_argument("--image-size", type=int, default=48, help=">= 36 (NatureCNN)")
-    p.add_argument("--learning-starts", type=int, default=1000)
-    p.add_argument("--batch-size", type=int, default=32)
-    p.add_argument("--gamma", type=float, default=0.5, help="the recipe's gamma")
-    p.add_argument("--lr", type=float, default=3e-4, help="Adam, actor and critic")
-    p.add_argument("--noise-std", type=float, default=0.02, help="TD3, rad")
-    p.add_argument(
-        "--share-features",
-        action="store_true",
-        help="one CNN for pi and Q (SB3's share_features_extractor)",
-    )
-    p.add_argument("--eval-episodes", type=int, default=50, help="per object set")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--out", default="")
-    args = p.parse_args(argv)
+    args = parse(Options, argv, description=__doc__)
     torch.set_num_threads(args.threads)
     out = Path(args.out or f"docs/results/sb3/{args.algo}_supervised.json")
 

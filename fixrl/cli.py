@@ -1,9 +1,12 @@
-"""Dataclass configs as command lines: each field's docstring becomes its ``--help``.
+"""Every command line of fixrl: a dataclass whose field docstrings are its ``--help``.
 
-A small stand-in for tyro (not among fixrl's dependencies): fields of type bool,
-int, float, str, ``Literal[...]`` (its values become the option's choices),
-Optional[...] and tuples of those are supported. The ranges of the fields and their
-check are ``fixrl.options``.
+``parse(Options, argv)`` is the one way a recipe, ``python -m fixrl.*``, a benchmark
+or a study reads its command line: one ``--field-name`` per field, bool fields as
+``--flag`` / ``--flag false``, ``Literal[...]`` values as choices, tuples as
+``--field a b c``, and every value checked against its type and ``Range``
+(``fixrl.options``) before any work starts. A small stand-in for tyro, which is not
+among fixrl's dependencies; fields of type bool, int, float, str, Path,
+``Literal[...]``, Optional[...] and tuples of those are supported.
 """
 
 from __future__ import annotations
@@ -13,12 +16,11 @@ import ast
 import dataclasses
 import inspect
 import itertools
-import json
+import sys
 import textwrap
 import typing
-from pathlib import Path
 
-from fixrl.options import base_type, field_ranges
+from fixrl.options import base_type, check_fields, check_value, field_ranges
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -37,53 +39,157 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+_TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
+_BOOL_WORDS = _TRUE + _FALSE
+
+
 def _parse_bool(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
+    if text.lower() in _TRUE:
         return True
-    if text.lower() in ("0", "false", "no", "off"):
+    if text.lower() in _FALSE:
         return False
     raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
+
+
+def _item_type(hint):
+    """argparse's type of a tuple option's items: each item read, then checked
+    against its own ``Range`` (``check_fields`` would only say the sequence is
+    wrong, not which item nor its range)."""
+    tp = base_type(hint)
+
+    def read(text: str):
+        value = tp(text)
+        try:
+            check_value("each value", value, hint)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from err
+        return value
+
+    read.__name__ = tp.__name__  # argparse's "invalid float value: 'x'"
+    return read
+
+
+POSITIONAL = "positional"
+"""Mark of a field read as a positional argument: ``Annotated[Path, POSITIONAL]``
+(required when the field has no default)."""
 
 
 def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     """One ``--field-name`` option per dataclass field, help from its docstring."""
     docs = field_docs(cls)
     hints = typing.get_type_hints(cls)
+    extras = typing.get_type_hints(cls, include_extras=True)
     ranges = field_ranges(cls)
     for field in dataclasses.fields(cls):
         tp = base_type(hints[field.name])
-        flag = "--" + field.name.replace("_", "-")
+        required = (
+            field.default is dataclasses.MISSING
+            and field.default_factory is dataclasses.MISSING
+        )
         within = f"; range {ranges[field.name]}" if field.name in ranges else ""
-        text = f"{docs.get(field.name, '')} (default: {field.default!r}{within})"
-        kwargs: dict = {
-            "dest": field.name,
-            "default": argparse.SUPPRESS,
-            # argparse %-formats help texts: a literal "30 %" must be escaped
-            "help": text.replace("%", "%%"),
-        }
+        default = "required" if required else f"default: {field.default!r}"
+        text = f"{docs.get(field.name, '')} ({default}{within})"
+        # argparse %-formats help texts: a literal "30 %" must be escaped
+        kwargs: dict = {"help": text.replace("%", "%%")}
+        if POSITIONAL in getattr(extras[field.name], "__metadata__", ()):
+            names = [field.name]
+            if not required:
+                kwargs.update(nargs="?", default=field.default)
+        else:
+            names = ["--" + field.name.replace("_", "-")]
+            kwargs.update(dest=field.name, required=required)
+            if not required:
+                kwargs.update(default=argparse.SUPPRESS)
         if typing.get_origin(tp) is typing.Literal:
             kwargs.update(choices=typing.get_args(tp), type=str)
         elif typing.get_origin(tp) is tuple:
-            kwargs.update(nargs="+", type=base_type(typing.get_args(tp)[0]))
+            item = typing.get_args(base_type(extras[field.name]))[0]
+            kwargs.update(nargs="+", type=_item_type(item))
         elif tp is bool:
             kwargs.update(type=_parse_bool, metavar="BOOL", nargs="?", const=True)
         else:
             kwargs.update(type=tp)
-        parser.add_argument(flag, **kwargs)
+        parser.add_argument(*names, **kwargs)
 
 
 def dataclass_parser(
-    cls: type, presets: dict[str, dict], *, description: str | None, preset_help: str
+    cls: type,
+    presets: dict[str, dict] | None = None,
+    *,
+    description: str | None = None,
+    preset_help: str = "a set of defaults",
+    prog: str | None = None,
 ) -> argparse.ArgumentParser:
-    """A parser with ``--preset`` (one of ``presets``) and one option per field."""
+    """A parser with one option per field, and ``--preset`` when ``presets`` given."""
     parser = argparse.ArgumentParser(
-        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog=prog,
+        description=description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument(
-        "--preset", choices=sorted(presets), default=argparse.SUPPRESS, help=preset_help
-    )
+    if presets:
+        parser.add_argument(
+            "--preset",
+            choices=sorted(presets),
+            default=argparse.SUPPRESS,
+            help=preset_help,
+        )
     add_dataclass_arguments(parser, cls)
     return parser
+
+
+def parse(
+    cls: type,
+    argv: list[str] | None = None,
+    *,
+    description: str | None = None,
+    presets: dict[str, dict] | None = None,
+    preset_help: str = "a set of defaults",
+    prog: str | None = None,
+):
+    """A ``cls`` instance from a command line (``sys.argv`` when ``argv`` is None):
+    a preset's values, then the flags given, every field checked (a bad value exits
+    here with a message naming the option, the value and its range)."""
+    parser = dataclass_parser(
+        cls, presets, description=description, preset_help=preset_help, prog=prog
+    )
+    argv = sys.argv[1:] if argv is None else list(argv)
+    cfg = build_config(cls, vars(parser.parse_args(_switches(cls, argv))), presets)
+    try:
+        check_fields(cfg)
+    except ValueError as err:
+        parser.error(str(err))
+    return cfg
+
+
+def _switches(cls: type, argv: list[str]) -> list[str]:
+    """``argv`` with ``true`` after each bool flag followed by a word that is not a
+    bool, when ``cls`` has positional fields: argparse would take the word as the
+    flag's value and refuse it, so ``--trust PATH`` reads PATH as the positional."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    marks = [getattr(hint, "__metadata__", ()) for hint in hints.values()]
+    if not any(POSITIONAL in m for m in marks):
+        return argv
+    flags = {
+        "--" + name.replace("_", "-")
+        for name, hint in hints.items()
+        if base_type(hint) is bool
+    }
+    out = []
+    for i, word in enumerate(argv):
+        out.append(word)
+        if word == "--":
+            return out + argv[i + 1 :]
+        following = argv[i + 1] if i + 1 < len(argv) else "-"
+        if word in flags and not following.startswith("-"):
+            if following.lower() not in _BOOL_WORDS:
+                out.append("true")
+    return out
+
+
+def usage_error(cls: type, message: str, *, prog: str | None = None) -> typing.NoReturn:
+    """Exit as ``parse(cls)`` does on a bad value (usage line, message, status 2), for
+    a check that needs more than the values themselves, e.g. a file they name."""
+    dataclass_parser(cls, prog=prog).error(message)
 
 
 def build_config(cls: type, overrides: dict, presets: dict[str, dict] | None = None):
@@ -105,7 +211,3 @@ def build_config(cls: type, overrides: dict, presets: dict[str, dict] | None = N
         ):
             values[name] = tuple(value)
     return cls(**values)
-
-
-def save_config(cfg, path: Path) -> None:
-    path.write_text(json.dumps(dataclasses.asdict(cfg), indent=2, default=str) + "\n")

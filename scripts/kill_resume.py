@@ -14,7 +14,6 @@ processes, and the final checkpoint's step. Prints one JSON line (and writes it 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -22,11 +21,31 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from fixrl.cli import parse
+from fixrl.options import NonNegativeInt, PositiveInt
+
 ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``scripts/kill_resume.py``."""
+
+    kills: NonNegativeInt = 3
+    """SIGKILLs before the last resume."""
+    seed: NonNegativeInt = 0
+    """Seed of the kill steps."""
+    total_steps: PositiveInt = 700
+    """The run's training steps."""
+    run_dir: str = "runs/kill_resume"
+    """The run folder (deleted first)."""
+    out: str = ""
+    """Also write the JSON line to this file ('': none)."""
 
 
 def rows(path: Path) -> list[int]:
@@ -73,15 +92,7 @@ def check(run: Path, total: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--kills", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--total-steps", type=int, default=700)
-    p.add_argument("--run-dir", default="runs/kill_resume")
-    p.add_argument("--out", default="")
-    args = p.parse_args(argv)
+    args = parse(Options, argv, description=__doc__)
     run = Path(args.run_dir)
     shutil.rmtree(run, ignore_errors=True)
     run.parent.mkdir(parents=True, exist_ok=True)

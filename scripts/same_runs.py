@@ -11,15 +11,17 @@ collector: bitwise reproducible). Each checkout runs in its own process with its
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+
+from fixrl.cli import parse, usage_error
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = {
@@ -62,16 +64,23 @@ def same(a: Path, b: Path) -> dict[str, bool]:
     }
 
 
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``scripts/same_runs.py``."""
+
+    base: Path
+    """The other checkout."""
+    cache: str = ""
+    """Autoencoder cache of both checkouts ('': $FIXRL_CACHE, else a temporary one)."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--base", type=Path, required=True, help="the other checkout")
-    p.add_argument("--cache", default=os.environ.get("FIXRL_CACHE", ""))
-    a = p.parse_args()
+    a = parse(Options, description=__doc__.splitlines()[0])
     if not (a.base / "recipes" / "ddpg_filtered.py").is_file():
-        raise SystemExit(f"--base {a.base} is not a fixrl checkout")
+        usage_error(Options, f"--base {a.base} is not a fixrl checkout")
     result = {}
     with tempfile.TemporaryDirectory() as tmp:
-        cache = a.cache or str(Path(tmp) / "cache")
+        cache = a.cache or os.environ.get("FIXRL_CACHE") or str(Path(tmp) / "cache")
         for i, (case, options) in enumerate(CASES.items()):
             runs = [Path(tmp) / f"{i}_{name}" for name in ("base", "here")]
             run(a.base, options, runs[0], cache)

@@ -16,15 +16,19 @@ supervised reference is the per-object table of an ablation report. Writes
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+
+from fixrl.cli import parse
+from fixrl.options import NON_EMPTY
 
 SETS = ("train", "test")
 
@@ -126,14 +130,20 @@ def write(results: dict, supervised: dict | None, out: Path) -> None:
     plt.close(fig)
 
 
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/compare_detectors.py``."""
+
+    runs: Annotated[tuple[str, ...], NON_EMPTY]
+    """The runs compared, each as label=folder[,folder]."""
+    out: str
+    """Folder of comparison.md, comparison.json and per_object.png."""
+    supervised: str = ""
+    """An ablation report.json, the supervised reference ('': none)."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--runs", nargs="+", required=True, help="label=folder[,folder]")
-    p.add_argument("--supervised", default="", help="an ablation report.json")
-    p.add_argument("--out", required=True)
-    a = p.parse_args()
+    a = parse(Options, description=__doc__)
     results = {}
     for spec in a.runs:
         if "=" not in spec:

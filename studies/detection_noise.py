@@ -18,7 +18,7 @@ one row per visited state (reset states included), T rows:
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -32,8 +32,10 @@ from torchrl.envs import Compose, TransformedEnv  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from fixrl import keys  # noqa: E402
+from fixrl.cli import parse  # noqa: E402
 from fixrl.envs import StereoFixationEnv  # noqa: E402
 from fixrl.experiments.detection_stats import IMPULSE_PX, error_stats  # noqa: E402
+from fixrl.options import NonNegativeInt, PositiveFloat, PositiveInt  # noqa: E402
 from fixrl.pretrain import load_detector  # noqa: E402
 from fixrl.transforms import DownsampleGray  # noqa: E402
 from fixrl.transforms.anomaly import REFINE_BANDWIDTH, REFINE_STEPS  # noqa: E402
@@ -135,28 +137,34 @@ def plot(stream: dict[str, np.ndarray], out: Path, window: int = 400) -> None:
     plt.close(fig)
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/detection_noise.py``."""
+
+    episodes: PositiveInt = 40
+    """Episodes of random exploration."""
+    steps: PositiveInt = 35
+    """N_eps, steps per episode."""
+    seed: NonNegativeInt = 0
+    """Seed of the env and of the random actions."""
+    object_set: str = "train"
+    """Object set explored: 'train', 'test', 'all' or a JSON file."""
+    out: str = "runs/detection_noise"
+    """Folder of the figures, summary.json and stream.npz."""
+    cache: str | None = None
+    """fixrl cache with the autoencoders (None: $FIXRL_CACHE or ~/.cache/fixrl)."""
+    unsquared_norm: bool = False
+    """Eq. 5 literally: the error's norm, not its square."""
+    bandwidth: PositiveFloat = 1.0
+    """Kernel sd, map px."""
+    refine_steps: NonNegativeInt = REFINE_STEPS
+    """Mean-shift steps after the argmax (0: eq. 6 literally, the cell centre)."""
+    refine_bandwidth: PositiveFloat = REFINE_BANDWIDTH
+    """Kernel sd of the mean-shift steps, map px."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--episodes", type=int, default=40)
-    p.add_argument("--steps", type=int, default=35, help="N_eps, steps per episode")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--object-set", default="train")
-    p.add_argument("--out", default="runs/detection_noise")
-    p.add_argument("--cache", default=None, help="fixrl cache with the autoencoders")
-    p.add_argument("--unsquared-norm", action="store_true", help="eq. 5 literally")
-    p.add_argument("--bandwidth", type=float, default=1.0, help="kernel sd, map px")
-    p.add_argument(
-        "--refine-steps",
-        type=int,
-        default=REFINE_STEPS,
-        help="mean-shift steps after the argmax (0: eq. 6 literally, the cell centre)",
-    )
-    p.add_argument(
-        "--refine-bandwidth", type=float, default=REFINE_BANDWIDTH, help="map px"
-    )
-    a = p.parse_args()
+    a = parse(Options, description=__doc__)
     torch.set_num_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -177,7 +185,7 @@ def main() -> None:
     names = [o.name for o in base.sim.objects]
     np.savez_compressed(out / "stream.npz", object_names=np.array(names), **stream)
     summary = summarise(stream, names)
-    summary["config"] = vars(a)
+    summary["config"] = dataclasses.asdict(a)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     plot(stream, out)
     print(json.dumps({k: summary[k] for k in ("all", "left", "right", "states")}))

@@ -25,11 +25,12 @@ Writes ``study.json`` (every figure below), ``table.md`` (per object), ``fig6.pn
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import itertools
 import json
 import time
 from pathlib import Path
+from typing import Annotated
 
 import matplotlib
 
@@ -41,8 +42,10 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from fixrl import keys
+from fixrl.cli import parse
 from fixrl.envs import StereoHeadSim
 from fixrl.experiments.detection_stats import IMPULSE_PX, error_stats
+from fixrl.options import NON_EMPTY, NonNegativeInt, PositiveInt
 from fixrl.pretrain import load_detector
 from fixrl.transforms import AnomalyDetection, DownsampleColor, DownsampleGray
 
@@ -272,22 +275,32 @@ def plot(near, explore, empty, summary, objects, out: Path, window=600) -> None:
     plt.close(fig)
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/detection_study.py``."""
+
+    inputs: Annotated[tuple[str, ...], NON_EMPTY] = ("gray", "rgb")
+    """Detector inputs compared: 'gray', 'rgb'."""
+    centers: Annotated[tuple[str, ...], NON_EMPTY] = ("kde", "blob")
+    """Centre estimates compared: 'kde', 'blob'."""
+    floors: Annotated[tuple[str, ...], NON_EMPTY] = ("off", "on")
+    """Background floor off/on."""
+    placements: PositiveInt = 30
+    """Near-fixation placements per object (x2 cams)."""
+    episodes: PositiveInt = 40
+    """Episodes of random exploration."""
+    empty_views: PositiveInt = 400
+    """Random views of the empty table."""
+    seed: NonNegativeInt = 0
+    """Seed of the placements, views and moves."""
+    cache: str | None = None
+    """fixrl cache with the autoencoders (None: $FIXRL_CACHE or ~/.cache/fixrl)."""
+    out: str = "docs/results/detection"
+    """Folder of study.json, table.md and the figures."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--inputs", nargs="+", default=["gray", "rgb"])
-    p.add_argument("--centers", nargs="+", default=["kde", "blob"])
-    p.add_argument(
-        "--floors", nargs="+", default=["off", "on"], help="background floor off/on"
-    )
-    p.add_argument("--placements", type=int, default=30, help="per object (x2 cams)")
-    p.add_argument("--episodes", type=int, default=40)
-    p.add_argument("--empty-views", type=int, default=400)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--cache", default=None, help="fixrl cache with the autoencoders")
-    p.add_argument("--out", default="docs/results/detection")
-    a = p.parse_args()
+    a = parse(Options, description=__doc__)
     torch.set_num_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -303,7 +316,7 @@ def main() -> None:
     n_states = len(explore["object"])
     for name, s in seconds.items():  # both cameras' detection per state
         summary["variants"][name]["detect_ms_per_step"] = 1e3 * s / n_states
-    summary["config"] = vars(a)
+    summary["config"] = dataclasses.asdict(a)
     summary["objects"] = objects
     (out / "study.json").write_text(json.dumps(summary, indent=2))
     write_table(summary, objects, out)

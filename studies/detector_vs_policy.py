@@ -16,9 +16,10 @@ and all. Writes ``detector_vs_policy.json`` and ``.png`` into ``--out``.
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import matplotlib
 
@@ -26,7 +27,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fixrl.cli import parse, usage_error  # noqa: E402
 from fixrl.experiments.detection_stats import spearman  # noqa: E402
+from fixrl.options import NON_EMPTY  # noqa: E402
 
 SETS = ("train", "test")
 
@@ -42,18 +45,29 @@ def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
 
 
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/detector_vs_policy.py``."""
+
+    runs: Annotated[tuple[str, ...], NON_EMPTY]
+    """Run folders of the policy (their per_object.json, or evaluation/'s)."""
+    study: str = "docs/results/detection/study.json"
+    """The detection study's study.json (studies/detection_study.py)."""
+    variant: str = "rgb-blob-floor"
+    """The detector variant of the study."""
+    states: Literal["near", "explore"] = "near"
+    """Camera-states of the detector's error: 'near' fixation or 'explore'."""
+    out: str = "runs/detector_vs_policy"
+    """Folder of detector_vs_policy.json and .png."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--runs", nargs="+", required=True)
-    p.add_argument("--study", default="docs/results/detection/study.json")
-    p.add_argument("--variant", default="rgb-blob-floor")
-    p.add_argument("--states", choices=("near", "explore"), default="near")
-    p.add_argument("--out", default="runs/detector_vs_policy")
-    a = p.parse_args()
+    a = parse(Options, description=__doc__.split("\n")[0])
     study = json.loads(Path(a.study).read_text())
     if a.variant not in study["variants"]:
-        p.error(
-            f"--variant {a.variant!r} is not in {a.study}: {list(study['variants'])}"
+        usage_error(
+            Options,
+            f"--variant {a.variant!r} is not in {a.study}: {list(study['variants'])}",
         )
     detector = study["variants"][a.variant][a.states]["per_object"]
     tables = [per_object(Path(r)) for r in a.runs]

@@ -21,17 +21,20 @@ Used for docs/learner.md ("Why the greedy policy stalled").
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from fixrl import keys  # noqa: E402
+from fixrl.cli import parse
 from fixrl.config.learner import load_learner_config
 from fixrl.ddpg.agent import OBS_KEYS, Agent
+from fixrl.options import NonNegativeInt, Range
 from fixrl.training.policy_file import load_policy
 from fixrl.training.reward_env import build_env
 
@@ -134,24 +137,28 @@ def summary(d: dict, near_px: float = 25.0) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/diagnose_policy.py``."""
+
+    checkpoint: Path
+    """A run's checkpoint folder."""
+    config: Path | None = None
+    """The run's config.json (None: the one beside the checkpoint folder)."""
+    episodes: Annotated[int, Range(2)] = 16
+    """Greedy episodes (>= 2: the batch statistics of cos_grad_train)."""
+    seed: NonNegativeInt = 7
+    """Seed of the evaluation env (its placements)."""
+    out: Path | None = None
+    """The diagnosis JSON (None: diagnosis.json beside the checkpoint folder)."""
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", type=Path, required=True)
-    parser.add_argument(
-        "--config", type=Path, help="the run's config.json (default: beside it)"
-    )
-    parser.add_argument("--episodes", type=int, default=16)
-    parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--out", type=Path)
-    args = parser.parse_args()
+    args = parse(Options, description=__doc__.splitlines()[0])
     torch.set_num_threads(1)
     config = args.config or args.checkpoint.parent / "config.json"
     if not config.exists():
         raise FileNotFoundError(f"no {config}: pass the run's --config")
-    if args.episodes < 2:
-        raise ValueError(
-            f"--episodes must be >= 2 (batch statistics), got {args.episodes}"
-        )
     d = diagnose(args.checkpoint, config, args.episodes, args.seed)
     out = args.out or args.checkpoint.parent / "diagnosis.json"
     out.write_text(json.dumps(d, indent=1) + "\n")

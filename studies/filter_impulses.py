@@ -25,12 +25,12 @@ Writes ``filter_impulses.json`` and ``filter_impulses.png`` into ``--out``. Targ
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
 import time
 from pathlib import Path
+from typing import Annotated
 
 import matplotlib
 
@@ -41,7 +41,15 @@ from tensordict import TensorDictBase  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from fixrl import keys  # noqa: E402
+from fixrl.cli import parse  # noqa: E402
 from fixrl.config.learner import LearnerConfig  # noqa: E402
+from fixrl.options import (  # noqa: E402
+    NON_EMPTY,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Range,
+)
 from fixrl.training.reward_env import build_env, make_gp_filter  # noqa: E402
 
 RULES = {"paper": False, "two_step": True}  # the filter's test -> filter_two_step
@@ -130,31 +138,36 @@ def figure(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+Rate = Annotated[float, Range(0, 1, high_open=True)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/filter_impulses.py``."""
+
+    rates: Annotated[tuple[Rate, ...], NON_EMPTY] = (0.0, 0.015, 0.03, 0.1, 0.3)
+    """Impulse rates of the streams, in [0, 1)."""
+    run_lengths: Annotated[tuple[PositiveInt, ...], NON_EMPTY] = (1, 5)
+    """Steps an impulse holds its wrong position."""
+    action_scales: Annotated[tuple[PositiveFloat, ...], NON_EMPTY] = (1.0, 0.3)
+    """Largest random move per joint, in units of max_step_rad."""
+    steps: Annotated[int, Range(LearnerConfig.n_gp + 1)] = 4000
+    """Steps of each stream; more than N_gp (the fit)."""
+    seed: NonNegativeInt = 0
+    """Seed of the env and of the moves."""
+    out: str = "docs/results/impulse_study/filter"
+    """Folder of filter_impulses.json and .png."""
+    replot: bool = False
+    """Only redraw the figure from <out>/filter_impulses.json."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument(
-        "--rates", type=float, nargs="+", default=[0.0, 0.015, 0.03, 0.1, 0.3]
-    )
-    p.add_argument("--run-lengths", type=int, nargs="+", default=[1, 5])
-    p.add_argument("--action-scales", type=float, nargs="+", default=[1.0, 0.3])
-    p.add_argument("--steps", type=int, default=4000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="docs/results/impulse_study/filter")
-    p.add_argument(
-        "--replot",
-        action="store_true",
-        help="only redraw the figure from <out>/filter_impulses.json",
-    )
-    a = p.parse_args()
+    a = parse(Options, description=__doc__.split("\n")[0])
     if a.replot:
         report = json.loads((Path(a.out) / "filter_impulses.json").read_text())
         figure(report["rows"], Path(a.out) / "filter_impulses.png")
         return
     base = LearnerConfig(reward="filtered", detection="exact", seed=a.seed)
-    if a.steps <= base.n_gp:
-        p.error(f"--steps {a.steps} must exceed N_gp = {base.n_gp} (the fit)")
-    if any(not 0 <= r < 1 for r in a.rates) or any(s <= 0 for s in a.action_scales):
-        p.error("--rates must lie in [0, 1) and --action-scales be > 0")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     combos = [
@@ -182,8 +195,8 @@ def main() -> None:
         "command": "python studies/filter_impulses.py "
         + " ".join(
             f"--{k.replace('_', '-')} "
-            + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
-            for k, v in vars(a).items()
+            + (" ".join(map(str, v)) if isinstance(v, tuple) else str(v))
+            for k, v in dataclasses.asdict(a).items()
             if not isinstance(v, bool)  # --replot: not part of a measuring run
         ),
         "steps_per_stream": a.steps,

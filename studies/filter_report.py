@@ -18,10 +18,10 @@ s_t or s_{t+1} is (Delta Det is wrong either way). Writes ``report.json``,
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -33,12 +33,15 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from fixrl import keys  # noqa: E402
+from fixrl.cli import parse  # noqa: E402
 from fixrl.experiments.detection_stats import IMPULSE_PX
+from fixrl.options import NonNegativeInt, PositiveFloat, PositiveInt  # noqa: E402
 from fixrl.transforms.detection_change import (  # noqa: E402
     CAMERA_JOINTS,
     DetectionChange,
 )
 from fixrl.transforms.gp_filter import GPOutlierFilter  # noqa: E402
+from fixrl.transforms.gp_fit import GPLikelihood  # noqa: E402
 
 SWEEP_PX = (5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 30.0)
 
@@ -160,39 +163,36 @@ def plot_fig6(out: Path, resid, removed, corrupted, err, threshold, window=600):
     plt.close(fig)
 
 
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/filter_report.py``."""
+
+    stream: str = "runs/detection_noise/stream.npz"
+    """The exploration stream of studies/detection_noise.py."""
+    generate: bool = False
+    """Run the exploration first if the stream is missing."""
+    episodes: PositiveInt = 60
+    """Episodes of the exploration (--generate)."""
+    seed: NonNegativeInt = 0
+    """Seed of the exploration (--generate)."""
+    n_gp: PositiveInt = 1000
+    """N_gp: transitions before the GP filter is fitted."""
+    threshold_px: PositiveFloat = 10.0
+    """th: removal threshold in 200x200 pixels."""
+    trim: NonNegativeInt = 0
+    """trim_iterations (0 = paper)."""
+    likelihood: GPLikelihood = "gaussian"
+    """GP likelihood (gaussian = paper; student_t = robust fit)."""
+    per_camera: bool = False
+    """Beyond the paper: f of each camera's own joints (pan, tilt)."""
+    two_step: bool = False
+    """Beyond the paper: the filter's two-step test (docs/filter.md)."""
+    out: str = "runs/filter_report"
+    """Folder of report.json and the figures."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--stream", default="runs/detection_noise/stream.npz")
-    p.add_argument(
-        "--generate",
-        action="store_true",
-        help="run the exploration first if the stream is missing",
-    )
-    p.add_argument("--episodes", type=int, default=60)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-gp", type=int, default=1000)
-    p.add_argument("--threshold-px", type=float, default=10.0)
-    p.add_argument("--trim", type=int, default=0, help="trim_iterations (0 = paper)")
-    p.add_argument(
-        "--likelihood",
-        default="gaussian",
-        choices=("gaussian", "student_t"),
-        help="GP likelihood (gaussian = paper; student_t = robust fit)",
-    )
-    p.add_argument(
-        "--per-camera",
-        action="store_true",
-        help="beyond the paper: f of each camera's own joints (pan, tilt)",
-    )
-    p.add_argument(
-        "--two-step",
-        action="store_true",
-        help="beyond the paper: the filter's two-step test (docs/filter.md)",
-    )
-    p.add_argument("--out", default="runs/filter_report")
-    a = p.parse_args()
+    a = parse(Options, description=__doc__)
     stream_path, out = Path(a.stream), Path(a.out)
     if not stream_path.exists():
         if not a.generate:

@@ -14,17 +14,26 @@ of an oracle joint to its limit. No rendering: geometry only.
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 
+from fixrl.cli import parse
 from fixrl.envs.oracle import oracle_floor
+from fixrl.options import NonNegativeInt, PositiveInt
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/oracle_floor.py``."""
+
+    n: PositiveInt = 2000
+    """Placements per set."""
+    seed: NonNegativeInt = 0
+    """Seed of the placements."""
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--n", type=int, default=2000, help="placements per set")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
+    args = parse(Options, argv, description=__doc__.split("\n\n")[0])
     result = {name: oracle_floor(name, args.n, args.seed) for name in ("train", "test")}
     print(json.dumps(result))
     return result

@@ -15,11 +15,11 @@ Prints one JSON line with the headline figures.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 from collections import defaultdict
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -27,9 +27,11 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from fixrl import keys
+from fixrl.cli import parse
 from fixrl.config.learner import load_learner_config
 from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.evaluation.episodes import episode_seeds
+from fixrl.options import NON_EMPTY, Range
 from fixrl.training.policy_file import agent_for
 from fixrl.training.reward_env import build_env
 
@@ -83,24 +85,26 @@ def split(rows: list[dict]) -> dict:
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/precision_diagnosis.py``."""
+
+    checkpoint: Path
+    """A run's checkpoint folder."""
+    config: Path | None = None
+    """The run's config.json (None: the one beside the checkpoint folder)."""
+    episodes: Annotated[int, Range(2)] = 100
+    """Greedy episodes per object set (>= 2: a scatter)."""
+    steps: Annotated[int, Range(max(CHECK_STEPS))] = 70
+    """Steps per episode (at least the last step of CHECK_STEPS)."""
+    sets: Annotated[tuple[str, ...], NON_EMPTY] = ("train", "test")
+    """Object sets: 'train', 'test' or object-set JSON files."""
+    out: Path = Path("docs/results/precision/diagnosis.json")
+    """The JSON result."""
+
+
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--checkpoint", type=Path, required=True)
-    p.add_argument(
-        "--config", type=Path, help="the run's config.json (default: beside)"
-    )
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--steps", type=int, default=70)
-    p.add_argument("--sets", nargs="+", default=["train", "test"])
-    p.add_argument(
-        "--out", type=Path, default=Path("docs/results/precision/diagnosis.json")
-    )
-    a = p.parse_args()
-    if a.episodes < 2 or a.steps < max(CHECK_STEPS):
-        raise SystemExit(
-            f"need --episodes >= 2 and --steps >= {max(CHECK_STEPS)}, got "
-            f"{a.episodes}, {a.steps}"
-        )
+    a = parse(Options, description=__doc__.splitlines()[0])
     torch.set_num_threads(1)
     cfg = load_learner_config(a.config or a.checkpoint.parent / "config.json")
     # episodes as long as asked (the env truncates at episode_steps)

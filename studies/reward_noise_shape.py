@@ -33,9 +33,10 @@ deviation std(r~ - r) and the binned curve; ``reward_shape.json`` and
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import matplotlib
 
@@ -46,9 +47,11 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 from fixrl import keys  # noqa: E402
+from fixrl.cli import parse  # noqa: E402
 from fixrl.config.learner import LearnerConfig  # noqa: E402
 from fixrl.constants import FULL_IMAGE_SIZE  # noqa: E402
 from fixrl.experiments.detection_stats import spearman  # noqa: E402
+from fixrl.options import NON_EMPTY, NonNegativeInt, Range  # noqa: E402
 from fixrl.training.reward_env import make_gp_filter  # noqa: E402
 from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange  # noqa: E402
 from fixrl.transforms.impulse_noise import ImpulseNoise  # noqa: E402
@@ -198,24 +201,33 @@ def plot(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
+Rate = Annotated[float, Range(0, 1, high_open=True)]
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/reward_noise_shape.py``."""
+
+    stream: str = DEFAULT_STREAM
+    """The detector's exploration stream (studies/detection_noise.py)."""
+    rates: Annotated[tuple[Rate, ...], NON_EMPTY] = (0.015, 0.03, 0.1, 0.3)
+    """Rates of the isolated impulses, in [0, 1)."""
+    bins: Annotated[int, Range(2)] = 10
+    """Bins of the exact reward r over [-1, 1]."""
+    seed: NonNegativeInt = 0
+    """Seed of the impulses."""
+    out: str = "docs/results/impulse_study/reward_shape"
+    """Folder of reward_shape.json and .png."""
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--stream", default=DEFAULT_STREAM)
-    parser.add_argument(
-        "--rates", type=float, nargs="+", default=[0.015, 0.03, 0.1, 0.3]
-    )
-    parser.add_argument("--bins", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="docs/results/impulse_study/reward_shape")
-    args = parser.parse_args()
+    args = parse(Options, description=__doc__.split("\n\n")[0])
     path = Path(args.stream)
     if not path.is_file():
         raise SystemExit(
             f"no stream at {path}: pass --stream, or make one with "
             "python studies/filter_report.py --generate"
         )
-    if args.bins < 2:
-        raise SystemExit(f"--bins must be >= 2, got {args.bins}")
     stream = dict(np.load(path))
     result = {
         "stream": str(path),

@@ -7,6 +7,7 @@ from typing import Annotated
 import pytest
 from conftest import load_recipe
 
+from fixrl.experiments import ablation
 from fixrl.models.autoencoder import AutoencoderConfig
 from fixrl.options import NON_EMPTY, PositiveInt, Range, check_value
 from fixrl.pretrain.data import GridSpec
@@ -53,7 +54,7 @@ NESTED_BAD = {
 
 def test_the_tables_cover_every_option():
     """A new option of either config cannot be added without a bad value here."""
-    sweep = {f.name for f in dataclasses.fields(ablation_noise.AblationConfig)}
+    sweep = {f.name for f in dataclasses.fields(ablation.AblationConfig)}
     pretrain = {f.name for f in dataclasses.fields(PretrainConfig)}
     assert set(SWEEP_BAD) == sweep
     assert set(PRETRAIN_BAD) | set(NESTED_BAD) == pretrain
@@ -62,7 +63,7 @@ def test_the_tables_cover_every_option():
 @pytest.mark.parametrize("name", sorted(SWEEP_BAD))
 def test_every_sweep_option_refuses_a_bad_value(name, tmp_path):
     """The sweep refuses the value before it plans or runs anything."""
-    cfg = ablation_noise.AblationConfig(sweep_dir=str(tmp_path / "sweep"))
+    cfg = ablation.AblationConfig(sweep_dir=str(tmp_path / "sweep"))
     cfg = dataclasses.replace(cfg, **{name: SWEEP_BAD[name]})
     with pytest.raises(ValueError, match=name.split("_")[0]):
         ablation_noise.main(cfg)
@@ -82,11 +83,13 @@ def test_the_nested_pretraining_configs_check_themselves(name):
         NESTED_BAD[name]()
 
 
-def test_the_pretraining_command_line_refuses_at_parse_time():
+def test_the_pretraining_command_line_refuses_at_parse_time(capsys):
     from fixrl.pretrain.__main__ import parse_args
 
-    with pytest.raises(ValueError, match="lr"):
+    with pytest.raises(SystemExit) as exit_:
         parse_args(["--lr", "-1"])
+    assert exit_.value.code == 2
+    assert "--lr" in capsys.readouterr().err
 
 
 def test_check_value_rules():

@@ -7,12 +7,12 @@ Writes PNGs of
 - ``objects.png``: every object of the training and test sets on the table, with
   its name, like Fig. 7;
 - ``scene.png``: the scene from ``overview_camera``, head geoms shown (the head's
-  own cameras never draw them; ``--no-head`` hides them here too).
+  own cameras never draw them; ``--head false`` hides them here too).
 """
 
 from __future__ import annotations
 
-import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -23,10 +23,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fixrl.cli import parse
 from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.envs.objects import load_object_set  # noqa: E402
 from fixrl.envs.scene import HEAD_GROUP, OBJECT_GROUP  # noqa: E402
 from fixrl.envs.simulator import HeadConfig, StereoHeadSim  # noqa: E402
+from fixrl.options import NonNegativeInt  # noqa: E402
 
 RED, GREEN = (255, 0, 0), (0, 255, 0)  # RGB
 UPSCALE = 2  # 200 px views are small on screen; crosses are drawn after upscaling
@@ -152,29 +154,31 @@ def scene_overview(sim: StereoHeadSim, out: Path, show_head: bool) -> Path:
     return path
 
 
+@dataclass(frozen=True)
+class ShowOptions:
+    """The command line of ``python -m fixrl.envs.show``."""
+
+    out: Path = Path("runs/show")
+    """Folder for the PNGs (created)."""
+    object_set: str = "train"
+    """Object set of the fixation views: "train", "test", "all" or a JSON file."""
+    seed: NonNegativeInt = 0
+    """Seed of the placement."""
+    head: bool = True
+    """Draw the head's geoms in scene.png."""
+
+
+def parse_args(argv: list[str] | None = None) -> ShowOptions:
+    return parse(
+        ShowOptions,
+        argv,
+        prog="python -m fixrl.envs.show",
+        description=__doc__.split("\n\n")[0],
+    )
+
+
 def main(argv: list[str] | None = None) -> list[Path]:
-    parser = argparse.ArgumentParser(
-        prog="python -m fixrl.envs.show", description=__doc__.split("\n\n")[0]
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=Path("runs/show"),
-        help="folder for the PNGs (created)",
-    )
-    parser.add_argument(
-        "--object-set",
-        default="train",
-        help='object set of the fixation views: "train", "test", "all" or a JSON file',
-    )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the placement")
-    parser.add_argument(
-        "--head",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="draw the head's geoms in scene.png",
-    )
-    args = parser.parse_args(argv)
+    args = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     sim = StereoHeadSim(args.object_set, HeadConfig())
     sim.place_object(np.random.default_rng(args.seed))

@@ -5,98 +5,100 @@ Examples::
     python -m fixrl.pretrain        # paper settings: 100 x 100 grid, 50 x 50 gray
     python -m fixrl.pretrain --detector-input rgb   # colour autoencoders
     python -m fixrl.pretrain --grid 10 --image-size 64 --gray-size 16 --epochs 2
-    python -m fixrl.pretrain --out /tmp/cache  # another cache folder
+    python -m fixrl.pretrain --out /tmp/cache --progress false  # another cache
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-from dataclasses import fields
+from dataclasses import dataclass
+from typing import Annotated
 
+from fixrl.cli import parse
 from fixrl.models.autoencoder import AutoencoderConfig
+from fixrl.options import NonNegativeInt, PositiveFloat, PositiveInt, Range
 from fixrl.pretrain.data import GridSpec
 from fixrl.pretrain.train import INPUT_DEFAULTS, PretrainConfig, pretrain
-from fixrl.transforms.grayscale import CHANNELS, DETECTOR_INPUTS
+from fixrl.transforms.grayscale import CHANNELS, DetectorInput
+
+# the defaults of the command line are those of the configs it fills
+_GRID, _MODEL, _TRAIN = GridSpec(), AutoencoderConfig(), PretrainConfig()
 
 
-def parse_args(argv: list[str] | None = None) -> PretrainConfig:
-    """Command-line flags -> ``PretrainConfig`` (defaults from the dataclasses)."""
-    grid, model, cfg = GridSpec(), AutoencoderConfig(), PretrainConfig()
-    p = argparse.ArgumentParser(
-        prog="python -m fixrl.pretrain",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+@dataclass(frozen=True)
+class PretrainOptions:
+    """The command line of ``python -m fixrl.pretrain``, flat; ``pretrain_config``
+    maps it onto ``PretrainConfig``, ``GridSpec`` and ``AutoencoderConfig``."""
+
+    grid: PositiveInt = _GRID.n_pan
+    """Grid points per axis: GRID x GRID (pan, tilt) views per camera."""
+    image_size: PositiveInt = _GRID.image_size
+    """Rendered RGB side (px); must match the env's image_size."""
+    gray_size: PositiveInt = _GRID.gray_size
+    """Gray image side (px), the autoencoder's input."""
+    detector_input: DetectorInput = _GRID.detector_input
+    """What the detector reads: gray (the paper's) or rgb (colour); each has its own
+    cache."""
+    conv_channels: PositiveInt = _MODEL.conv_channels
+    """Autoencoder conv_channels: channels of the convolutional layer."""
+    hidden: PositiveInt = _MODEL.hidden
+    """Autoencoder hidden: width of the encoder's first FC layer."""
+    code: PositiveInt = _MODEL.code
+    """Autoencoder code: width of the code layer."""
+    epochs: PositiveInt | None = None
+    """Passes over the training split (None: the input's default, below)."""
+    batch_size: PositiveInt | None = None
+    """Images per Adam step (None: the input's default, below)."""
+    warmup_steps: NonNegativeInt | None = None
+    """Adam steps of learning-rate warm-up (None: the input's default, below)."""
+    lr: PositiveFloat = _TRAIN.lr
+    """Adam learning rate, cosine-annealed to 5 % of it."""
+    val_fraction: Annotated[float, Range(0, 1, low_open=True, high_open=True)] = (
+        _TRAIN.val_fraction
     )
-    p.add_argument(
-        "--grid",
-        type=int,
-        default=grid.n_pan,
-        help="grid points per axis: GRID x GRID (pan, tilt) views per camera",
-    )
-    p.add_argument(
-        "--image-size",
-        type=int,
-        default=grid.image_size,
-        help="rendered RGB side (px); must match the env's image_size",
-    )
-    p.add_argument(
-        "--gray-size",
-        type=int,
-        default=grid.gray_size,
-        help="gray image side (px), the autoencoder's input",
-    )
-    p.add_argument(
-        "--detector-input",
-        choices=DETECTOR_INPUTS,
-        default=grid.detector_input,
-        help="what the detector reads: gray (the paper's) or rgb (colour); each has "
-        "its own cache",
-    )
-    for f in fields(AutoencoderConfig):
-        if f.name not in ("image_size", "channels"):
-            p.add_argument(
-                f"--{f.name.replace('_', '-')}",
-                type=int,
-                default=getattr(model, f.name),
-                help=f"autoencoder {f.name}",
-            )
-    for name in ("epochs", "batch_size", "warmup_steps"):
-        p.add_argument(
-            f"--{name.replace('_', '-')}",
-            type=int,
-            default=None,
-            help=f"default per input: {INPUT_DEFAULTS}",
-        )
-    for name in ("lr", "val_fraction", "seed", "threads"):
-        default = getattr(cfg, name)
-        p.add_argument(
-            f"--{name.replace('_', '-')}", type=type(default), default=default
-        )
-    p.add_argument(
-        "--out",
-        default=None,
-        help="cache folder (default $FIXRL_CACHE or ~/.cache/fixrl)",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
-    a = p.parse_args(argv)
-    grid = GridSpec(a.grid, a.grid, a.image_size, a.gray_size, a.detector_input)
+    """Held-out share of each database."""
+    seed: Annotated[int, Range(0, 2**32 - 1)] = _TRAIN.seed
+    """Seeds the split, the initialisation and the batch order."""
+    threads: PositiveInt = _TRAIN.threads
+    """torch intra-op threads."""
+    out: str | None = None
+    """Cache folder (default $FIXRL_CACHE or ~/.cache/fixrl)."""
+    progress: bool = True
+    """Show tqdm progress bars."""
+
+
+def pretrain_config(options: PretrainOptions) -> PretrainConfig:
+    """The flat command line as the nested ``PretrainConfig``."""
+    o = options
+    grid = GridSpec(o.grid, o.grid, o.image_size, o.gray_size, o.detector_input)
     model = AutoencoderConfig(
-        a.gray_size, a.conv_channels, a.hidden, a.code, CHANNELS[a.detector_input]
+        o.gray_size, o.conv_channels, o.hidden, o.code, CHANNELS[o.detector_input]
     )
     return PretrainConfig(
         grid=grid,
         model=model,
-        epochs=a.epochs,
-        batch_size=a.batch_size,
-        warmup_steps=a.warmup_steps,
-        lr=a.lr,
-        val_fraction=a.val_fraction,
-        seed=a.seed,
-        threads=a.threads,
-        cache=a.out,
-        progress=not a.no_progress,
+        epochs=o.epochs,
+        batch_size=o.batch_size,
+        warmup_steps=o.warmup_steps,
+        lr=o.lr,
+        val_fraction=o.val_fraction,
+        seed=o.seed,
+        threads=o.threads,
+        cache=o.out,
+        progress=o.progress,
     )
+
+
+def parse_args(argv: list[str] | None = None) -> PretrainConfig:
+    """Command-line flags -> ``PretrainConfig`` (defaults from the dataclasses)."""
+    description = f"{__doc__}\nDefaults per detector input: {INPUT_DEFAULTS}"
+    options = parse(
+        PretrainOptions,
+        argv,
+        prog="python -m fixrl.pretrain",
+        description=description,
+    )
+    return pretrain_config(options)
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -13,13 +13,15 @@ checked on load).
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
 
+from fixrl.cli import POSITIONAL, parse, usage_error
 from fixrl.config.learner import load_learner_config
 from fixrl.training.checkpoint import (
     MANIFEST,
@@ -70,24 +72,35 @@ def convert(folder: Path) -> dict:
     return manifest
 
 
+@dataclass(frozen=True)
+class ConvertOptions:
+    """The command line of ``python -m fixrl.training.convert_checkpoint``."""
+
+    checkpoint: Annotated[Path, POSITIONAL]
+    """A run's checkpoint folder."""
+    trust: bool = False
+    """Confirm that you trust the file (required: it is unpickled in full)."""
+
+
+PROG = "python -m fixrl.training.convert_checkpoint"
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        description="Convert a fixrl 0.1 checkpoint folder so that it loads with "
-        "torch.load(weights_only=True). Reading the old file can run code from it: "
-        "convert only checkpoints you trust."
+    args = parse(
+        ConvertOptions,
+        argv,
+        prog=PROG,
+        description="Convert a fixrl 0.1 checkpoint folder so that it loads with\n"
+        "torch.load(weights_only=True). Reading the old file can run code from it:\n"
+        "convert only checkpoints you trust.",
     )
-    parser.add_argument("checkpoint", type=Path, help="a run's checkpoint folder")
-    parser.add_argument(
-        "--trust",
-        action="store_true",
-        help="confirm that you trust the file (required: it is unpickled in full)",
-    )
-    args = parser.parse_args(argv)
     if not args.trust:
-        parser.error(
+        usage_error(
+            ConvertOptions,
             "refusing to unpickle "
             f"{args.checkpoint / STATE} without --trust: it can run code; pass "
-            "--trust only for a checkpoint you made or whose source you trust"
+            "--trust only for a checkpoint you made or whose source you trust",
+            prog=PROG,
         )
     manifest = convert(args.checkpoint)
     print(f"converted {args.checkpoint} (step {manifest['step']})")

@@ -16,13 +16,14 @@ values, instead of loading weights into the wrong network.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 from pathlib import Path
+from typing import Annotated
 
 import torch
 from torchrl.data import Bounded
 
+from fixrl.cli import POSITIONAL, parse
 from fixrl.config.learner import LearnerConfig, load_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.training.checkpoint import (
@@ -156,14 +157,24 @@ def _read_policy_file(path: Path) -> dict:
     return payload
 
 
+@dataclasses.dataclass(frozen=True)
+class ExportOptions:
+    """The command line of ``python -m fixrl.training.policy_file``."""
+
+    checkpoint: Annotated[Path, POSITIONAL]
+    """A run's checkpoint folder."""
+    out: Annotated[Path, POSITIONAL]
+    """The policy file to write."""
+
+
 def main(argv: list[str] | None = None) -> Path:
-    parser = argparse.ArgumentParser(
-        description="Export the policy of a run's checkpoint folder as a small file "
-        "that is safe to share (actor weights and network settings only)."
+    args = parse(
+        ExportOptions,
+        argv,
+        prog="python -m fixrl.training.policy_file",
+        description="Export the policy of a run's checkpoint folder as a small file\n"
+        "that is safe to share (actor weights and network settings only).",
     )
-    parser.add_argument("checkpoint", type=Path, help="a run's checkpoint folder")
-    parser.add_argument("out", type=Path, help="the policy file to write")
-    args = parser.parse_args(argv)
     out = export_policy(agent_for(args.checkpoint), args.out)
     print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB)")
     return out

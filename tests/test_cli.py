@@ -1,0 +1,119 @@
+"""One command-line style: every entry point reads a dataclass through
+``fixrl.cli.parse``, bool options as ``--flag false``, values checked at parse time."""
+
+import ast
+import importlib.util
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import pytest
+from conftest import ROOT
+
+from fixrl.cli import POSITIONAL, parse
+from fixrl.envs import show
+from fixrl.options import NON_EMPTY, Range
+from fixrl.pretrain.__main__ import parse_args as pretrain_args
+from fixrl.training import convert_checkpoint, policy_file
+
+FOLDERS = ("fixrl", "benchmarks", "studies", "examples", "scripts", "recipes")
+
+
+def _load_script(relative: str):
+    """A script as a module, from its file (dataclasses resolve their module by
+    name, hence the entry in ``sys.modules``)."""
+    name = "fixrl_script_" + Path(relative).stem
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ROOT / relative)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+def _refused(capsys, read, argv) -> str:
+    """What ``read(argv)`` writes to stderr when it exits with argparse's status 2."""
+    with pytest.raises(SystemExit) as exit_:
+        read(argv)
+    assert exit_.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_only_fixrl_cli_imports_argparse():
+    found = []
+    for folder in FOLDERS:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            if path == ROOT / "fixrl" / "cli.py":
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                    names = [node.module]
+                if any(n.split(".")[0] == "argparse" for n in names):
+                    found.append(str(path.relative_to(ROOT)))
+    assert not found, found
+
+
+def test_the_pretraining_command_line(capsys):
+    cfg = pretrain_args(["--progress", "false", "--detector-input", "rgb"])
+    assert cfg.progress is False
+    assert cfg.grid.detector_input == "rgb" and cfg.model.channels == 3
+    assert pretrain_args([]).progress is True
+    assert "--detector-input" in _refused(
+        capsys, pretrain_args, ["--detector-input", "blue"]
+    )
+    assert "--epochs" in _refused(capsys, pretrain_args, ["--epochs", "0"])
+    err = _refused(capsys, pretrain_args, ["--grid", "0"])
+    assert "--grid" in err and "[1, inf)" in err
+
+
+def test_a_benchmark_command_line(capsys):
+    bench = _load_script("benchmarks/bench_reward.py")
+    a = parse(bench.Options, ["--stacked", "false", "--center", "blob", "--floor"])
+    assert (a.stacked, a.center, a.floor) == (False, "blob", True)
+    assert parse(bench.Options, []) == bench.Options()
+    read = lambda argv: parse(bench.Options, argv)  # noqa: E731
+    assert "--center" in _refused(capsys, read, ["--center", "mean"])
+    assert "--repeats" in _refused(capsys, read, ["--repeats", "0"])
+    assert "--no-stacked" in _refused(capsys, read, ["--no-stacked"])
+
+
+def test_the_show_command_line(capsys):
+    assert show.parse_args(["--head", "false"]).head is False
+    assert show.parse_args(["--head"]).head is True
+    assert show.parse_args([]).out == Path("runs/show")
+    assert "--seed" in _refused(capsys, show.parse_args, ["--seed", "-1"])
+
+
+def test_positionals_and_a_switch_before_them(capsys):
+    """``--trust PATH``, the documented order, reads PATH as the checkpoint."""
+    opts = convert_checkpoint.ConvertOptions
+    assert parse(opts, ["--trust", "runs/x"]) == opts(Path("runs/x"), trust=True)
+    assert parse(opts, ["runs/x", "--trust", "false"]).trust is False
+    assert parse(opts, ["runs/x"]).trust is False
+    err = _refused(capsys, convert_checkpoint.main, ["runs/x"])
+    assert "without --trust" in err
+    export = parse(policy_file.ExportOptions, ["runs/x/checkpoint", "policy.pt"])
+    assert export.out == Path("policy.pt")
+    read = lambda argv: parse(policy_file.ExportOptions, argv)  # noqa: E731
+    assert "out" in _refused(capsys, read, ["runs/x/checkpoint"])
+
+
+@dataclass(frozen=True)
+class _Sweep:
+    folder: Annotated[Path, POSITIONAL] = Path("runs")
+    """Where."""
+    rates: Annotated[
+        tuple[Annotated[float, Range(0, 1, high_open=True)], ...], NON_EMPTY
+    ] = (0.1,)
+    """Rates in [0, 1)."""
+
+
+def test_tuple_items_are_checked_against_their_range(capsys):
+    assert parse(_Sweep, ["--rates", "0", "0.5"]).rates == (0.0, 0.5)
+    assert parse(_Sweep, []).folder == Path("runs")
+    read = lambda argv: parse(_Sweep, argv)  # noqa: E731
+    assert "[0, 1), got 1.5" in _refused(capsys, read, ["--rates", "0.1", "1.5"])
