@@ -1,5 +1,7 @@
 """Check that a change leaves the learner's behaviour alone: the same tiny runs from
-two checkouts give the same per-step e_p log, weights and evaluation table.
+two checkouts give the same per-step e_p log, weights and evaluation table, and the
+Table II report built from the committed run folders (``docs/results/table2/``) is
+the same file for file.
 
 Each case is a set of learner options on top of ``--preset tiny`` (the synchronous
 collector: bitwise reproducible). Each checkout runs in its own process with its own
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -46,6 +49,27 @@ def run(checkout: Path, options: list[str], run_dir: Path, cache: str) -> None:
     out = subprocess.run(cmd, cwd=checkout, env=env, capture_output=True, text=True)
     if out.returncode:
         raise RuntimeError(f"{cmd} failed:\n{out.stdout[-1500:]}{out.stderr[-1500:]}")
+
+
+REPORT = [
+    "--cases", "noisy", "filtered", "supervised", "paper", "--case-seeds", "paper=0",
+    "--report-only", "--sweep-dir", "docs/results/table2",
+]  # fmt: skip
+
+
+def table2_report(checkout: Path, out: Path) -> dict[str, bytes]:
+    """The Table II report of the committed runs, made by ``checkout``: file -> bytes.
+    The sweep writes its config into the sweep folder, so it reads a copy."""
+    sweep = out / "table2"
+    shutil.copytree(checkout / "docs" / "results" / "table2", sweep)
+    cmd = [sys.executable, str(checkout / "recipes" / "ablation_noise.py"), *REPORT]
+    cmd[cmd.index("docs/results/table2")] = str(sweep)
+    cmd += ["--report-dir", str(out / "report")]
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    done = subprocess.run(cmd, cwd=checkout, env=env, capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"{cmd} failed:\n{done.stderr[-1500:]}")
+    return {f.name: f.read_bytes() for f in sorted((out / "report").iterdir())}
 
 
 def same(a: Path, b: Path) -> dict[str, bool]:
@@ -86,6 +110,12 @@ def main() -> None:
             run(a.base, options, runs[0], cache)
             run(ROOT, options, runs[1], cache)
             result[case] = same(*runs)
+        reports = [
+            table2_report(c, Path(tmp) / n) for c, n in ((a.base, "b"), (ROOT, "h"))
+        ]
+        result["Table II report"] = {
+            name: reports[0][name] == reports[1].get(name) for name in reports[0]
+        }
     print(json.dumps(result))
     if not all(all(v.values()) for v in result.values()):
         raise SystemExit("the runs differ")
