@@ -24,7 +24,16 @@ from fixrl.options import base_type, check_fields, check_value, field_ranges
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The string literal under each field of a dataclass' source."""
+    """The string literal under each field of a dataclass' source, its dataclass
+    bases' fields included (an options class may extend a config)."""
+    docs = {}
+    for base in reversed(cls.__mro__):
+        if dataclasses.is_dataclass(base) and base is not cls:
+            docs.update(_own_field_docs(base))
+    return {**docs, **_own_field_docs(cls)}
+
+
+def _own_field_docs(cls: type) -> dict[str, str]:
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body
     docs = {}
@@ -153,8 +162,9 @@ def parse(
         cls, presets, description=description, preset_help=preset_help, prog=prog
     )
     argv = sys.argv[1:] if argv is None else list(argv)
-    cfg = build_config(cls, vars(parser.parse_args(_switches(cls, argv))), presets)
-    try:
+    values = vars(parser.parse_args(_switches(cls, argv)))
+    try:  # a config that checks itself in __post_init__ raises while it is built
+        cfg = build_config(cls, values, presets)
         check_fields(cfg)
     except ValueError as err:
         parser.error(str(err))

@@ -27,6 +27,12 @@ give a TorchRL learner for the same state. ``reward=``:
   ``info["inlier"] == False``.
 - ``"none"``: reward 0, the bare world (as ``GymStereoFixationEnv``).
 
+``scene=`` and ``scene_changes=`` (beyond the paper) are the TorchRL env's: a
+``SceneConfig`` (or a dict of its fields) and ``SceneChange``s at env steps counted
+since construction (``fixrl.envs.scene_variation``); ``info["scene_version"]`` is the
+number of changes applied. The weak reward's autoencoders are those of the scene at
+construction; a scheduled change is what they never saw.
+
 Why supervised is the default: it is the task's reference reward, exact and ready at
 once. The weak reward is the paper's point, but it costs a pretraining on first use
 (minutes at 200 px) and is the paper's *noisy* case unless the learner applies the
@@ -41,6 +47,7 @@ for the weak reward, the detections, Delta Det, ||Delta q||, ``inlier`` and
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -59,9 +66,13 @@ from fixrl.envs.gym_env import (
     fixation_spaces,
     to_radians,
 )
+from fixrl.envs.scene_variation import SceneChange, SceneConfig, as_scene
 from fixrl.envs.stereo_fixation import StereoFixationEnv
 from fixrl.options import NonNegativeInt, PositiveInt, Range, check_value
-from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
+from fixrl.pretrain import (
+    load_background,
+    load_or_pretrain_autoencoders,
+)
 from fixrl.pretrain.data import GRID
 from fixrl.transforms import GPOutlierFilter
 from fixrl.transforms.gp_filter import N_GP
@@ -88,6 +99,7 @@ INFO_KEYS = {
     "detection_change_px": keys.DETECTION_CHANGE_PX,
     "joint_step_norm": keys.JOINT_STEP_NORM,
     "inlier": keys.INLIER,
+    "scene_version": keys.SCENE_VERSION,
 }
 
 
@@ -122,9 +134,13 @@ class StereoFixationTask(gymnasium.Env):
             reward_median_window: the learner's options of the same names (beyond
             the paper; ``fixrl.transforms.pipeline.RewardSpec``). The impulses'
             generator is reseeded by ``reset(seed=...)``.
+        scene: the scene, a ``SceneConfig`` or a dict of its fields (None: the
+            paper's).
+        scene_changes: ``SceneChange``s (or (at_step, dict) pairs), sorted.
 
     Seed with ``reset(seed=...)``: gymnasium's ``np_random`` then drives the object
-    choice and placement. The GP filter's state is per env (per vector worker).
+    choice and placement, and the seed (through a child stream) the sensor noise.
+    The GP filter's state is per env (per vector worker).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -156,6 +172,8 @@ class StereoFixationTask(gymnasium.Env):
         impulse_rate: float = 0.0,
         impulse_run_length: int = 1,
         reward_median_window: int = 0,
+        scene: SceneConfig | dict | None = None,
+        scene_changes: Iterable[SceneChange] = (),
     ):
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
@@ -189,6 +207,8 @@ class StereoFixationTask(gymnasium.Env):
             max_steps=max_steps,
             image_size=image_size,
             max_step_rad=max_step_rad,
+            scene=as_scene(scene),
+            scene_changes=scene_changes,
         )
         self.sim, self.config = base.sim, base.config
         if reward == "weak" and detection == "autoencoder" and autoencoders is None:
@@ -199,6 +219,7 @@ class StereoFixationTask(gymnasium.Env):
                 cache=cache,
                 ae_grid=ae_grid,
                 ae_epochs=ae_epochs,
+                scene=base.sim.scene,
             )
         background = (
             load_background(base.sim.scene_hash(), cache, detector_input=detector_input)
@@ -265,6 +286,8 @@ class StereoFixationTask(gymnasium.Env):
             # gymnasium's generator is the env's: copy its state into the episodes'
             base = self.torchrl_env.base_env
             base.set_generator_state(self.np_random.bit_generator.state)
+            if seed is not None:
+                base.sim.seed_noise(int(seed))
             for noise in self._impulses:
                 noise.generator.manual_seed(0 if seed is None else int(seed))
             self._seeded = True

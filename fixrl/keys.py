@@ -23,6 +23,11 @@ FIXATION_ERROR_PX = (TRUTH, "fixation_error_px")  # e_p, eq. 11
 # paper: the controlled impulse study), for the filter's precision and recall
 IMPULSE = (TRUTH, "impulse")
 
+# beyond the paper, scene variation (fixrl.envs.scene_variation): int64 (1,), the
+# number of scheduled scene changes applied so far, for logs to say when one came
+SCENE = "scene"
+SCENE_VERSION = (SCENE, "version")
+
 GRAY_LEFT = "gray_left"  # float (1, 50, 50) grayscale image in [0, 1]
 GRAY_RIGHT = "gray_right"
 # float (3, 50, 50) RGB in [0, 1]: the colour anomaly detector's input (beyond the

@@ -86,6 +86,9 @@ def test_the_show_command_line(capsys):
     assert show.parse_args(["--head"]).head is True
     assert show.parse_args([]).out == Path("runs/show")
     assert "--seed" in _refused(capsys, show.parse_args, ["--seed", "-1"])
+    # the scene's own checks (in SceneConfig.__post_init__) exit the same way
+    assert "distractors" in _refused(capsys, show.parse_args, ["--distractors", "99"])
+    assert show.parse_args(["--table", "checker", "--noise-std", "2"]).noise_std == 2
 
 
 def test_positionals_and_a_switch_before_them(capsys):

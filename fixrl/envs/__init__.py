@@ -4,6 +4,7 @@ import gymnasium
 
 from fixrl.envs.gym_env import GYM_ENTRY_POINT, GYM_ID, GymStereoFixationEnv
 from fixrl.envs.objects import ObjectSpec, load_object_set
+from fixrl.envs.scene_variation import SceneChange, SceneConfig
 from fixrl.envs.simulator import HeadConfig, StereoHeadSim
 from fixrl.envs.stereo_fixation import StereoFixationEnv
 
@@ -16,6 +17,8 @@ __all__ = [
     "GymStereoFixationEnv",
     "HeadConfig",
     "ObjectSpec",
+    "SceneChange",
+    "SceneConfig",
     "StereoFixationEnv",
     "StereoHeadSim",
     "load_object_set",

@@ -15,11 +15,14 @@ Episodes end as *truncated* after ``max_steps`` = N_eps = 35 steps.
 
 ``info`` holds **privileged** ground truth (the policy must never read it): the exact
 projections of the object's centre of gravity in the 200 x 200 frame, whether they
-lie in the image, and ``fixation_error_px`` (e_p, eq. 11).
+lie in the image, and ``fixation_error_px`` (e_p, eq. 11); and ``scene_version``, the
+number of scheduled scene changes applied (``scene``/``scene_changes``, beyond the
+paper: see ``fixrl.envs.scene_variation``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -28,6 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
+from fixrl.envs.scene_variation import SceneChange, SceneConfig
 from fixrl.envs.simulator import HeadConfig, StereoHeadSim
 
 ActionScale = Literal["unit", "rad"]
@@ -96,9 +100,12 @@ class GymStereoFixationEnv(gymnasium.Env):
             ``"rad"``: actions are Delta q in radians, in [-max_step_rad, max_step_rad].
         empty_table: no object (autoencoder pretraining, SII-C1a).
         render_mode: ``None`` or ``"rgb_array"`` (left and right views side by side).
+        scene: the scene (``SceneConfig``; None: the paper's).
+        scene_changes: ``SceneChange``s at env steps counted since construction.
 
     Seed with ``reset(seed=...)``; the object choice and placement then come from
-    gymnasium's ``np_random`` generator.
+    gymnasium's ``np_random`` generator, the sensor noise from a child stream of the
+    seed.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -113,6 +120,8 @@ class GymStereoFixationEnv(gymnasium.Env):
         action_scale: ActionScale = "unit",
         empty_table: bool = False,
         render_mode: str | None = None,
+        scene: SceneConfig | None = None,
+        scene_changes: Iterable[SceneChange] = (),
     ):
         check_action_scale(action_scale)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -124,7 +133,14 @@ class GymStereoFixationEnv(gymnasium.Env):
         self.config = HeadConfig(
             max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
         )
-        self.sim = StereoHeadSim(object_set, self.config, empty_table=empty_table)
+        self.sim = StereoHeadSim(
+            object_set,
+            self.config,
+            empty_table=empty_table,
+            scene=scene,
+            scene_changes=scene_changes,
+        )
+        self.sim.seed_noise(None)  # unseeded like np_random until reset(seed=...)
         self.action_scale = action_scale
         self.observation_space, self.action_space = fixation_spaces(
             self.sim, action_scale
@@ -150,11 +166,14 @@ class GymStereoFixationEnv(gymnasium.Env):
             "in_view_left": bool(in_view[0]),
             "in_view_right": bool(in_view[1]),
             "fixation_error_px": self.sim.fixation_error_px(),
+            "scene_version": self.sim.scene_version,
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Algorithm 1, lines 5-6: a new random object, then the head back to s_0."""
         super().reset(seed=seed)
+        if seed is not None:
+            self.sim.seed_noise(seed)
         self.sim.place_object(self.np_random)
         self.sim.set_joints(np.asarray(self.config.initial_joints, dtype=float))
         self._t = 0
@@ -163,6 +182,7 @@ class GymStereoFixationEnv(gymnasium.Env):
     def step(self, action):
         action = to_radians(action, self.sim, self.action_scale)
         self.sim.apply_action(action)
+        self.sim.count_step()
         self._t += 1
         truncated = self._t >= self.config.max_steps
         return self._observation(), 0.0, False, truncated, self._info()

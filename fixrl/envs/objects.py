@@ -22,6 +22,11 @@ SHAPE_SIZES: dict[str, tuple[str, ...]] = {
     "ellipsoid": ("semi_x", "semi_y", "semi_z"),
     "cone": ("base_radius", "height"),
     "torus": ("major_radius", "tube_radius"),
+    # convex meshes of the distractor set (no target has them, beyond the paper)
+    "square_pyramid": ("half_base", "height"),
+    "tri_prism": ("radius", "half_height"),
+    "hex_prism": ("radius", "half_height"),
+    "wedge": ("half_x", "half_y", "half_z"),
 }
 BUILTIN_SETS = ("train", "test", "all")
 MAX_SIZE_M = 0.15  # larger objects would not fit the tabletop region
@@ -48,6 +53,10 @@ class ObjectSpec:
             "ellipsoid": lambda: s[2],
             "cone": lambda: s[1] / 4.0,  # a solid cone's centroid is at h/4
             "torus": lambda: s[1],
+            "square_pyramid": lambda: s[1] / 4.0,  # like the cone's centroid
+            "tri_prism": lambda: s[1],
+            "hex_prism": lambda: s[1],
+            "wedge": lambda: 2.0 * s[2] / 3.0,  # a right triangle's centroid
         }[self.shape]()
 
     @property
@@ -62,6 +71,10 @@ class ObjectSpec:
             "ellipsoid": lambda: max(s[0], s[1]),
             "cone": lambda: s[0],
             "torus": lambda: s[0] + s[1],
+            "square_pyramid": lambda: math.hypot(s[0], s[0]),
+            "tri_prism": lambda: s[0],
+            "hex_prism": lambda: s[0],
+            "wedge": lambda: math.hypot(s[0], s[1]),
         }[self.shape]()
 
 

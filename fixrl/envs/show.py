@@ -27,6 +27,7 @@ from fixrl.cli import parse
 from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.envs.objects import load_object_set  # noqa: E402
 from fixrl.envs.scene import HEAD_GROUP, OBJECT_GROUP  # noqa: E402
+from fixrl.envs.scene_variation import SCENE_FIELDS, SceneConfig  # noqa: E402
 from fixrl.envs.simulator import HeadConfig, StereoHeadSim  # noqa: E402
 from fixrl.options import NonNegativeInt  # noqa: E402
 
@@ -92,13 +93,13 @@ def fixation_views(sim: StereoHeadSim, out: Path) -> list[Path]:
     return paths
 
 
-def object_overview(out: Path, seed: int) -> Path:
+def object_overview(out: Path, seed: int, scene: SceneConfig | None = None) -> Path:
     """Fig. 7: each training and test object on the table, seen by a close camera."""
     sets = {
         "training set": load_object_set("train"),
         "test set": load_object_set("test"),
     }
-    sim = StereoHeadSim("all")
+    sim = StereoHeadSim("all", scene=scene)
     rng = np.random.default_rng(seed)
     renderer = mujoco.Renderer(sim.model, OBJECT_VIEW[1], OBJECT_VIEW[0])
     camera = mujoco.MjvCamera()
@@ -155,8 +156,9 @@ def scene_overview(sim: StereoHeadSim, out: Path, show_head: bool) -> Path:
 
 
 @dataclass(frozen=True)
-class ShowOptions:
-    """The command line of ``python -m fixrl.envs.show``."""
+class ShowOptions(SceneConfig):
+    """The command line of ``python -m fixrl.envs.show``: the views, and the scene
+    (``SceneConfig``'s options; the defaults are the paper's scene)."""
 
     out: Path = Path("runs/show")
     """Folder for the PNGs (created)."""
@@ -180,12 +182,13 @@ def parse_args(argv: list[str] | None = None) -> ShowOptions:
 def main(argv: list[str] | None = None) -> list[Path]:
     args = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    sim = StereoHeadSim(args.object_set, HeadConfig())
+    scene = SceneConfig(**{name: getattr(args, name) for name in SCENE_FIELDS})
+    sim = StereoHeadSim(args.object_set, HeadConfig(), scene=scene)
     sim.place_object(np.random.default_rng(args.seed))
     paths = fixation_views(sim, args.out)
     paths.append(scene_overview(sim, args.out, args.head))
     sim.close()
-    paths.append(object_overview(args.out, args.seed))
+    paths.append(object_overview(args.out, args.seed, scene))
     for path in paths:
         print(path)
     return paths

@@ -1,13 +1,17 @@
 """The stereo head world (paper SII-B, SIII-A), framework-free.
 
-``StereoHeadSim`` owns the MuJoCo model, the object placement, the joint limits and
-the privileged ground truth. ``StereoFixationEnv`` (TorchRL) and
-``GymStereoFixationEnv`` (gymnasium) are thin adapters around it.
+``StereoHeadSim`` owns the MuJoCo model, the object placement, the joint limits,
+the privileged ground truth and the scene (``SceneConfig``: lights, table, clutter,
+sensor noise, and its scheduled changes; beyond the paper, default = the paper's).
+``StereoFixationEnv`` (TorchRL) and ``GymStereoFixationEnv`` (gymnasium) are thin
+adapters around it.
 """
 
 from __future__ import annotations
 
+import copy
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +20,7 @@ import numpy as np
 
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.envs import geometry
+from fixrl.envs.clutter import load_distractors
 from fixrl.envs.objects import ObjectSpec, load_object_set
 from fixrl.envs.render import MultiCameraRenderer
 from fixrl.envs.scene import (
@@ -24,6 +29,14 @@ from fixrl.envs.scene import (
     VISIBLE_GROUP,
     build_model,
     scene_hash,
+)
+from fixrl.envs.scene_editor import SceneEditor, table_assets
+from fixrl.envs.scene_variation import (
+    SceneChange,
+    SceneConfig,
+    SceneSchedule,
+    add_sensor_noise,
+    noise_generator,
 )
 
 CAMERAS = ("left_camera", "right_camera")
@@ -76,7 +89,11 @@ class StereoHeadSim:
     Args:
         object_set: ``"train"``, ``"test"``, ``"all"`` or a path to a JSON set file.
         config: task parameters.
-        empty_table: show no object (autoencoder pretraining data, SII-C1a).
+        empty_table: show no object (autoencoder pretraining data, SII-C1a); the
+            scene's distractors still stand (they are part of the empty table).
+        scene: the scene (None: the paper's); see ``fixrl.envs.scene_variation``.
+        scene_changes: ``SceneChange``s applied by ``count_step`` when their env
+            step comes; the model is built to show every scene they lead to.
     """
 
     def __init__(
@@ -84,11 +101,20 @@ class StereoHeadSim:
         object_set: str | Path = "train",
         config: HeadConfig | None = None,
         empty_table: bool = False,
+        scene: SceneConfig | None = None,
+        scene_changes: Iterable[SceneChange] = (),
     ):
         self.config = config or HeadConfig()
         self.empty_table = empty_table
         self.objects: tuple[ObjectSpec, ...] = load_object_set(object_set)
-        self.model = build_model(self.objects)
+        self.schedule = SceneSchedule(scene, scene_changes)
+        scenes = self.schedule.scenes
+        self.distractors: tuple[ObjectSpec, ...] = (
+            load_distractors() if any(s.distractors for s in scenes) else ()
+        )
+        self.model = build_model(
+            self.objects, self.distractors, table_assets(s.table for s in scenes)
+        )
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._qpos_adr = np.array(
@@ -119,6 +145,10 @@ class StereoHeadSim:
         ]
         self.object_index: int | None = None
         self._renderer: MultiCameraRenderer | None = None
+        self._editor = SceneEditor(self.model, self.distractors, self._table_top_z)
+        self._editor.apply(self.data, self.scene_now)
+        self.noise_rng = noise_generator(0)
+        """The sensor noise's generator; the envs reseed it from their seed."""
         initial = np.asarray(self.config.initial_joints, dtype=float)
         if np.any(initial < self.joint_low) or np.any(initial > self.joint_high):
             raise ValueError(
@@ -183,14 +213,61 @@ class StereoHeadSim:
         self.object_index = index
         mujoco.mj_kinematics(m, d)
 
+    # -- scene --------------------------------------------------------------------
+    @property
+    def scene(self) -> SceneConfig:
+        """The scene at construction: what the empty-table images (and hash) show."""
+        return self.schedule.scenes[0]
+
+    @property
+    def scene_now(self) -> SceneConfig:
+        """The scene shown now (``scene`` after the changes applied so far)."""
+        return self.schedule.current
+
+    @property
+    def scene_version(self) -> int:
+        """The number of scheduled changes applied so far."""
+        return self.schedule.version
+
+    def count_step(self) -> int:
+        """Count one env step and apply the change that falls due (in place);
+        returns the scene version."""
+        if self.schedule.advance():
+            self._editor.apply(self.data, self.scene_now)
+        return self.scene_version
+
+    def seed_noise(self, seed: int | None) -> None:
+        """Restart the sensor noise's generator from an env seed."""
+        self.noise_rng = noise_generator(seed)
+
+    def scene_state(self) -> dict:
+        """The checkpointable scene state: env steps counted, scene version and the
+        sensor noise's generator state."""
+        return {
+            **self.schedule.state(),
+            "noise_rng": copy.deepcopy(self.noise_rng.bit_generator.state),
+        }
+
+    def set_scene_state(self, state: dict) -> None:
+        """Restore a ``scene_state()`` (and show that version's scene)."""
+        self.schedule.set_state(state)
+        self._editor.apply(self.data, self.scene_now)
+        self.noise_rng.bit_generator.state = copy.deepcopy(state["noise_rng"])
+
     # -- sensing ------------------------------------------------------------------
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """(left, right) uint8 RGB images; the GL context is created on first use."""
+        """(left, right) uint8 RGB images, with the scene's sensor noise if any; the
+        GL context is created on first use."""
         if self._renderer is None:
             self._renderer = MultiCameraRenderer(
                 self.model, CAMERAS, self.config.image_size
             )
         left, right = self._renderer.render(self.data)
+        std = self.scene_now.noise_std
+        if std > 0:
+            left, right = (
+                add_sensor_noise(i, std, self.noise_rng) for i in (left, right)
+            )
         return left, right
 
     @property
@@ -237,13 +314,18 @@ class StereoHeadSim:
         return np.clip(q, self.joint_low, self.joint_high)
 
     def scene_hash(self) -> str:
-        """Hash of what the empty-table images depend on (scene file and image size)."""
+        """Hash of what the empty-table images depend on (scene file, image size and
+        the scene at construction, which the default leaves out: the paper scene's
+        hash is what it always was). Scheduled changes are not in it: autoencoders
+        learn the scene a run starts in."""
+        extra = () if self.scene.is_default() else (self.scene.cache_key(),)
         return scene_hash(
             self.config.image_size,
             self.config.region_x,
             self.config.region_y,
             tuple(self.joint_low),
             tuple(self.joint_high),
+            *extra,
         )
 
     def close(self) -> None:

@@ -5,11 +5,20 @@ action Delta q bounded by ``max_step_rad``; episodes of ``max_steps`` = N_eps = 
 steps end as *truncated*. The env itself is reward-free (reward 0): the reward case
 of an experiment is a choice of transforms (``fixrl.transforms``). Privileged ground
 truth is written under the ``"truth"`` prefix (see ``fixrl.keys``).
+
+Scene variation (beyond the paper): ``scene=`` a ``SceneConfig`` (lights, table,
+clutter, sensor noise) and ``scene_changes=`` ``SceneChange``s applied when the env's
+step counter (steps since construction, across episodes) reaches their ``at_step``.
+Every output carries ``("scene", "version")``, the number of changes applied. A
+resumed run restores ``episode_rng_state`` with ``set_generator_state`` and
+``episode_scene_state`` with ``set_scene_state`` (the step counter, the version and
+the sensor noise's generator at the current episode's reset), then resets.
 """
 
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +29,7 @@ from torchrl.envs import EnvBase
 
 from fixrl import keys
 from fixrl.constants import EPISODE_STEPS, MAX_STEP_RAD
+from fixrl.envs.scene_variation import SceneChange, SceneConfig
 from fixrl.envs.simulator import (
     FULL_IMAGE_SIZE,
     HeadConfig,
@@ -33,11 +43,14 @@ class StereoFixationEnv(EnvBase):
 
     Args:
         object_set: ``"train"``, ``"test"``, ``"all"`` or a path to a JSON set file.
-        seed: seed of the env's own generator (object choice and placement).
+        seed: seed of the env's own generator (object choice and placement) and,
+            through a child stream, of the sensor noise.
         max_steps: N_eps, steps per episode (Table I: 35).
         image_size: side of the camera images (200 in the paper; small for tests).
         max_step_rad: bound of each action component (rad).
         empty_table: no object (autoencoder pretraining, SII-C1a).
+        scene: the scene (``SceneConfig``; None: the paper's).
+        scene_changes: ``SceneChange``s, sorted by ``at_step``.
         device: torch device of the output tensors.
     """
 
@@ -52,14 +65,24 @@ class StereoFixationEnv(EnvBase):
         image_size: int = FULL_IMAGE_SIZE,
         max_step_rad: float = MAX_STEP_RAD,
         empty_table: bool = False,
+        scene: SceneConfig | None = None,
+        scene_changes: Iterable[SceneChange] = (),
         device: str | torch.device = "cpu",
     ):
         super().__init__(device=device, batch_size=torch.Size([]))
         self.config = HeadConfig(
             max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
         )
-        self.sim = StereoHeadSim(object_set, self.config, empty_table=empty_table)
+        self.sim = StereoHeadSim(
+            object_set,
+            self.config,
+            empty_table=empty_table,
+            scene=scene,
+            scene_changes=scene_changes,
+        )
         self._rng = np.random.default_rng(seed)
+        self.sim.seed_noise(seed)
+        self.episode_scene_state = self.sim.scene_state()
         self._t = 0
         self._make_specs()
 
@@ -85,6 +108,9 @@ class StereoFixationEnv(EnvBase):
                 keys.PIXELS_RIGHT: pixels.clone(),
                 keys.JOINTS: Bounded(low, high, (3,), dtype=torch.float32, device=dev),
                 keys.TRUTH: truth,
+                keys.SCENE: Composite(
+                    version=Unbounded((1,), dtype=torch.int64, device=dev), device=dev
+                ),
             },
             device=dev,
         )
@@ -140,6 +166,11 @@ class StereoFixationEnv(EnvBase):
                         [fixation_error(uv_l, uv_r)], dtype=f32, device=dev
                     ),
                 },
+                keys.SCENE: {
+                    "version": torch.tensor(
+                        [self.sim.scene_version], dtype=torch.int64, device=dev
+                    )
+                },
                 "done": flag,
                 "truncated": flag.clone(),
                 "terminated": torch.zeros(1, dtype=torch.bool, device=dev),
@@ -153,6 +184,7 @@ class StereoFixationEnv(EnvBase):
     ) -> TensorDictBase:
         # Algorithm 1, lines 5-6: a new random object, then back to s_0
         self.episode_rng_state = copy.deepcopy(self._rng.bit_generator.state)
+        self.episode_scene_state = self.sim.scene_state()
         self.sim.place_object(self._rng)
         self.sim.set_joints(np.asarray(self.config.initial_joints, dtype=float))
         self._t = 0
@@ -166,6 +198,7 @@ class StereoFixationEnv(EnvBase):
                 "output (the env does not clamp NaN or inf)"
             )
         self.sim.apply_action(action)
+        self.sim.count_step()  # a change due at this step shows in its observation
         self._t += 1
         out = self._observation(truncated=self._t >= self.config.max_steps)
         # the env is reward-free: the reward case is a choice of transforms
@@ -178,8 +211,22 @@ class StereoFixationEnv(EnvBase):
         object and placement: how a resumed run continues exactly where it stopped."""
         self._rng.bit_generator.state = copy.deepcopy(state)
 
+    def scene_state(self) -> dict:
+        """The scene's checkpointable state now: env steps counted, scene version
+        (changes applied) and the sensor noise's generator state. The generator of
+        the placements is ``set_generator_state``'s, kept apart."""
+        return self.sim.scene_state()
+
+    def set_scene_state(self, state: dict) -> None:
+        """Restore a ``scene_state()``, e.g. ``episode_scene_state`` (the state at the
+        current episode's reset): with ``set_generator_state(episode_rng_state)``,
+        the next reset replays that episode, scene and noise included, and the
+        scheduled changes come at the same steps."""
+        self.sim.set_scene_state(state)
+
     def _set_seed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)
+        self.sim.seed_noise(seed)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         self.sim.close()

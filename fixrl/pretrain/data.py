@@ -10,7 +10,9 @@ camera's own grid point.
 
 Databases are cached as uint8 ``.npy`` files under ``cache_dir()/data/<key>/``, with
 ``<key>`` a hash of the scene (``StereoHeadSim.scene_hash()``), the grid and the gray
-size, so a changed scene never reuses stale images.
+size, so a changed scene never reuses stale images. ``GridSpec.scene`` (beyond the
+paper) renders another scene's empty table (its distractors included); the paper's
+scene keeps the keys it always had.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from tqdm.auto import tqdm
 
 from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.envs import HeadConfig, StereoHeadSim
+from fixrl.envs.scene_variation import SceneConfig, as_scene
 from fixrl.transforms.grayscale import (
     CHANNELS,
     GRAY_SIZE,
@@ -58,17 +61,28 @@ class GridSpec:
     """Side of the stored small images (50 in the paper), gray or colour."""
     detector_input: str = "gray"
     """What the detector reads: 'gray' (the paper's) or 'rgb' (colour, 3 channels)."""
+    scene: SceneConfig | None = None
+    """The scene rendered (``SceneConfig`` or a dict of its fields, as a checkpoint
+    stores it); None: the paper's."""
 
     def __post_init__(self) -> None:
         if self.n_pan < 1 or self.n_tilt < 1:
             raise ValueError(f"grid must be >= 1 x 1, got {self.n_pan} x {self.n_tilt}")
         check_detector_input(self.detector_input)
+        scene = as_scene(self.scene)
+        # the paper's scene is None, so that its databases and checkpoints are the
+        # ones written before scenes could vary
+        object.__setattr__(
+            self, "scene", None if scene and scene.is_default() else scene
+        )
 
 
 def database_key(scene_hash: str, spec: GridSpec) -> str:
     """Cache key of a database: hash of the scene and of the grid settings (gray
-    databases keep the key they had before colour existed)."""
+    databases keep the key they had before colour existed; the scene is in
+    ``scene_hash``)."""
     fields = asdict(spec)
+    del fields["scene"]
     if fields["detector_input"] == "gray":
         del fields["detector_input"]
     text = json.dumps({"scene": scene_hash, **fields}, sort_keys=True)
@@ -115,7 +129,10 @@ def load_or_build_database(
     """
     spec = spec or GridSpec()
     sim = StereoHeadSim(
-        "train", HeadConfig(image_size=spec.image_size), empty_table=True
+        "train",
+        HeadConfig(image_size=spec.image_size),
+        empty_table=True,
+        scene=spec.scene,
     )
     try:
         scene = sim.scene_hash()

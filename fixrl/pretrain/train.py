@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from fixrl.envs.scene_variation import SceneConfig
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
 from fixrl.options import (
     NonNegativeInt,
@@ -312,11 +313,13 @@ def load_or_pretrain_autoencoders(
     ae_grid: int = GRID,
     ae_epochs: int | None = None,
     progress: bool = False,
+    scene: SceneConfig | None = None,
 ) -> tuple[TiedAutoencoder, TiedAutoencoder]:
     """The scene's pretrained (left, right) autoencoders; pretrained first if none
-    match (SII-C1a), for the learner and the gymnasium task alike. A file lock in
-    the cache makes concurrent envs (vector workers, async collectors) pretrain
-    once and the others wait."""
+    match (SII-C1a), for the learner and the gymnasium task alike: on the empty
+    table of ``scene`` (None: the paper's), whose ``scene_hash`` the caller gives.
+    A file lock in the cache makes concurrent envs (vector workers, async
+    collectors) pretrain once and the others wait."""
     folder = cache_dir(cache)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "pretrain.lock", "w") as lock:
@@ -333,6 +336,7 @@ def load_or_pretrain_autoencoders(
             n_tilt=ae_grid,
             image_size=image_size,
             detector_input=detector_input,
+            scene=scene,
         )
         epochs = {"epochs": ae_epochs} if ae_epochs else {}
         pretrain(PretrainConfig(grid=grid, cache=cache, progress=progress, **epochs))

@@ -161,6 +161,7 @@ def _autoencoders(cfg: LearnerConfig, base: StereoFixationEnv):
         ae_grid=cfg.ae_grid,
         ae_epochs=cfg.ae_epochs or None,
         progress=cfg.progress,
+        scene=base.sim.scene,
     )
 
 
