@@ -155,10 +155,16 @@ def train(
     )
     greedy = GreedyCurve(cfg)  # the greedy learning curve, beside training's
     t0, first_step, updates, smoothed = time.time(), state.step, [], None
+    scene_version = None  # beyond the paper: the scene changes (--scene-changes)
     for batch in collector:  # lines 5-10: frames_per_batch steps of pi + noise
         n = batch.numel()
         errors = batch.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1).numpy()
         logs.fixation_errors(state.step + 1, errors)
+        if cfg.scene_changes:  # say when the scene changed, in the log and CSVs
+            version = int(batch.get(("next", *keys.SCENE_VERSION)).max())
+            if scene_version is not None and version != scene_version:
+                tqdm.write(f"[scene] version {version} from step <= {state.step + n}")
+            scene_version = version
 
         # line 3 (cond): t < N_gp, or |Delta Det - f(||Delta q||)| < th
         if gp_filter is None:  # supervised reward: every transition is kept
@@ -202,15 +208,18 @@ def train(
             elapsed = max(time.time() - t0, 1e-9)
             metrics["steps_per_s"] = (state.step - first_step) / elapsed
             metrics["exploration_std"] = agent.exploration_std
+            if cfg.scene_changes:
+                metrics["scene_version"] = float(scene_version)
             logs.scalars(metrics, state.step)
             updates = []
         if greedy.due(state.step, n):  # restores the RNG streams it touches
-            logs.scalars(greedy(agent.actor), state.step)
+            logs.scalars(greedy(agent.actor, state.step), state.step)
 
         # checkpoint (and this run's Fig. 8) every checkpoint_every steps
         if state.step % cfg.checkpoint_every == 0 or state.step >= cfg.total_steps:
             state.save(
-                env_rng=env.base_env.episode_rng_state if env is not None else None
+                env_rng=env.base_env.episode_rng_state if env is not None else None,
+                env_scene=env.base_env.episode_scene_state if env is not None else None,
             )
             logs.learning_curve(cfg.episode_steps, title=run_dir.name)
             if cfg.stop_after and state.step >= cfg.stop_after:
@@ -238,12 +247,17 @@ def make_collector(
         total_frames=cfg.total_steps - state.step,
     )
     if cfg.collector == "sync":
-        if state.env_rng is not None:  # replay the episodes after the checkpoint
-            make_env = dataclasses.replace(make_env, generator_state=state.env_rng)
+        # replay the episodes after the checkpoint, in the scenes they had
+        make_env = dataclasses.replace(
+            make_env,
+            generator_state=state.env_rng,
+            scene_state=state.env_scene,
+            start_step=state.step,
+        )
         env = make_env()
         return Collector(env, agent.explore, device=cfg.device, **frames), env
     collector = AsyncCollector(
-        dataclasses.replace(make_env, render_threads=1),
+        dataclasses.replace(make_env, render_threads=1, start_step=state.step),
         agent.explore,
         num_threads=cfg.threads,
         device="cpu" if cfg.device == "cpu" else None,

@@ -19,6 +19,8 @@ ddpg_filtered = load_recipe("ddpg_filtered")
 
 BAD = {
     "reward": "magic",
+    "scene": ("brightness=2",),
+    "scene_changes": ("50000:light_intensity=-1",),
     "total_steps": -5,
     "episode_steps": 0,
     "batch_size": 1,

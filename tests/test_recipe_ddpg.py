@@ -435,3 +435,38 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
     assert stds[0] < 0.02 and stds[-1] == pytest.approx(0.005, abs=1e-6)
     steps = _stored(whole, tiny(whole, **opts)).get("steps_to_next_obs")
     assert set(steps.reshape(-1).tolist()) == {1.0, 2.0, 3.0}
+
+
+def test_scene_changes_come_at_their_steps_also_across_a_resume(cache, tmp_path):
+    """A cluttered run whose light and table change at steps 140 and 245: the
+    scene version logged steps up at those steps, and a run stopped at its first
+    checkpoint (175) and resumed ends with the uninterrupted run's logs and weights;
+    the evaluation runs in the last scene."""
+    opts = dict(
+        scene=("distractors=2",),
+        scene_changes=("140:light_intensity=0.5", "245:table=dark_wood"),
+        eval_episodes=1,
+        video_episodes=0,
+        greedy_eval_every=175,
+    )
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    ddpg_filtered.main(tiny(whole, **opts))
+    assert ddpg_filtered.main(tiny(split, stop_after=175, **opts)) == {}
+    ddpg_filtered.main(tiny(split, resume=True, **opts))
+    logs = ("fixation_error.csv", "metrics/scalars/scene_version.csv")
+    for name in (*logs, "metrics/scalars/greedy_fixation_error_px.csv"):
+        assert (split / name).read_text() == (whole / name).read_text(), name
+    assert _same_weights(_weights(split), _weights(whole))
+    rows = [r.split(",") for r in (whole / logs[1]).read_text().split()]
+    versions = {int(step): float(v) for step, v in rows}
+    assert {s: versions[s] for s in (105, 140, 210, 245, 350)} == {
+        105: 0,
+        140: 1,
+        210: 1,
+        245: 2,
+        350: 2,
+    }
+    env = build_env(tiny(whole, **opts), object_set="test", seed=0, training=False)
+    assert env.base_env.sim.scene.table == "dark_wood"  # what the evaluation saw
+    assert env.base_env.sim.scene.distractors == 2
+    env.close()

@@ -30,6 +30,7 @@ from fixrl.config.migrate import (
     CONFIG_VERSION,
     migrate,
 )
+from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
 from fixrl.options import (
@@ -132,6 +133,16 @@ class LearnerConfig:
     """Steps an impulse holds its wrong position (1: isolated impulses)."""
     image_size: Annotated[int, Range(16)] = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
+    scene: tuple[str, ...] = ()
+    """Beyond the paper: the scene the run starts in, as SceneConfig field=value
+    words, e.g. distractors=4 table=checker light_intensity=0.8 (fixrl.envs.
+    scene_variation; none: the paper's scene). Distractors are part of the empty
+    table the autoencoders learn."""
+    scene_changes: tuple[str, ...] = ()
+    """Beyond the paper: scene changes during training, STEP:field=value words (the
+    words of one step make one change), e.g. 50000:light_intensity=0.6
+    50000:light_azimuth_deg=30. The autoencoders keep the starting scene's; the
+    evaluation runs in the scene after the last change."""
     eval_episodes: PositiveInt = 2000
     """Algorithm 2's N_tot test episodes, on each object set."""
     eval_sets: Annotated[tuple[str, ...], NON_EMPTY] = ("train", "test")
@@ -268,9 +279,10 @@ def fingerprint(cfg: LearnerConfig) -> str:
     """Hash of the options that must not change across a resume (an option added
     after the hash's format is left out while it has the value runs had before it)."""
     volatile = RUNTIME_OPTIONS | EVAL_OPTIONS
+    values = json.loads(json.dumps(dataclasses.asdict(cfg)))  # tuples as lists
     stable = {
         k: v
-        for k, v in dataclasses.asdict(cfg).items()
+        for k, v in values.items()
         if k not in volatile and not (k in ADDED_AFTER_FINGERPRINT and v == BEFORE[k])
     }
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
@@ -281,6 +293,12 @@ def validate(cfg: LearnerConfig) -> None:
     of the wrong type, outside its choices or range (``check_fields``: the ranges are
     in the field types), or inconsistent with another option."""
     check_fields(cfg)
+    try:  # every scheduled scene is checked here, before the run starts
+        scene_at(parse_scene(cfg.scene), parse_scene_changes(cfg.scene_changes), None)
+    except ValueError as err:
+        raise ValueError(
+            f"scene={cfg.scene!r}, scene_changes={cfg.scene_changes!r}: {err}"
+        ) from None
     period = int(np.lcm(cfg.episode_steps, cfg.frames_per_batch))
     if cfg.checkpoint_every % period:
         raise ValueError(

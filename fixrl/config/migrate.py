@@ -40,12 +40,14 @@ BEFORE: dict[str, object] = {
     "n_step": 1,
     "trunk": "conv",
     "export_policy": "",
+    "scene": [],  # the paper's scene, which never changed
+    "scene_changes": [],
 }
 """Each option some saved config may lack, and the value its run used."""
 
 ADDED_AFTER_FINGERPRINT = frozenset(
     {"filter_two_step", "exploration_std_end", "exploration_decay_steps", "n_step"}
-    | {"trunk"}
+    | {"trunk", "scene", "scene_changes"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

@@ -308,6 +308,10 @@ class SceneSchedule:
     def state(self) -> dict[str, int]:
         return {"steps": self.steps, "version": self.version}
 
+    def state_at(self, steps: int) -> dict[str, int]:
+        """The state after ``steps`` env steps (a run resumed at that step)."""
+        return {"steps": steps, "version": self._due(steps)}
+
     def set_state(self, state: Mapping[str, int]) -> None:
         steps, version = int(state["steps"]), int(state["version"])
         if steps < 0 or version != self._due(steps):

@@ -217,6 +217,13 @@ class StereoFixationEnv(EnvBase):
         the placements is ``set_generator_state``'s, kept apart."""
         return self.sim.scene_state()
 
+    def start_scene_at(self, step: int) -> None:
+        """Count the scene's steps from ``step`` (the scene due then is shown): an
+        env made for a run resumed at that step, whose noise is freshly seeded."""
+        self.sim.set_scene_state(
+            {**self.sim.scene_state(), **self.sim.schedule.state_at(step)}
+        )
+
     def set_scene_state(self, state: dict) -> None:
         """Restore a ``scene_state()``, e.g. ``episode_scene_state`` (the state at the
         current episode's reset): with ``set_generator_state(episode_rng_state)``,

@@ -22,6 +22,7 @@ import numpy as np
 from tensordict.nn import TensorDictModuleBase
 
 from fixrl.config.learner import LearnerConfig
+from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
 from fixrl.evaluation.episodes import episode_seeds, run_test_episodes
 from fixrl.training.checkpoint import rng_state, set_rng_state
 from fixrl.training.learning_curve import read_scalar_csv
@@ -52,11 +53,19 @@ class GreedyCurve:
         every = self.cfg.greedy_eval_every
         return bool(every) and (step % every < n or step >= self.cfg.total_steps)
 
-    def __call__(self, actor: TensorDictModuleBase) -> dict[str, float]:
-        """The greedy e_p of ``actor`` on the fixed episodes (mean, median, seconds)."""
+    def __call__(
+        self, actor: TensorDictModuleBase, step: int | None = None
+    ) -> dict[str, float]:
+        """The greedy e_p of ``actor`` on the fixed episodes (mean, median, seconds),
+        in the scene of training step ``step`` (None: after its last change)."""
         saved, start = rng_state(), time.perf_counter()
+        scene = self._scene(step)
+        if self.env is not None and self.env.base_env.sim.scene != scene:
+            self.close()  # the scene changed since the last evaluation
         if self.env is None:
-            self.env = build_env(self.cfg, object_set="train", seed=0, training=False)
+            self.env = build_env(
+                self.cfg, object_set="train", seed=0, training=False, scene_step=step
+            )
         errors = run_test_episodes(
             self.env,
             actor,
@@ -71,6 +80,10 @@ class GreedyCurve:
             "greedy_fixation_error_median_px": float(np.median(errors)),
             "greedy_eval_s": time.perf_counter() - start,
         }
+
+    def _scene(self, step: int | None):
+        start = parse_scene(self.cfg.scene)
+        return scene_at(start, parse_scene_changes(self.cfg.scene_changes), step)
 
     def close(self) -> None:
         if self.env is not None:

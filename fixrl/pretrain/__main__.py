@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Annotated
 
 from fixrl.cli import parse
+from fixrl.envs.scene_variation import SCENE_FIELDS, SceneConfig
 from fixrl.models.autoencoder import AutoencoderConfig
 from fixrl.options import NonNegativeInt, PositiveFloat, PositiveInt, Range
 from fixrl.pretrain.data import GridSpec
@@ -26,9 +27,11 @@ _GRID, _MODEL, _TRAIN = GridSpec(), AutoencoderConfig(), PretrainConfig()
 
 
 @dataclass(frozen=True)
-class PretrainOptions:
+class PretrainOptions(SceneConfig):
     """The command line of ``python -m fixrl.pretrain``, flat; ``pretrain_config``
-    maps it onto ``PretrainConfig``, ``GridSpec`` and ``AutoencoderConfig``."""
+    maps it onto ``PretrainConfig``, ``GridSpec`` and ``AutoencoderConfig``. The
+    scene's options (``SceneConfig``; default the paper's) say which empty table is
+    rendered, e.g. ``--distractors 4`` for a cluttered one."""
 
     grid: PositiveInt = _GRID.n_pan
     """Grid points per axis: GRID x GRID (pan, tilt) views per camera."""
@@ -70,7 +73,10 @@ class PretrainOptions:
 def pretrain_config(options: PretrainOptions) -> PretrainConfig:
     """The flat command line as the nested ``PretrainConfig``."""
     o = options
-    grid = GridSpec(o.grid, o.grid, o.image_size, o.gray_size, o.detector_input)
+    scene = SceneConfig(**{name: getattr(o, name) for name in SCENE_FIELDS})
+    grid = GridSpec(
+        o.grid, o.grid, o.image_size, o.gray_size, o.detector_input, scene=scene
+    )
     model = AutoencoderConfig(
         o.gray_size, o.conv_channels, o.hidden, o.code, CHANNELS[o.detector_input]
     )

@@ -23,6 +23,7 @@ from torchrl.envs import (
 
 from fixrl import keys
 from fixrl.config.learner import LearnerConfig
+from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
 from fixrl.envs import StereoFixationEnv
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
 from fixrl.transforms import AnomalyDetection, DownsampleGray
@@ -41,6 +42,7 @@ def build_env(
     training: bool,
     detect: bool | None = None,
     autoencoders=None,
+    scene_step: int | None = None,
 ) -> TransformedEnv:
     """The env and the transforms of the reward case, in one ``Compose``.
 
@@ -51,13 +53,22 @@ def build_env(
     state stays where it is checkpointed. Training envs drop the RGB pixels once the
     gray images are made (nothing downstream reads them). Evaluation envs
     (``training=False``) need only the gray images (and keep the pixels, for videos).
+
+    The scene (``cfg.scene``): a training env starts in it and applies
+    ``cfg.scene_changes`` at their steps; an evaluation env shows the scene at
+    training step ``scene_step`` (None: after the last change). The autoencoders
+    are always the starting scene's.
     """
+    start = parse_scene(cfg.scene)
+    changes = parse_scene_changes(cfg.scene_changes)
     base = StereoFixationEnv(
         object_set,
         seed=seed,
         max_steps=cfg.episode_steps,
         image_size=cfg.image_size,
         max_step_rad=cfg.max_step_rad,
+        scene=start if training else scene_at(start, changes, scene_step),
+        scene_changes=changes if training else (),
     )
     transforms: list[Transform] = [InitTracker(), DownsampleGray()]  # pi's input
     spec = reward_spec(cfg)
@@ -65,9 +76,10 @@ def build_env(
         detect = training and spec.needs_autoencoders
     aes = floor = None
     if detect:
-        aes = autoencoders or _autoencoders(cfg, base)
+        learnt = _starting_scene_hash(cfg, base)
+        aes = autoencoders or _autoencoders(cfg, learnt)
         floor = (
-            load_background(base.sim.scene_hash(), detector_input=cfg.detector_input)
+            load_background(learnt, detector_input=cfg.detector_input)
             if cfg.detector_floor
             else None
         )
@@ -124,13 +136,17 @@ def make_gp_filter(
 @dataclass
 class TrainEnvMaker:
     """Picklable ``build_env`` for a training env: what an asynchronous collector
-    calls in its worker process. ``generator_state`` (the env's episode generator,
-    from a checkpoint) makes a resumed synchronous run replay the same episodes."""
+    calls in its worker process. ``generator_state`` and ``scene_state`` (the env's
+    episode generator and scene state, from a checkpoint) make a resumed
+    synchronous run replay the same episodes in the same scenes; ``start_step`` has
+    an asynchronous one's fresh env count the scene's steps from the checkpoint's."""
 
     cfg: LearnerConfig
     seed: int
     autoencoders: object = None
     generator_state: object = None
+    scene_state: object = None
+    start_step: int = 0
     render_threads: int | None = None
     """Mesa llvmpipe rasterizer threads (``LP_NUM_THREADS``) of the process that
     calls this; set before its first GL context. 1 in an async worker: a second
@@ -149,19 +165,36 @@ class TrainEnvMaker:
         )
         if self.generator_state is not None:
             env.base_env.set_generator_state(self.generator_state)
+        if self.scene_state is not None:
+            env.base_env.set_scene_state(self.scene_state)
+        elif self.start_step and self.cfg.scene_changes:
+            env.base_env.start_scene_at(self.start_step)
         return env
 
 
-def _autoencoders(cfg: LearnerConfig, base: StereoFixationEnv):
-    """The pretrained per-camera autoencoders; trains them first if none match."""
+def _starting_scene_hash(cfg: LearnerConfig, base: StereoFixationEnv) -> str:
+    """The hash of the scene the run starts in, whose autoencoders and background
+    floor every env of the run uses (an evaluation env may show a changed one)."""
+    start = parse_scene(cfg.scene)
+    if base.sim.scene == start:
+        return base.sim.scene_hash()
+    other = StereoFixationEnv("train", image_size=cfg.image_size, scene=start)
+    learnt = other.sim.scene_hash()
+    other.close()
+    return learnt
+
+
+def _autoencoders(cfg: LearnerConfig, learnt: str):
+    """The pretrained per-camera autoencoders of the scene hashed ``learnt`` (the
+    run's starting scene); trains them first if none match."""
     return load_or_pretrain_autoencoders(
-        base.sim.scene_hash(),
+        learnt,
         cfg.image_size,
         detector_input=cfg.detector_input,
         ae_grid=cfg.ae_grid,
         ae_epochs=cfg.ae_epochs or None,
         progress=cfg.progress,
-        scene=base.sim.scene,
+        scene=parse_scene(cfg.scene),
     )
 
 
