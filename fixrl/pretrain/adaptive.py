@@ -1,0 +1,191 @@
+"""An adaptive background model (beyond the paper, its own future work, SIV).
+
+The paper's autoencoders learn the empty table once; a change of light or a moved
+object afterwards is an anomaly everywhere, and the reward degrades. Adapting them
+online meets the difficulty the paper names: "during learning, the object is in the
+environment", so a plain update would learn the target as background. Here:
+
+- ``blob_keep``: the pixels far from the detected object, per frame. The detection's
+  blob (a disc around it) is left out of the reconstruction loss
+  (``masked_reconstruction_loss``), so the target is never learned; what persists
+  across episodes (the light, a moved distractor) is in every frame's kept pixels
+  and is learned.
+- ``DriftSignal``: the mean reconstruction error outside the blob, smoothed, against
+  its level on the pretraining images. It rises when the scene changes under the
+  autoencoders and stays near 1 while it does not.
+- ``OnlineAdapter``: a ring buffer of recent frames with their keep masks, and a few
+  Adam steps on the masked loss every ``every`` observed frames; its ``state_dict``
+  holds the weights, the optimizer, the buffer and its generator, so a checkpointed
+  run resumes it exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+def blob_keep(size: int, centres: torch.Tensor, radius: float) -> torch.Tensor:
+    """(N, S, S) bool: True where a pixel of an S x S image is farther than
+    ``radius`` (px of that image) from its frame's centre ``centres`` (N, 2) (u, v)."""
+    axis = torch.arange(size, dtype=torch.float32) + 0.5
+    v, u = torch.meshgrid(axis, axis, indexing="ij")
+    du = u - centres[:, 0, None, None]
+    dv = v - centres[:, 1, None, None]
+    return du.square() + dv.square() > radius**2
+
+
+def masked_reconstruction_loss(
+    image: torch.Tensor, reconstruction: torch.Tensor, keep: torch.Tensor
+) -> torch.Tensor:
+    """Mean over kept pixels of sum_c (I_c - I_hat_c)^2: (N, C, S, S) images and
+    reconstructions, (N, S, S) keep mask. A masked pixel adds nothing to the loss and
+    so nothing to the gradient."""
+    squared = (image - reconstruction).square().sum(-3)
+    kept = keep.to(squared.dtype)
+    return (squared * kept).sum() / kept.sum().clamp(min=1.0)
+
+
+class DriftSignal:
+    """The background error outside the blob, relative to its pretraining level.
+
+    ``reference``: the mean error of the pretraining images (one number per camera).
+    ``update`` folds a batch's mean error over kept pixels into an exponential
+    average; ``ratio`` is that average over the reference (1: no drift)."""
+
+    def __init__(self, reference: Sequence[float], smoothing: float = 0.05):
+        if not 0 < smoothing <= 1 or min(reference) <= 0:
+            raise ValueError(
+                f"DriftSignal needs smoothing in (0, 1] and positive reference "
+                f"errors, got {smoothing} and {list(reference)}"
+            )
+        self.reference = torch.tensor([float(r) for r in reference])
+        self.smoothing = smoothing
+        self.level = self.reference.clone()
+
+    def update(self, errors: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+        """(cameras, N, S, S) error maps and keep masks -> the new ratio per camera."""
+        kept = keep.to(errors.dtype)
+        batch = (errors * kept).sum((-1, -2, -3)) / kept.sum((-1, -2, -3)).clamp(1.0)
+        self.level = (1 - self.smoothing) * self.level + self.smoothing * batch
+        return self.ratio
+
+    @property
+    def ratio(self) -> torch.Tensor:
+        return self.level / self.reference
+
+    def state_dict(self) -> dict:
+        return {"level": self.level.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.level = state["level"].clone()
+
+
+class OnlineAdapter:
+    """Online updates of per-camera autoencoders from the learner's own frames.
+
+    ``observe`` stores frames (uint8 or [0, 1] floats, (N, C, S, S) per camera) with
+    their keep masks in a ring buffer of ``memory`` frames; every ``every`` observed
+    frames ``step`` draws ``batch`` of them per camera and takes ``updates`` Adam
+    steps of ``lr`` on the masked loss. The cost per frame is about
+    ``updates * batch / every`` autoencoder passes forward and backward."""
+
+    def __init__(
+        self,
+        autoencoders: Sequence[nn.Module],
+        *,
+        lr: float = 1e-4,
+        every: int = 500,
+        batch: int = 32,
+        updates: int = 1,
+        memory: int = 2000,
+        seed: int = 0,
+    ):
+        for name, value in (("every", every), ("batch", batch), ("memory", memory)):
+            if value < 1:
+                raise ValueError(f"OnlineAdapter {name} must be >= 1, got {value}")
+        if updates < 0 or not lr > 0:
+            raise ValueError(
+                f"OnlineAdapter needs updates >= 0 and lr > 0, got {updates}, {lr}"
+            )
+        self.autoencoders = list(autoencoders)
+        self.every, self.batch, self.updates = every, batch, updates
+        self.memory = memory
+        params = [p for ae in self.autoencoders for p in ae.parameters()]
+        self.optimizer = torch.optim.Adam(params, lr=lr)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.frames: list[torch.Tensor | None] = [None] * len(self.autoencoders)
+        self.keeps: list[torch.Tensor | None] = [None] * len(self.autoencoders)
+        self.count = 0  # frames observed (per camera)
+        self.since = 0  # frames observed since the last update
+
+    def observe(self, images: Sequence[torch.Tensor], keeps: Sequence[torch.Tensor]):
+        """Store one batch of frames per camera (the newest replace the oldest)."""
+        n = images[0].shape[0]
+        for c, (image, keep) in enumerate(zip(images, keeps, strict=True)):
+            image = _as_uint8(image)
+            if self.frames[c] is None:
+                shape = (self.memory, *image.shape[1:])
+                self.frames[c] = torch.zeros(shape, dtype=torch.uint8)
+                self.keeps[c] = torch.zeros(self.memory, *keep.shape[1:], dtype=bool)
+            slots = (self.count + torch.arange(n)) % self.memory
+            self.frames[c][slots] = image
+            self.keeps[c][slots] = keep
+        self.count += n
+        self.since += n
+
+    @property
+    def due(self) -> bool:
+        return self.since >= self.every and self.count > 0
+
+    def step(self) -> float | None:
+        """The updates, when due: the mean masked loss before them (None: not due)."""
+        if not self.due:
+            return None
+        self.since = 0
+        stored = min(self.count, self.memory)
+        losses = []
+        for ae in self.autoencoders:
+            ae.train()
+        for _ in range(self.updates):
+            index = torch.randint(stored, (self.batch,), generator=self.generator)
+            loss = torch.zeros(())
+            for c, ae in enumerate(self.autoencoders):
+                x = self.frames[c][index].float() / 255.0
+                loss = loss + masked_reconstruction_loss(x, ae(x), self.keeps[c][index])
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            losses.append(float(loss.detach()) / len(self.autoencoders))
+        for ae in self.autoencoders:
+            ae.eval()
+        return sum(losses) / len(losses) if losses else None
+
+    def state_dict(self) -> dict:
+        """Everything a resumed run needs to continue the adaptation exactly."""
+        return {
+            "autoencoders": [ae.state_dict() for ae in self.autoencoders],
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "frames": self.frames,
+            "keeps": self.keeps,
+            "count": self.count,
+            "since": self.since,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for ae, weights in zip(self.autoencoders, state["autoencoders"], strict=True):
+            ae.load_state_dict(weights)
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.frames = [None if f is None else f.clone() for f in state["frames"]]
+        self.keeps = [None if k is None else k.clone() for k in state["keeps"]]
+        self.count, self.since = int(state["count"]), int(state["since"])
+
+
+def _as_uint8(image: torch.Tensor) -> torch.Tensor:
+    if image.dtype == torch.uint8:
+        return image
+    return (image.clamp(0, 1) * 255.0).round().to(torch.uint8)

@@ -1,0 +1,110 @@
+"""The adaptive background model's parts: the masked loss, the drift signal, the
+online adapter and its exact resume (synthetic images, tiny autoencoders)."""
+
+import copy
+
+import torch
+
+from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
+from fixrl.pretrain.adaptive import (
+    DriftSignal,
+    OnlineAdapter,
+    blob_keep,
+    masked_reconstruction_loss,
+)
+from fixrl.transforms.anomaly import channel_error
+
+SIZE = 16
+
+
+def _autoencoder(seed: int = 0) -> TiedAutoencoder:
+    torch.manual_seed(seed)
+    cfg = AutoencoderConfig(image_size=SIZE, conv_channels=2, hidden=16, code=8)
+    return TiedAutoencoder(cfg).eval()
+
+
+def _table(n: int, brightness: float = 0.5) -> torch.Tensor:
+    """(n, 1, S, S) images of a smooth 'table' with a little texture."""
+    u = torch.linspace(0, 1, SIZE)
+    base = brightness + 0.1 * torch.sin(6 * u)[None, :] * torch.cos(4 * u)[:, None]
+    return base.expand(n, 1, SIZE, SIZE).clone()
+
+
+def test_the_blob_is_left_out_of_the_loss_and_of_its_gradient():
+    """No gradient reaches the reconstruction on masked pixels; kept ones get it."""
+    image = torch.rand(2, 3, SIZE, SIZE)
+    reconstruction = torch.rand(2, 3, SIZE, SIZE, requires_grad=True)
+    keep = blob_keep(SIZE, torch.tensor([[8.0, 8.0], [3.0, 12.0]]), radius=3.0)
+    masked_reconstruction_loss(image, reconstruction, keep).backward()
+    grad = reconstruction.grad.abs().sum(1)
+    assert (grad[~keep] == 0).all() and (grad[keep] > 0).all()
+    assert not keep[0, 8, 8] and keep[0, 0, 0] and not keep[1, 12, 3]
+    # the loss ignores what the masked pixels hold
+    other = image.clone()
+    other[~keep.unsqueeze(1).expand_as(other)] = 7.0
+    assert torch.equal(
+        masked_reconstruction_loss(image, reconstruction, keep),
+        masked_reconstruction_loss(other, reconstruction, keep),
+    )
+
+
+def test_the_drift_signal_rises_on_a_lighting_change_and_stays_flat_without():
+    ae = _autoencoder()
+    keep = torch.ones(1, 8, SIZE, SIZE, dtype=torch.bool)
+    with torch.no_grad():
+        reference = channel_error(_table(8), ae(_table(8))).mean().item()
+    still, changed = DriftSignal([reference], 0.2), DriftSignal([reference], 0.2)
+    for _ in range(20):
+        with torch.no_grad():
+            same = channel_error(_table(8), ae(_table(8)))
+            bright = channel_error(_table(8, 0.9), ae(_table(8, 0.9)))
+        still.update(same[None], keep)
+        changed.update(bright[None], keep)
+    assert abs(still.ratio.item() - 1) < 1e-5
+    assert changed.ratio.item() > 1.2
+
+
+def test_the_adapter_learns_the_new_background_but_not_the_masked_target():
+    """After a light change, updates on masked frames lower the background error;
+    a bright target at the same place in every frame, masked, is not learned."""
+    ae = _autoencoder()
+    adapter = OnlineAdapter([ae], lr=3e-3, every=8, batch=8, updates=40, seed=1)
+    frames = _table(8, 0.8)
+    frames[:, :, 6:10, 6:10] = 1.0  # the target, always at the detection
+    keep = blob_keep(SIZE, torch.full((8, 2), 8.0), radius=4.0)
+    with torch.no_grad():
+        before = channel_error(frames, ae(frames))
+    adapter.observe([frames], [keep])
+    assert adapter.due and adapter.step() is not None and not adapter.due
+    with torch.no_grad():
+        after = channel_error(frames, ae(frames))
+    assert after[keep].mean() < 0.5 * before[keep].mean()
+    # the target stays an anomaly: its error is still far above the background's
+    assert after[:, 7:9, 7:9].mean() > 3 * after[keep].mean()
+
+
+def test_the_adapter_resumes_exactly():
+    """An adapter restored from its state_dict continues like the uninterrupted
+    one: the same draws, the same weights."""
+
+    def frames(i):
+        return _table(4, 0.6 + 0.05 * i), torch.ones(4, SIZE, SIZE, dtype=torch.bool)
+
+    whole = OnlineAdapter([_autoencoder()], every=4, batch=4, updates=2, memory=6)
+    for i in range(3):
+        whole.observe(*map(lambda x: [x], frames(i)))
+        whole.step()
+    state = copy.deepcopy(whole.state_dict())
+    whole.observe(*map(lambda x: [x], frames(3)))
+    whole.step()
+
+    resumed = OnlineAdapter([_autoencoder(5)], every=4, batch=4, updates=2, memory=6)
+    resumed.load_state_dict(state)
+    resumed.observe(*map(lambda x: [x], frames(3)))
+    resumed.step()
+    for a, b in zip(
+        whole.autoencoders[0].state_dict().values(),
+        resumed.autoencoders[0].state_dict().values(),
+        strict=True,
+    ):
+        assert torch.equal(a, b)
