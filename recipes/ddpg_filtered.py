@@ -45,6 +45,7 @@ from fixrl.ddpg.n_step import NStepReturns
 from fixrl.ddpg.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer
 from fixrl.evaluation.greedy_curve import GreedyCurve
 from fixrl.evaluation.parallel import evaluate_and_report
+from fixrl.training.adaptation import BackgroundAdaptation
 from fixrl.training.logs import Logs
 from fixrl.training.policy_file import (
     export_policy,
@@ -144,6 +145,10 @@ def train(
     if state.step >= cfg.total_steps:
         return True
     collector, env = make_collector(cfg, make_env, agent, state)
+    # beyond the paper: the env's autoencoders adapt to the scene (sync only)
+    adaptation = BackgroundAdaptation(cfg, env) if cfg.adapt_background else None
+    if adaptation is not None and state.adaptation is not None:
+        adaptation.load_state_dict(state.adaptation)
     state.restore_rng()  # after the collector's construction (it runs the policy)
 
     bar = tqdm(
@@ -156,6 +161,7 @@ def train(
     greedy = GreedyCurve(cfg)  # the greedy learning curve, beside training's
     t0, first_step, updates, smoothed = time.time(), state.step, [], None
     scene_version = None  # beyond the paper: the scene changes (--scene-changes)
+    adapted: dict[str, float] = {}  # and the adaptive background's last metrics
     for batch in collector:  # lines 5-10: frames_per_batch steps of pi + noise
         n = batch.numel()
         errors = batch.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1).numpy()
@@ -165,6 +171,8 @@ def train(
             if scene_version is not None and version != scene_version:
                 tqdm.write(f"[scene] version {version} from step <= {state.step + n}")
             scene_version = version
+        if adaptation is not None:  # drift, then updates of the env's autoencoders
+            adapted = {**adapted, **adaptation(batch)}
 
         # line 3 (cond): t < N_gp, or |Delta Det - f(||Delta q||)| < th
         if gp_filter is None:  # supervised reward: every transition is kept
@@ -210,6 +218,7 @@ def train(
             metrics["exploration_std"] = agent.exploration_std
             if cfg.scene_changes:
                 metrics["scene_version"] = float(scene_version)
+            metrics.update(adapted)
             logs.scalars(metrics, state.step)
             updates = []
         if greedy.due(state.step, n):  # restores the RNG streams it touches
@@ -220,6 +229,7 @@ def train(
             state.save(
                 env_rng=env.base_env.episode_rng_state if env is not None else None,
                 env_scene=env.base_env.episode_scene_state if env is not None else None,
+                adaptation=adaptation.state_dict() if adaptation is not None else None,
             )
             logs.learning_curve(cfg.episode_steps, title=run_dir.name)
             if cfg.stop_after and state.step >= cfg.stop_after:

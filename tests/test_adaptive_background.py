@@ -6,6 +6,7 @@ import copy
 import torch
 
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
+from fixrl.models.stacked import StackedAutoencoders
 from fixrl.pretrain.adaptive import (
     DriftSignal,
     OnlineAdapter,
@@ -108,3 +109,23 @@ def test_the_adapter_resumes_exactly():
         strict=True,
     ):
         assert torch.equal(a, b)
+
+
+def test_a_detectors_stacked_autoencoders_follow_the_adapted_members():
+    """The detector runs its cameras' autoencoders stacked; the adapter's in-place
+    updates of the (frozen) members reach that stack."""
+    aes = [_autoencoder(i) for i in range(2)]
+    for ae in aes:
+        ae.requires_grad_(False)
+    stack = StackedAutoencoders(aes)
+    x = torch.rand(2, 3, 1, SIZE, SIZE)
+    with torch.no_grad():
+        before = stack(x).clone()
+    adapter = OnlineAdapter(aes, lr=1e-2, every=1, batch=3, updates=3)
+    adapter.observe([x[0], x[1]], [torch.ones(3, SIZE, SIZE, dtype=torch.bool)] * 2)
+    adapter.step()
+    with torch.no_grad():
+        after = stack(x)
+        assert not torch.equal(before, after)
+        for c, ae in enumerate(aes):
+            assert torch.allclose(ae(x[c]), after[c], atol=1e-6)

@@ -24,7 +24,7 @@ from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.checkpoint import read_manifest
 from fixrl.training.policy_file import load_policy
 from fixrl.training.provenance import read_provenance
-from fixrl.training.reward_env import build_env
+from fixrl.training.reward_env import autoencoders_of, build_env
 
 ddpg_filtered = load_recipe("ddpg_filtered")
 LEARN_STEPS = 10_500  # supervised steps of the learning test
@@ -470,3 +470,41 @@ def test_scene_changes_come_at_their_steps_also_across_a_resume(cache, tmp_path)
     assert env.base_env.sim.scene.table == "dark_wood"  # what the evaluation saw
     assert env.base_env.sim.scene.distractors == 2
     env.close()
+
+
+def test_the_adaptive_background_updates_the_env_and_resumes_exactly(cache, tmp_path):
+    """--adapt-background on a light change: the drift is logged, the env's
+    autoencoders move away from the pretrained ones, and a run stopped at its first
+    checkpoint and resumed ends with the uninterrupted run's logs and adapted
+    autoencoders; it is refused with the async collector."""
+    opts = dict(
+        scene_changes=("105:light_intensity=0.5",),
+        adapt_background=True,
+        adapt_every=35,
+        adapt_updates=2,
+        adapt_batch=8,
+        eval_episodes=1,
+        video_episodes=0,
+        greedy_eval_every=0,
+    )
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    ddpg_filtered.main(tiny(whole, **opts))
+    assert ddpg_filtered.main(tiny(split, stop_after=175, **opts)) == {}
+    ddpg_filtered.main(tiny(split, resume=True, **opts))
+    logs = [f"metrics/scalars/{m}.csv" for m in ("background_drift_left", "adapt_loss")]
+    for name in ("fixation_error.csv", *logs):
+        assert (split / name).read_text() == (whole / name).read_text(), name
+    drift = [float(r.split(",")[1]) for r in (whole / logs[0]).read_text().split()]
+    assert max(drift) > 1.0  # the darker light is background the models never saw
+
+    def adapted(run):
+        state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+        return state["adaptation"]["adapter"]["autoencoders"]
+
+    pretrained = autoencoders_of(build_env(tiny(whole), object_set="train", seed=0,
+                                           training=True))  # fmt: skip
+    for a, b, p in zip(adapted(whole), adapted(split), pretrained, strict=True):
+        assert all(torch.equal(a[k], b[k]) for k in a)
+        assert any(not torch.equal(a[k], v) for k, v in p.state_dict().items())
+    with pytest.raises(ValueError, match="collector sync"):
+        ddpg_filtered.main(tiny(tmp_path / "async", collector="async", **opts))

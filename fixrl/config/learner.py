@@ -215,6 +215,24 @@ class LearnerConfig:
     transitions; beyond the paper, see docs/filter.md) or 'gaussian' (the paper)."""
     critic_loss: Literal["l2", "l1", "smooth_l1"] = "l2"
     """Critic loss of DDPGLoss: 'l2' (the paper), 'l1' or 'smooth_l1' (Huber)."""
+    adapt_background: bool = False
+    """Beyond the paper (its future work): online updates of the autoencoders from
+    the run's own frames, the detected object's disc left out of the loss
+    (fixrl/pretrain/adaptive.py); needs --collector sync (the env's autoencoders
+    live in this process)."""
+    adapt_every: PositiveInt = 500
+    """Env steps between two rounds of autoencoder updates."""
+    adapt_updates: NonNegativeInt = 1
+    """Adam steps per round (0: the drift is measured, nothing is updated)."""
+    adapt_batch: PositiveInt = 32
+    """Frames per camera in each update."""
+    adapt_lr: PositiveFloat = 1e-4
+    """Adam learning rate of the updates."""
+    adapt_mask_px: PositiveFloat = 20.0
+    """Radius (full-frame px) of the disc around each detection left out of the
+    loss."""
+    adapt_memory: PositiveInt = 2000
+    """Recent frames per camera the updates draw from."""
     reward_median_window: NonNegativeInt = 0
     """Beyond the paper: median of each camera's reward term over the last k steps of
     the episode (after ref. [11]; 0: off, else k >= 2)."""
@@ -310,6 +328,17 @@ def validate(cfg: LearnerConfig) -> None:
         raise ValueError(
             f"n_gp={cfg.n_gp} must be a multiple of frames_per_batch="
             f"{cfg.frames_per_batch}: the GP is fitted between two collected batches"
+        )
+    if cfg.adapt_background and (
+        cfg.collector != "sync"
+        or cfg.reward == "supervised"
+        or cfg.detection != "autoencoder"
+    ):
+        raise ValueError(
+            "adapt_background needs --collector sync and the weak reward's "
+            f"autoencoders (got collector={cfg.collector!r}, reward={cfg.reward!r}, "
+            f"detection={cfg.detection!r}): the updates change the env's own "
+            "autoencoders, in this process"
         )
     if cfg.reward_median_window == 1:
         raise ValueError(

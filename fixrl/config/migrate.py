@@ -42,12 +42,20 @@ BEFORE: dict[str, object] = {
     "export_policy": "",
     "scene": [],  # the paper's scene, which never changed
     "scene_changes": [],
+    "adapt_background": False,  # the paper's frozen autoencoders
+    "adapt_every": 500,
+    "adapt_updates": 1,
+    "adapt_batch": 32,
+    "adapt_lr": 1e-4,
+    "adapt_mask_px": 20.0,
+    "adapt_memory": 2000,
 }
 """Each option some saved config may lack, and the value its run used."""
 
 ADDED_AFTER_FINGERPRINT = frozenset(
     {"filter_two_step", "exploration_std_end", "exploration_decay_steps", "n_step"}
-    | {"trunk", "scene", "scene_changes"}
+    | {"trunk", "scene", "scene_changes", "adapt_background", "adapt_every"}
+    | {"adapt_updates", "adapt_batch", "adapt_lr", "adapt_mask_px", "adapt_memory"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

@@ -114,6 +114,8 @@ class OnlineAdapter:
         self.every, self.batch, self.updates = every, batch, updates
         self.memory = memory
         params = [p for ae in self.autoencoders for p in ae.parameters()]
+        for param in params:  # a detector's autoencoders are frozen until now
+            param.requires_grad_(True)
         self.optimizer = torch.optim.Adam(params, lr=lr)
         self.generator = torch.Generator().manual_seed(seed)
         self.frames: list[torch.Tensor | None] = [None] * len(self.autoencoders)

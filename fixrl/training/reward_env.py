@@ -88,7 +88,10 @@ def build_env(
             spec, autoencoders=aes, background=floor, seed=seed, gray_present=True
         )
         dropped = [keys.PIXELS_LEFT, keys.PIXELS_RIGHT]
-        if spec.needs_autoencoders and cfg.detector_input == "rgb":
+        # the colour images are dropped once detected, unless the adaptive
+        # background model learns from them
+        rgb = spec.needs_autoencoders and cfg.detector_input == "rgb"
+        if rgb and not cfg.adapt_background:
             dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
         transforms += [RewardSum(), ExcludeTransform(*dropped)]
     elif detect:  # the detections alone, for the evaluation video

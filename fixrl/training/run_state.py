@@ -37,6 +37,8 @@ class RunState:
     step: int = 0
     env_rng: dict | None = None
     """The sync env's episode generator at ``step`` (None: async or a fresh run)."""
+    adaptation: dict | None = None
+    """The adaptive background model's state at ``step`` (``--adapt-background``)."""
     env_scene: dict | None = None
     """The sync env's scene state at ``step`` (None: async, a fresh run, or a
     checkpoint written before scenes could change)."""
@@ -55,6 +57,7 @@ class RunState:
             self.gp_filter.load_state_dict(state["filter"])
         self.step, self.env_rng = state["step"], state["env_rng"]
         self.env_scene = state.get("env_scene")
+        self.adaptation = state.get("adaptation")
         self._rng = state["rng"]
         return True
 
@@ -63,15 +66,22 @@ class RunState:
         if self._rng is not None:
             set_rng_state(self._rng)
 
-    def save(self, env_rng: dict | None = None, env_scene: dict | None = None) -> None:
+    def save(
+        self,
+        env_rng: dict | None = None,
+        env_scene: dict | None = None,
+        adaptation: dict | None = None,
+    ) -> None:
         """Write a checkpoint of this step (``env_rng``, ``env_scene``: a sync env's
-        episode generator and scene state at its current episode's reset)."""
+        episode generator and scene state at its current episode's reset;
+        ``adaptation``: the adaptive background model's state)."""
         state = {
             "agent": self.agent.state_dict(),
             "rng": rng_state(),
             "step": self.step,
             "env_rng": env_rng,
             "env_scene": env_scene,
+            "adaptation": adaptation,
             "filter": self.gp_filter.state_dict() if self.gp_filter else None,
         }
         save_checkpoint(
