@@ -1,4 +1,4 @@
-"""Env steps/s with random actions vs a bare MuJoCo loop (issue 2 targets).
+"""Env steps/s with random actions vs a bare MuJoCo loop.
 
     python benchmarks/bench_env.py [--steps 500] [--repeats 11] [--image-size 200]
 

@@ -6,7 +6,7 @@ Prints one JSON line: the GP fit time on ``n_gp`` points (median over repeats, t
 whole ``GPOutlierFilter.fit``), and the per-transition overhead of ``DetectionChange``
 + ``GPOutlierFilter`` once fitted, for one transition per call (the env-step path,
 batch ``[]``) and for a batch of 1000 (a collector batch / replay data), in ms.
-Targets (issue 4): fit <= 10 s, overhead <= 0.2 ms per transition.
+Targets: fit <= 10 s, overhead <= 0.2 ms per transition.
 """
 
 from __future__ import annotations

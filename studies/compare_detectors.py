@@ -1,5 +1,5 @@
 """Table II rows and per-object errors of full runs side by side: the colour detector's
-filtered runs against the gray detector's and the supervised reward (issue 12).
+filtered runs against the gray detector's and the supervised reward.
 
     python studies/compare_detectors.py \
         --runs "colour (rgb, blob, floor)=runs/full_rgb_s0" \

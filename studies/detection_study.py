@@ -1,4 +1,4 @@
-"""Detection study, gray vs colour (issue 12): per object, how far the detection lands
+"""Detection study, gray vs colour: per object, how far the detection lands
 from the exact projection of the object's centre, near fixation and while exploring,
 for each detector input (gray: the paper's; rgb) and centre estimate (kde: the refined
 argmax of eqs. 5-6; blob: the centroid of the blob around it), and whether the error
@@ -44,6 +44,7 @@ from tqdm.auto import tqdm
 from fixrl import keys
 from fixrl.cli import parse
 from fixrl.envs import StereoHeadSim
+from fixrl.envs.scene_variation import SCENE_FIELDS, SceneConfig
 from fixrl.experiments.detection_stats import IMPULSE_PX, error_stats
 from fixrl.options import NON_EMPTY, NonNegativeInt, PositiveInt
 from fixrl.pretrain import load_detector
@@ -131,8 +132,8 @@ def exploration(sim, detectors, episodes: int, rng) -> dict[str, np.ndarray]:
     return rec.arrays(), rec.seconds
 
 
-def empty_views(detectors, n: int, rng) -> dict[str, np.ndarray]:
-    sim = StereoHeadSim("train", empty_table=True)
+def empty_views(detectors, n: int, rng, scene=None) -> dict[str, np.ndarray]:
+    sim = StereoHeadSim("train", empty_table=True, scene=scene)
     rec = Recorder(sim, detectors)
     for _ in tqdm(range(n), desc="empty table", unit="view"):
         sim.set_joints(rng.uniform(sim.joint_low, sim.joint_high))
@@ -276,8 +277,11 @@ def plot(near, explore, empty, summary, objects, out: Path, window=600) -> None:
 
 
 @dataclasses.dataclass(frozen=True)
-class Options:
-    """The command line of ``studies/detection_study.py``."""
+class Options(SceneConfig):
+    """The command line of ``studies/detection_study.py``; the scene's options
+    (``SceneConfig``, default the paper's scene) set the table every view shows, e.g.
+    ``--distractors 4`` (its autoencoders pretrained on that scene:
+    ``python -m fixrl.pretrain --detector-input rgb --distractors 4``)."""
 
     inputs: Annotated[tuple[str, ...], NON_EMPTY] = ("gray", "rgb")
     """Detector inputs compared: 'gray', 'rgb'."""
@@ -304,12 +308,13 @@ def main() -> None:
     torch.set_num_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    sim = StereoHeadSim("all")
+    scene = SceneConfig(**{name: getattr(a, name) for name in SCENE_FIELDS})
+    sim = StereoHeadSim("all", scene=scene)
     detectors = make_detectors(sim.scene_hash(), a.inputs, a.centers, a.floors, a.cache)
     rng = np.random.default_rng(a.seed)
     near = near_fixation(sim, detectors, a.placements, rng)
     explore, seconds = exploration(sim, detectors, a.episodes, rng)
-    empty = empty_views(detectors, a.empty_views, rng)
+    empty = empty_views(detectors, a.empty_views, rng, scene)
     objects = [o.name for o in sim.objects]
     n_train = len(StereoHeadSim("train").objects)
     summary = summarise(near, explore, empty, list(detectors), objects, n_train)

@@ -1,4 +1,4 @@
-"""The GP filter against impulses at a known rate (issue 15's controlled study).
+"""The GP filter against impulses at a known rate (the controlled study).
 
     python studies/filter_impulses.py [--rates 0 0.015 0.03 0.1 0.3]
         [--run-lengths 1 5] [--steps 4000] [--action-scales 1.0 0.3] [--seed 0]
@@ -19,8 +19,8 @@ the transitions after its fit:
 - recall: the share of corrupted transitions that were dropped;
 - removal: the share of transitions dropped.
 
-Writes ``filter_impulses.json`` and ``filter_impulses.png`` into ``--out``. Targets
-(issue 15): recall >= 0.8 at precision >= 0.5 on isolated impulses.
+Writes ``filter_impulses.json`` and ``filter_impulses.png`` into ``--out``. Target:
+recall >= 0.8 at precision >= 0.5 on isolated impulses.
 """
 
 from __future__ import annotations

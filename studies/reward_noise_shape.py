@@ -1,4 +1,4 @@
-"""What the detection noise does to the expected reward (issue 15's controlled study).
+"""What the detection noise does to the expected reward (the controlled study).
 
     python studies/reward_noise_shape.py
         [--stream docs/results/filter_report/stream/stream.npz]

@@ -170,7 +170,8 @@ def _ci_verdict(lo: float, hi: float, region: tuple[float, float]) -> str:
 
 
 def findings(table: dict, boot: dict | None = None) -> list[dict]:
-    """The issue's checks on Table II's means; ``passed`` None: a case is missing.
+    """The paper's claims as checks on Table II's means (``passed`` None: a case
+    is missing).
 
     Each check is a pass region of a ratio of means. With ``boot`` (from
     :func:`bootstrap_means`), each ratio also gets its 95 % interval and where that
