@@ -33,13 +33,12 @@ from tqdm import tqdm
 from fixrl import keys
 from fixrl.config.learner import (
     LearnerConfig,
-    fingerprint,
     parse_learner_args,
     run_dir_of,
-    save_learner_config,
     seed_everything,
     validate,
 )
+from fixrl.config.saved import fingerprint, save_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.ddpg.n_step import NStepReturns
 from fixrl.ddpg.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer

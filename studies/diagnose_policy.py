@@ -32,7 +32,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from fixrl import keys  # noqa: E402
 from fixrl.cli import parse
-from fixrl.config.learner import load_learner_config
+from fixrl.config.saved import load_learner_config
 from fixrl.ddpg.agent import OBS_KEYS, Agent
 from fixrl.options import NonNegativeInt, Range
 from fixrl.training.policy_file import load_policy

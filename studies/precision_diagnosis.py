@@ -28,7 +28,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from fixrl import keys
 from fixrl.cli import parse
-from fixrl.config.learner import load_learner_config
+from fixrl.config.saved import load_learner_config
 from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.evaluation.episodes import episode_seeds
 from fixrl.options import NON_EMPTY, Range

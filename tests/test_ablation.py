@@ -9,12 +9,8 @@ import pytest
 from conftest import load_recipe
 
 from fixrl.cli import build_config
-from fixrl.config.learner import (
-    LearnerConfig,
-    parse_learner_args,
-    save_learner_config,
-    validate,
-)
+from fixrl.config.learner import LearnerConfig, parse_learner_args, validate
+from fixrl.config.saved import save_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.experiments import ablation
 from fixrl.experiments import report as ablation_report

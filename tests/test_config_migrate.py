@@ -5,14 +5,14 @@ import json
 
 import pytest
 
-from fixrl.config.learner import (
+from fixrl.config.learner import LearnerConfig
+from fixrl.config.migrate import BEFORE, CONFIG_VERSION, config_version, migrate
+from fixrl.config.saved import (
     LEARNER_FIELDS,
-    LearnerConfig,
     fingerprint,
     load_learner_config,
     save_learner_config,
 )
-from fixrl.config.migrate import BEFORE, CONFIG_VERSION, config_version, migrate
 from fixrl.experiments.ablation import run_action
 from fixrl.training.run_folder import RunFolder
 

@@ -7,11 +7,8 @@ import pytest
 
 from fixrl import keys
 from fixrl.cli import build_config
-from fixrl.config.learner import (
-    LearnerConfig,
-    parse_learner_args,
-    save_learner_config,
-)
+from fixrl.config.learner import LearnerConfig, parse_learner_args
+from fixrl.config.saved import save_learner_config
 from fixrl.experiments import ablation
 from fixrl.experiments.impulse_report import impulse_study, write_impulse_report
 from fixrl.training.reward_env import build_env, make_gp_filter

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fixrl.config.learner import LearnerConfig, save_learner_config
+from fixrl.config.learner import LearnerConfig
+from fixrl.config.saved import save_learner_config
 from fixrl.experiments.report import write_report
 from fixrl.training.logs import GREEDY_KEY
 from fixrl.training.run_folder import RunFolder

@@ -10,7 +10,8 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from fixrl import keys
-from fixrl.config.learner import LearnerConfig, fingerprint
+from fixrl.config.learner import LearnerConfig
+from fixrl.config.saved import fingerprint
 from fixrl.envs import StereoFixationEnv
 from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter

@@ -10,9 +10,6 @@ retraining.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 import math
 import random
 import re
@@ -24,12 +21,6 @@ import numpy as np
 import torch
 
 from fixrl.cli import build_config, dataclass_parser
-from fixrl.config.migrate import (
-    ADDED_AFTER_FINGERPRINT,
-    BEFORE,
-    CONFIG_VERSION,
-    migrate,
-)
 from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
@@ -290,22 +281,6 @@ EVAL_OPTIONS = frozenset({"eval_episodes", "video_episodes", "eval_sets"})
 """Options of Algorithm 2 only: changing them re-evaluates a run, never retrains it."""
 
 
-LEARNER_FIELDS = frozenset(f.name for f in dataclasses.fields(LearnerConfig))
-
-
-def fingerprint(cfg: LearnerConfig) -> str:
-    """Hash of the options that must not change across a resume (an option added
-    after the hash's format is left out while it has the value runs had before it)."""
-    volatile = RUNTIME_OPTIONS | EVAL_OPTIONS
-    values = json.loads(json.dumps(dataclasses.asdict(cfg)))  # tuples as lists
-    stable = {
-        k: v
-        for k, v in values.items()
-        if k not in volatile and not (k in ADDED_AFTER_FINGERPRINT and v == BEFORE[k])
-    }
-    return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def validate(cfg: LearnerConfig) -> None:
     """A ``ValueError`` that names the option, its value and the fix, for any option
     of the wrong type, outside its choices or range (``check_fields``: the ranges are
@@ -422,15 +397,3 @@ def learner_config(preset: str | None = None, **overrides) -> LearnerConfig:
     if preset is not None:
         values["preset"] = preset
     return build_config(LearnerConfig, values, PRESETS)
-
-
-def load_learner_config(path: str | Path) -> LearnerConfig:
-    """The ``LearnerConfig`` of a saved ``config.json`` of any release (``migrate``)."""
-    values = migrate(json.loads(Path(path).read_text()), LEARNER_FIELDS)
-    return build_config(LearnerConfig, values)
-
-
-def save_learner_config(cfg: LearnerConfig, path: Path) -> None:
-    """Write ``config.json``: ``config_version`` and every option."""
-    values = {"config_version": CONFIG_VERSION, **dataclasses.asdict(cfg)}
-    path.write_text(json.dumps(values, indent=2, default=str) + "\n")

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from fixrl.cli import POSITIONAL, parse, usage_error
-from fixrl.config.learner import load_learner_config
+from fixrl.config.saved import load_learner_config
 from fixrl.training.checkpoint import (
     MANIFEST,
     STATE,

@@ -24,7 +24,8 @@ import torch
 from torchrl.data import Bounded
 
 from fixrl.cli import POSITIONAL, parse
-from fixrl.config.learner import LearnerConfig, load_learner_config
+from fixrl.config.learner import LearnerConfig
+from fixrl.config.saved import load_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.training.checkpoint import (
     MANIFEST,

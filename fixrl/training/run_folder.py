@@ -21,8 +21,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from fixrl.config.learner import LEARNER_FIELDS
 from fixrl.config.migrate import migrate
+from fixrl.config.saved import LEARNER_FIELDS
 
 CONFIG = "config.json"
 PROVENANCE = "provenance.json"
