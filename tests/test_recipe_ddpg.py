@@ -409,6 +409,16 @@ def test_the_noise_schedule_decays_linearly_then_holds(transitions):
     assert constant.exploration_std == pytest.approx(0.02)
 
 
+def _whole_and_resumed(tmp_path: Path, opts: dict) -> tuple[Path, Path]:
+    """The same tiny run uninterrupted, and stopped at its first checkpoint (175)
+    then resumed: their folders."""
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    ddpg_filtered.main(tiny(whole, **opts))
+    assert ddpg_filtered.main(tiny(split, stop_after=175, **opts)) == {}
+    ddpg_filtered.main(tiny(split, resume=True, **opts))
+    return whole, split
+
+
 def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
     """A run with a decaying noise and 3-step returns, stopped after its first
     checkpoint and resumed, ends with the uninterrupted run's e_p log, noise std log
@@ -421,10 +431,7 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
         video_episodes=0,
         greedy_eval_every=0,
     )
-    whole, split = tmp_path / "whole", tmp_path / "split"
-    ddpg_filtered.main(tiny(whole, **opts))
-    assert ddpg_filtered.main(tiny(split, stop_after=175, **opts)) == {}
-    ddpg_filtered.main(tiny(split, resume=True, **opts))
+    whole, split = _whole_and_resumed(tmp_path, opts)
     for name in ("fixation_error.csv", "metrics/scalars/exploration_std.csv"):
         assert (split / name).read_text() == (whole / name).read_text(), name
     assert _same_weights(_weights(split), _weights(whole))
@@ -449,10 +456,7 @@ def test_scene_changes_come_at_their_steps_also_across_a_resume(cache, tmp_path)
         video_episodes=0,
         greedy_eval_every=175,
     )
-    whole, split = tmp_path / "whole", tmp_path / "split"
-    ddpg_filtered.main(tiny(whole, **opts))
-    assert ddpg_filtered.main(tiny(split, stop_after=175, **opts)) == {}
-    ddpg_filtered.main(tiny(split, resume=True, **opts))
+    whole, split = _whole_and_resumed(tmp_path, opts)
     logs = ("fixation_error.csv", "metrics/scalars/scene_version.csv")
     for name in (*logs, "metrics/scalars/greedy_fixation_error_px.csv"):
         assert (split / name).read_text() == (whole / name).read_text(), name
@@ -487,10 +491,7 @@ def test_the_adaptive_background_updates_the_env_and_resumes_exactly(cache, tmp_
         video_episodes=0,
         greedy_eval_every=0,
     )
-    whole, split = tmp_path / "whole", tmp_path / "split"
-    ddpg_filtered.main(tiny(whole, **opts))
-    assert ddpg_filtered.main(tiny(split, stop_after=175, **opts)) == {}
-    ddpg_filtered.main(tiny(split, resume=True, **opts))
+    whole, split = _whole_and_resumed(tmp_path, opts)
     logs = [f"metrics/scalars/{m}.csv" for m in ("background_drift_left", "adapt_loss")]
     for name in ("fixation_error.csv", *logs):
         assert (split / name).read_text() == (whole / name).read_text(), name

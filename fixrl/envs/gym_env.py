@@ -130,16 +130,16 @@ class GymStereoFixationEnv(gymnasium.Env):
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.config = HeadConfig(
-            max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
-        )
         self.sim = StereoHeadSim(
             object_set,
-            self.config,
+            HeadConfig(
+                max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
+            ),
             empty_table=empty_table,
             scene=scene,
             scene_changes=scene_changes,
         )
+        self.config = self.sim.config
         self.sim.seed_noise(None)  # unseeded like np_random until reset(seed=...)
         self.action_scale = action_scale
         self.observation_space, self.action_space = fixation_spaces(
