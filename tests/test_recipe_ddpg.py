@@ -444,68 +444,55 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
     assert set(steps.reshape(-1).tolist()) == {1.0, 2.0, 3.0}
 
 
-def test_scene_changes_come_at_their_steps_also_across_a_resume(cache, tmp_path):
-    """A cluttered run whose light and table change at steps 140 and 245: the
-    scene version logged steps up at those steps, and a run stopped at its first
-    checkpoint (175) and resumed ends with the uninterrupted run's logs and weights;
-    the evaluation runs in the last scene."""
+def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_path):
+    """A cluttered run whose light and table change at steps 140 and 245, its
+    autoencoders adapting online: the scene version steps up at those steps, the
+    drift rises after the light change, the env's autoencoders move away from the
+    pretrained ones, and a run stopped at its first checkpoint (175) and resumed
+    ends with the uninterrupted run's logs, weights and adapted autoencoders; the
+    evaluation runs in the last scene. The adaptation refuses the async collector."""
     opts = dict(
         scene=("distractors=2",),
         scene_changes=("140:light_intensity=0.5", "245:table=dark_wood"),
-        eval_episodes=1,
-        video_episodes=0,
-        greedy_eval_every=175,
-    )
-    whole, split = _whole_and_resumed(tmp_path, opts)
-    logs = ("fixation_error.csv", "metrics/scalars/scene_version.csv")
-    for name in (*logs, "metrics/scalars/greedy_fixation_error_px.csv"):
-        assert (split / name).read_text() == (whole / name).read_text(), name
-    assert _same_weights(_weights(split), _weights(whole))
-    rows = [r.split(",") for r in (whole / logs[1]).read_text().split()]
-    versions = {int(step): float(v) for step, v in rows}
-    assert {s: versions[s] for s in (105, 140, 210, 245, 350)} == {
-        105: 0,
-        140: 1,
-        210: 1,
-        245: 2,
-        350: 2,
-    }
-    env = build_env(tiny(whole, **opts), object_set="test", seed=0, training=False)
-    assert env.base_env.sim.scene.table == "dark_wood"  # what the evaluation saw
-    assert env.base_env.sim.scene.distractors == 2
-    env.close()
-
-
-def test_the_adaptive_background_updates_the_env_and_resumes_exactly(cache, tmp_path):
-    """--adapt-background on a light change: the drift is logged, the env's
-    autoencoders move away from the pretrained ones, and a run stopped at its first
-    checkpoint and resumed ends with the uninterrupted run's logs and adapted
-    autoencoders; it is refused with the async collector."""
-    opts = dict(
-        scene_changes=("105:light_intensity=0.5",),
         adapt_background=True,
         adapt_every=35,
         adapt_updates=2,
         adapt_batch=8,
         eval_episodes=1,
         video_episodes=0,
-        greedy_eval_every=0,
+        greedy_eval_every=175,
     )
     whole, split = _whole_and_resumed(tmp_path, opts)
-    logs = [f"metrics/scalars/{m}.csv" for m in ("background_drift_left", "adapt_loss")]
-    for name in ("fixation_error.csv", *logs):
+    scalars = ("scene_version", "greedy_fixation_error_px")
+    scalars += ("background_drift_left", "adapt_loss")
+    logs = ["fixation_error.csv", *(f"metrics/scalars/{m}.csv" for m in scalars)]
+    for name in logs:
         assert (split / name).read_text() == (whole / name).read_text(), name
-    drift = [float(r.split(",")[1]) for r in (whole / logs[0]).read_text().split()]
-    assert max(drift) > 1.0  # the darker light is background the models never saw
+    assert _same_weights(_weights(split), _weights(whole))
+
+    def scalar(name: str) -> dict[int, float]:
+        rows = (whole / "metrics" / "scalars" / f"{name}.csv").read_text().split()
+        return {int(s): float(v) for s, v in (r.split(",") for r in rows)}
+
+    versions = scalar("scene_version")
+    assert [versions[s] for s in (105, 140, 210, 245, 350)] == [0, 1, 1, 2, 2]
+    drift = scalar("background_drift_left")
+    assert max(v for s, v in drift.items() if s >= 140) > 1.0  # the darker light
 
     def adapted(run):
         state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
         return state["adaptation"]["adapter"]["autoencoders"]
 
-    pretrained = autoencoders_of(build_env(tiny(whole), object_set="train", seed=0,
-                                           training=True))  # fmt: skip
-    for a, b, p in zip(adapted(whole), adapted(split), pretrained, strict=True):
+    env = build_env(tiny(whole, **opts), object_set="train", seed=0, training=True)
+    for a, b, p in zip(
+        adapted(whole), adapted(split), autoencoders_of(env), strict=True
+    ):
         assert all(torch.equal(a[k], b[k]) for k in a)
         assert any(not torch.equal(a[k], v) for k, v in p.state_dict().items())
+    env.close()
+    env = build_env(tiny(whole, **opts), object_set="test", seed=0, training=False)
+    assert env.base_env.sim.scene.table == "dark_wood"  # what the evaluation saw
+    assert env.base_env.sim.scene.distractors == 2
+    env.close()
     with pytest.raises(ValueError, match="collector sync"):
         ddpg_filtered.main(tiny(tmp_path / "async", collector="async", **opts))

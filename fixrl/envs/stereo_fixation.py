@@ -70,16 +70,16 @@ class StereoFixationEnv(EnvBase):
         device: str | torch.device = "cpu",
     ):
         super().__init__(device=device, batch_size=torch.Size([]))
+        self.config = HeadConfig(
+            max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
+        )
         self.sim = StereoHeadSim(
             object_set,
-            HeadConfig(
-                max_steps=max_steps, image_size=image_size, max_step_rad=max_step_rad
-            ),
+            self.config,
             empty_table=empty_table,
             scene=scene,
             scene_changes=scene_changes,
         )
-        self.config = self.sim.config
         self._rng = np.random.default_rng(seed)
         self.sim.seed_noise(seed)
         self.episode_scene_state = self.sim.scene_state()
