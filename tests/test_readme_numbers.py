@@ -83,6 +83,22 @@ def _claims() -> list[tuple[str, str]]:
             "detection study",
         )
     )
+    clutter = _json("clutter/comparison.json")["rgb-blob-floor"]
+    worst = clutter["objects"][clutter["worst"]]
+    out.append(
+        (
+            "median goes from {:.2f} to {:.2f} px".format(*clutter["all"]["median_px"]),
+            "clutter comparison",
+        )
+    )
+    out.append(
+        (
+            "from {:.2f} to {:.2f} px ({:.2f}×".format(
+                *worst["median_px"], clutter["worst_ratio"]
+            ),
+            "clutter comparison",
+        )
+    )
     run = RESULTS / "precision" / "greedy_baseline_s0"
     with open(run / "metrics" / "scalars" / "greedy_fixation_error_px.csv") as f:
         greedy_curve = {int(s): float(v) for s, v in csv.reader(f)}
