@@ -129,3 +129,19 @@ def test_a_detectors_stacked_autoencoders_follow_the_adapted_members():
         assert not torch.equal(before, after)
         for c, ae in enumerate(aes):
             assert torch.allclose(ae(x[c]), after[c], atol=1e-6)
+
+
+def test_the_drift_calibrates_on_its_first_frames_and_resumes():
+    """Without a reference, the first ``window`` frames set it (the same kept-pixel
+    mean the drift follows); a restored signal continues identically."""
+    drift = DriftSignal(window=8, smoothing=0.5)
+    keep = blob_keep(SIZE, torch.full((4, 2), 2.0), radius=3.0)[None]
+    level = torch.full((1, 4, SIZE, SIZE), 0.2)
+    assert drift.update(level, keep) is None and drift.ratio is None
+    assert drift.update(level, keep) is None  # 8 frames: the reference is set now
+    assert drift.update(level, keep).item() == 1.0
+    state = copy.deepcopy(drift.state_dict())
+    first = drift.update(2 * level, keep).item()
+    again = DriftSignal(window=8, smoothing=0.5)
+    again.load_state_dict(state)
+    assert first == again.update(2 * level, keep).item() == 1.5

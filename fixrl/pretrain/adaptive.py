@@ -49,38 +49,69 @@ def masked_reconstruction_loss(
 
 
 class DriftSignal:
-    """The background error outside the blob, relative to its pretraining level.
+    """The background error outside the blob, relative to a reference level.
 
-    ``reference``: the mean error of the pretraining images (one number per camera).
-    ``update`` folds a batch's mean error over kept pixels into an exponential
-    average; ``ratio`` is that average over the reference (1: no drift)."""
+    ``reference``: the level the autoencoders were made for, one number per camera;
+    None: the mean over the first ``window`` frames ``update`` sees (a run's first
+    frames, in the scene the autoencoders were pretrained on). ``update`` folds a
+    batch's mean error over kept pixels into an exponential average; ``ratio`` is
+    that average over the reference (1: no drift; None while calibrating)."""
 
-    def __init__(self, reference: Sequence[float], smoothing: float = 0.05):
-        if not 0 < smoothing <= 1 or min(reference) <= 0:
+    def __init__(
+        self,
+        reference: Sequence[float] | None = None,
+        smoothing: float = 0.05,
+        window: int = 1,
+    ):
+        if not 0 < smoothing <= 1 or window < 1:
             raise ValueError(
-                f"DriftSignal needs smoothing in (0, 1] and positive reference "
-                f"errors, got {smoothing} and {list(reference)}"
+                f"DriftSignal needs smoothing in (0, 1] and window >= 1, got "
+                f"{smoothing} and {window}"
             )
-        self.reference = torch.tensor([float(r) for r in reference])
-        self.smoothing = smoothing
-        self.level = self.reference.clone()
+        self.smoothing, self.window = smoothing, window
+        self.reference = self.level = None
+        self._sum = self._count = None  # the calibration's kept error and pixels
+        self._frames = 0
+        if reference is not None:
+            self._set_reference(torch.tensor([float(r) for r in reference]))
 
-    def update(self, errors: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+    def _set_reference(self, reference: torch.Tensor) -> None:
+        if reference.min() <= 0:
+            raise ValueError(f"DriftSignal needs positive references, got {reference}")
+        self.reference, self.level = reference, reference.clone()
+
+    def update(self, errors: torch.Tensor, keep: torch.Tensor) -> torch.Tensor | None:
         """(cameras, N, S, S) error maps and keep masks -> the new ratio per camera."""
         kept = keep.to(errors.dtype)
-        batch = (errors * kept).sum((-1, -2, -3)) / kept.sum((-1, -2, -3)).clamp(1.0)
+        error_sum, pixels = (errors * kept).sum((-1, -2, -3)), kept.sum((-1, -2, -3))
+        if self.reference is None:
+            self._sum = error_sum if self._sum is None else self._sum + error_sum
+            self._count = pixels if self._count is None else self._count + pixels
+            self._frames += errors.shape[1]
+            if self._frames >= self.window:
+                self._set_reference(self._sum / self._count.clamp(1.0))
+            return None
+        batch = error_sum / pixels.clamp(1.0)
         self.level = (1 - self.smoothing) * self.level + self.smoothing * batch
         return self.ratio
 
     @property
-    def ratio(self) -> torch.Tensor:
-        return self.level / self.reference
+    def ratio(self) -> torch.Tensor | None:
+        return None if self.reference is None else self.level / self.reference
 
     def state_dict(self) -> dict:
-        return {"level": self.level.clone()}
+        return {
+            "reference": self.reference,
+            "level": self.level,
+            "sum": self._sum,
+            "count": self._count,
+            "frames": self._frames,
+        }
 
     def load_state_dict(self, state: dict) -> None:
-        self.level = state["level"].clone()
+        self.reference, self.level = state["reference"], state["level"]
+        self._sum, self._count = state["sum"], state["count"]
+        self._frames = int(state["frames"])
 
 
 class OnlineAdapter:

@@ -26,6 +26,7 @@ IMAGES = {
     "rgb": (keys.COLOR_LEFT, keys.COLOR_RIGHT),
 }
 DETECTIONS = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)
+CAMS = ("left", "right")
 
 
 class BackgroundAdaptation:
@@ -49,10 +50,8 @@ class BackgroundAdaptation:
             memory=cfg.adapt_memory,
             seed=cfg.seed,
         )
-        self.window = cfg.adapt_every
-        self._sum = torch.zeros(len(autoencoders))
-        self._seen = 0
-        self.drift: DriftSignal | None = None
+        # the reference: the run's first frames, in the scene of the pretraining
+        self.drift = DriftSignal(window=cfg.adapt_every)
 
     def __call__(self, batch: TensorDictBase) -> dict[str, float]:
         """Measure and store one batch of frames; update when due. The metrics."""
@@ -67,44 +66,20 @@ class BackgroundAdaptation:
             pairs = zip(images, self.autoencoders, strict=True)
             errors = torch.stack([channel_error(x, ae(x)) for x, ae in pairs])
         keep = torch.stack(keeps)
-        metrics = self._measure(errors, keep)
+        ratio = self.drift.update(errors, keep)
+        metrics = {}
+        if ratio is not None:
+            named = zip(CAMS, ratio.tolist(), strict=True)
+            metrics = {f"background_drift_{c}": r for c, r in named}
         self.adapter.observe(images, keeps)
         loss = self.adapter.step()
         if loss is not None:
             metrics["adapt_loss"] = loss
         return metrics
 
-    def _measure(self, errors: torch.Tensor, keep: torch.Tensor) -> dict[str, float]:
-        if self.drift is None:  # the reference: the run's first frames
-            kept = keep.to(errors.dtype)
-            per_frame = (errors * kept).sum((-1, -2)) / kept.sum((-1, -2)).clamp(1.0)
-            self._sum += per_frame.sum(-1)
-            self._seen += errors.shape[1]
-            if self._seen >= self.window:
-                self.drift = DriftSignal((self._sum / self._seen).tolist())
-            return {}
-        ratio = self.drift.update(errors, keep)
-        return {
-            "background_drift_left": float(ratio[0]),
-            "background_drift_right": float(ratio[1]),
-        }
-
     def state_dict(self) -> dict:
-        return {
-            "adapter": self.adapter.state_dict(),
-            "reference_sum": self._sum.clone(),
-            "reference_seen": self._seen,
-            "drift": None if self.drift is None else {
-                "reference": self.drift.reference.clone(), **self.drift.state_dict()
-            },
-        }  # fmt: skip
+        return {"adapter": self.adapter.state_dict(), "drift": self.drift.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         self.adapter.load_state_dict(state["adapter"])
-        self._sum = state["reference_sum"].clone()
-        self._seen = int(state["reference_seen"])
-        drift = state["drift"]
-        self.drift = None
-        if drift is not None:
-            self.drift = DriftSignal(drift["reference"].tolist())
-            self.drift.load_state_dict(drift)
+        self.drift.load_state_dict(state["drift"])
