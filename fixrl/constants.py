@@ -18,3 +18,10 @@ EPISODE_STEPS = 35
 
 MAX_STEP_RAD = 0.1
 """Bound of each action component |Delta J_i| in radians (SII-B)."""
+
+DETECTION_IMPULSE_PX = 20.0
+"""An "impulse": a detection at least this far (200 x 200 pixels) from the truth."""
+
+NEAR_FIXATION_PX = 10.0
+"""A camera is near fixation when the object's true projection lies within this many
+pixels of its image centre (the training log's detection error is measured there)."""

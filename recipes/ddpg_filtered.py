@@ -44,8 +44,8 @@ from fixrl.ddpg.n_step import NStepReturns
 from fixrl.ddpg.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer
 from fixrl.evaluation.greedy_curve import GreedyCurve
 from fixrl.evaluation.parallel import evaluate_and_report
-from fixrl.training.adaptation import BackgroundAdaptation
-from fixrl.training.logs import Logs
+from fixrl.training.adaptation import BackgroundAdaptation, RepretrainedDetectors
+from fixrl.training.logs import Logs, near_fixation_detection
 from fixrl.training.policy_file import (
     export_policy,
     load_policy,
@@ -148,6 +148,12 @@ def train(
     adaptation = BackgroundAdaptation(cfg, env) if cfg.adapt_background else None
     if adaptation is not None and state.adaptation is not None:
         adaptation.load_state_dict(state.adaptation)
+    # or the upper bound: the detector pretrained on each new empty scene (sync only)
+    repretrained = (
+        RepretrainedDetectors(cfg, env, version=env.base_env.scene_state()["version"])
+        if cfg.repretrain_on_change
+        else None
+    )
     state.restore_rng()  # after the collector's construction (it runs the policy)
 
     bar = tqdm(
@@ -170,6 +176,8 @@ def train(
             if scene_version is not None and version != scene_version:
                 tqdm.write(f"[scene] version {version} from step <= {state.step + n}")
             scene_version = version
+            if repretrained is not None and repretrained.show(version):
+                tqdm.write(f"[scene] the detector of scene version {version}")
         if adaptation is not None:  # drift, then updates of the env's autoencoders
             adapted = {**adapted, **adaptation(batch)}
 
@@ -210,7 +218,7 @@ def train(
         bar.update(n)
         bar.set_postfix(e_p=f"{smoothed:.1f}px", dropped=buffer.n_dropped)
         if state.step % cfg.log_every < n:
-            metrics = batch_metrics(batch, updates, buffer, gp_filter)
+            metrics = batch_metrics(batch, updates, buffer, gp_filter, cfg.image_size)
             # this process's rate: a resumed run's earlier steps took other time
             elapsed = max(time.time() - t0, 1e-9)
             metrics["steps_per_s"] = (state.step - first_step) / elapsed
@@ -277,7 +285,7 @@ def make_collector(
 
 
 def batch_metrics(
-    batch: TensorDictBase, updates: list[dict], buffer, gp_filter
+    batch: TensorDictBase, updates: list[dict], buffer, gp_filter, frame_size: int
 ) -> dict[str, float]:
     """The metric row of a log step: e_p, reward terms, losses, buffer, filter."""
     nxt = batch.get("next")
@@ -295,6 +303,8 @@ def batch_metrics(
         metrics["episode_reward"] = (
             nxt.get("episode_reward").reshape(-1)[done].mean().item()
         )
+    # the detector near fixation, against the truth (the reward never reads it)
+    metrics.update(near_fixation_detection(nxt, frame_size))
     for name in ("loss_value", "loss_actor", "q_value"):
         if updates:
             metrics[name] = float(np.mean([u[name] for u in updates]))

@@ -1,19 +1,26 @@
 """The adaptive background model's parts: the masked loss, the drift signal, the
-online adapter and its exact resume (synthetic images, tiny autoencoders)."""
+online adapter, the floor that follows it and their exact resume (synthetic images,
+tiny autoencoders); and the training log's detection error near fixation."""
 
 import copy
 
+import pytest
 import torch
+from tensordict import TensorDict
 
+from fixrl import keys
 from fixrl.models.autoencoder import AutoencoderConfig, TiedAutoencoder
 from fixrl.models.stacked import StackedAutoencoders
 from fixrl.pretrain.adaptive import (
     DriftSignal,
+    FloorFollower,
     OnlineAdapter,
     blob_keep,
     masked_reconstruction_loss,
 )
+from fixrl.training.logs import near_fixation_detection
 from fixrl.transforms.anomaly import channel_error
+from fixrl.transforms.background import BackgroundErrors
 
 SIZE = 16
 
@@ -145,3 +152,68 @@ def test_the_drift_calibrates_on_its_first_frames_and_resumes():
     again = DriftSignal(window=8, smoothing=0.5)
     again.load_state_dict(state)
     assert first == again.update(2 * level, keep).item() == 1.5
+
+
+def _floor() -> BackgroundErrors:
+    """Two cameras, a 3 x 2 (pan, tilt) grid of 4 x 4 maps at 0.2."""
+    maps = [torch.full((3, 2, 4, 4), 51, dtype=torch.uint8) for _ in range(2)]
+    pans = [torch.tensor([-0.2, 0.0, 0.2])] * 2
+    return BackgroundErrors(maps, pans, torch.tensor([-0.1, 0.1]))
+
+
+def test_the_floor_follows_the_errors_outside_the_blob_at_the_nearest_pose():
+    """Kept pixels of the nearest grid view move by ``rate`` towards the frame's
+    error; the blob's pixels, the other views and the other camera keep theirs;
+    small steps accumulate (the float copy), and a restored follower continues
+    identically."""
+    floor = _floor()
+    follower = FloorFollower(floor, rate=0.1)
+    keep = torch.ones(1, 4, 4, dtype=torch.bool)
+    keep[0, 1, 1] = False
+    error = torch.full((1, 4, 4), 0.6)
+    pan, tilt = torch.tensor([0.03]), torch.tensor([0.08])  # nearest: (1, 1)
+    follower.observe(0, pan, tilt, error, keep)
+    view = floor.maps_0[1, 1].float() / 255
+    assert view[0, 0].item() == pytest.approx(0.24, abs=0.5 / 255)
+    assert floor.maps_0[1, 1, 1, 1] == 51  # the blob's pixel
+    assert (floor.maps_0[0] == 51).all() and (floor.maps_0[1, 0] == 51).all()
+    assert (floor.maps_1 == 51).all()
+    state = copy.deepcopy(follower.state_dict())
+    tiny = torch.full((1, 4, 4), 0.2 + 2 / 255)  # steps of < 0.5 / 255 each
+    for _ in range(60):
+        follower.observe(1, pan, tilt, tiny, keep)
+    assert floor.maps_1[1, 1, 0, 0] > 51  # not rounded away
+    follower.observe(0, pan, tilt, error, keep)
+    restored_floor = _floor()
+    restored = FloorFollower(restored_floor, rate=0.1)
+    restored.load_state_dict(state)
+    for _ in range(60):
+        restored.observe(1, pan, tilt, tiny, keep)
+    restored.observe(0, pan, tilt, error, keep)
+    assert torch.equal(restored_floor.maps_0, floor.maps_0)
+    assert torch.equal(restored_floor.maps_1, floor.maps_1)
+    with pytest.raises(ValueError, match="rate must be in"):
+        FloorFollower(floor, rate=1.5)
+
+
+def test_the_log_measures_the_detector_near_fixation_only():
+    """The median detection error and impulse rate over the cameras whose object
+    projects within 10 px of the image centre (and in view)."""
+    projection = torch.tensor([[100.0, 100.0], [104.0, 97.0], [150.0, 40.0]])
+    detection = projection + torch.tensor([[1.0, 0.0], [0.0, 30.0], [0.0, 3.0]])
+    nxt = TensorDict(
+        {
+            keys.DETECTION_LEFT: detection,
+            keys.DETECTION_RIGHT: detection,
+            keys.PROJECTION_LEFT: projection,
+            keys.PROJECTION_RIGHT: projection,
+            keys.IN_VIEW_LEFT: torch.tensor([True, True, True]),
+            keys.IN_VIEW_RIGHT: torch.tensor([False, True, True]),
+        },
+        batch_size=[3],
+    )
+    out = near_fixation_detection(nxt)
+    # near: left frames 0 and 1, right frame 1 -> errors 1, 30, 30
+    assert out["detection_near_px"] == pytest.approx(30.0)
+    assert out["detection_near_impulses"] == pytest.approx(2 / 3)
+    assert near_fixation_detection(nxt.exclude(keys.DETECTION_LEFT)) == {}

@@ -17,14 +17,20 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from fixrl import keys
-from fixrl.config.learner import learner_config, parse_learner_args
+from fixrl.config.learner import learner_config, parse_learner_args, validate
 from fixrl.ddpg.agent import OBS_KEYS, Agent
 from fixrl.ddpg.replay import STORED_KEYS, make_filtered_buffer
 from fixrl.evaluation.parallel import evaluate_policy
+from fixrl.training.adaptation import RepretrainedDetectors
 from fixrl.training.checkpoint import read_manifest
 from fixrl.training.policy_file import load_policy
 from fixrl.training.provenance import read_provenance
-from fixrl.training.reward_env import autoencoders_of, build_env
+from fixrl.training.reward_env import (
+    autoencoders_of,
+    build_env,
+    detection_of,
+    scene_detectors,
+)
 
 ddpg_filtered = load_recipe("ddpg_filtered")
 LEARN_STEPS = 10_500  # supervised steps of the learning test
@@ -450,11 +456,13 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
     drift rises after the light change, the env's autoencoders move away from the
     pretrained ones, and a run stopped at its first checkpoint (175) and resumed
     ends with the uninterrupted run's logs, weights and adapted autoencoders; the
-    evaluation runs in the last scene. The adaptation refuses the async collector."""
+    evaluation runs in the last scene; the floor follows the adapted models and
+    resumes with them. The adaptation refuses the async collector."""
     opts = dict(
         scene=("distractors=2",),
         scene_changes=("140:light_intensity=0.5", "245:table=dark_wood"),
         adapt_background=True,
+        adapt_floor_rate=0.05,
         adapt_every=35,
         adapt_updates=2,
         adapt_batch=8,
@@ -479,9 +487,15 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
     drift = scalar("background_drift_left")
     assert max(v for s, v in drift.items() if s >= 140) > 1.0  # the darker light
 
-    def adapted(run):
+    def adapted(run, part="adapter"):
         state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
-        return state["adaptation"]["adapter"]["autoencoders"]
+        adaptation = state["adaptation"]
+        return (
+            adaptation["adapter"]["autoencoders"] if part == "adapter" else adaptation
+        )
+
+    floors = [adapted(r, "floor")["floor"]["maps"] for r in (whole, split)]
+    assert all(torch.equal(a, b) for a, b in zip(*floors, strict=True))
 
     env = build_env(tiny(whole, **opts), object_set="train", seed=0, training=True)
     for a, b, p in zip(
@@ -494,5 +508,45 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
     assert env.base_env.sim.scene.table == "dark_wood"  # what the evaluation saw
     assert env.base_env.sim.scene.distractors == 2
     env.close()
+    pretrained = build_env(tiny(whole), object_set="train", seed=0, training=True)
+    pretrained_floor = detection_of(pretrained).background.maps_0.float() / 255
+    assert not torch.equal(floors[0][0], pretrained_floor)  # it moved
+    pretrained.close()
     with pytest.raises(ValueError, match="collector sync"):
         ddpg_filtered.main(tiny(tmp_path / "async", collector="async", **opts))
+
+
+def test_the_re_pretrained_detector_is_swapped_in_at_each_change(cache, tmp_path):
+    """--repretrain-on-change: the env's autoencoders and floor become those
+    pretrained on the empty scene of each version, in place, and back; a run with it
+    completes and logs the change. It refuses the async collector and a run without
+    scene changes."""
+    opts = dict(scene_changes=("140:light_intensity=0.5",), eval_episodes=1)
+    cfg = tiny(tmp_path / "run", repretrain_on_change=True, video_episodes=0, **opts)
+    env = build_env(cfg, object_set="train", seed=0, training=True)
+    detection = detection_of(env)
+    swap = RepretrainedDetectors(cfg, env)
+    versions = scene_detectors(cfg)
+    assert len(versions) == 2
+
+    def same(version: int) -> bool:
+        aes, floor = versions[version]
+        weights = all(
+            torch.equal(a.state_dict()[k], v)
+            for a, b in zip(aes, detection.autoencoders, strict=True)
+            for k, v in b.state_dict().items()
+        )
+        return weights and torch.equal(floor.maps_1, detection.background.maps_1)
+
+    assert same(0) and not same(1)
+    assert swap.show(1) and same(1) and not swap.show(1)
+    assert swap.show(0) and same(0)
+    env.close()
+    ddpg_filtered.main(cfg)
+    run = Path(cfg.run_dir)
+    assert (run / "metrics/scalars/scene_version.csv").exists()
+    for bad in (dict(collector="async"), dict(scene_changes=())):
+        with pytest.raises(ValueError, match="repretrain_on_change needs"):
+            validate(
+                tiny(tmp_path / "x", **{**opts, "repretrain_on_change": True, **bad})
+            )

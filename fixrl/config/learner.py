@@ -224,6 +224,15 @@ class LearnerConfig:
     loss."""
     adapt_memory: PositiveInt = 2000
     """Recent frames per camera the updates draw from."""
+    adapt_floor_rate: Annotated[float, Range(0, 1)] = 0.0
+    """How far each frame moves the background floor of its nearest grid pose
+    towards the adapted autoencoders' error outside the blob (0: the floor stays
+    the pretrained one; e.g. 0.05 to have it follow)."""
+    repretrain_on_change: bool = False
+    """The upper bound of a changing scene: at each of --scene-changes the detector
+    becomes the one pretrained on the new empty scene (pretrained at the start when
+    none is cached; a simulator's privilege: it needs the object removed). Needs
+    --collector sync."""
     reward_median_window: NonNegativeInt = 0
     """Beyond the paper: median of each camera's reward term over the last k steps of
     the episode (after ref. [11]; 0: off, else k >= 2)."""
@@ -314,6 +323,21 @@ def validate(cfg: LearnerConfig) -> None:
             f"autoencoders (got collector={cfg.collector!r}, reward={cfg.reward!r}, "
             f"detection={cfg.detection!r}): the updates change the env's own "
             "autoencoders, in this process"
+        )
+    if cfg.repretrain_on_change and (
+        cfg.collector != "sync"
+        or cfg.reward == "supervised"
+        or cfg.detection != "autoencoder"
+        or not cfg.scene_changes
+        or cfg.adapt_background
+    ):
+        raise ValueError(
+            "repretrain_on_change needs --collector sync, the weak reward's "
+            "autoencoders, --scene-changes and no --adapt-background (got "
+            f"collector={cfg.collector!r}, reward={cfg.reward!r}, detection="
+            f"{cfg.detection!r}, scene_changes={cfg.scene_changes!r}, "
+            f"adapt_background={cfg.adapt_background}): it swaps the env's own "
+            "autoencoders, in this process, at the scene's changes"
         )
     if cfg.reward_median_window == 1:
         raise ValueError(

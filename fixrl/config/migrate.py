@@ -49,6 +49,8 @@ BEFORE: dict[str, object] = {
     "adapt_lr": 1e-4,
     "adapt_mask_px": 20.0,
     "adapt_memory": 2000,
+    "adapt_floor_rate": 0.0,  # the floor stayed the pretrained one
+    "repretrain_on_change": False,
 }
 """Each option some saved config may lack, and the value its run used."""
 
@@ -56,6 +58,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     {"filter_two_step", "exploration_std_end", "exploration_decay_steps", "n_step"}
     | {"trunk", "scene", "scene_changes", "adapt_background", "adapt_every"}
     | {"adapt_updates", "adapt_batch", "adapt_lr", "adapt_mask_px", "adapt_memory"}
+    | {"adapt_floor_rate", "repretrain_on_change"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

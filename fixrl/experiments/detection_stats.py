@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-IMPULSE_PX = 20.0
-"""An "impulse": a detection at least this far (200 x 200 pixels) from the truth."""
+from fixrl.constants import DETECTION_IMPULSE_PX as IMPULSE_PX
+
+__all__ = ["IMPULSE_PX", "error_stats", "spearman"]
 
 
 def error_stats(err: np.ndarray) -> dict:

@@ -17,6 +17,11 @@ environment", so a plain update would learn the target as background. Here:
   Adam steps on the masked loss every ``every`` observed frames; its ``state_dict``
   holds the weights, the optimizer, the buffer and its generator, so a checkpointed
   run resumes it exactly.
+- ``FloorFollower``: the background floor (``fixrl.transforms.background``) follows
+  the adapted autoencoders. The empty scene cannot be seen again (the object is in
+  every frame), so each frame's error outside the blob is folded into the floor view
+  of its nearest grid pose, an exponential average per pixel; the blob's pixels keep
+  their floor.
 """
 
 from __future__ import annotations
@@ -25,6 +30,8 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
+
+from fixrl.transforms.background import BackgroundErrors
 
 
 def blob_keep(size: int, centres: torch.Tensor, radius: float) -> torch.Tensor:
@@ -216,6 +223,63 @@ class OnlineAdapter:
         self.frames = [None if f is None else f.clone() for f in state["frames"]]
         self.keeps = [None if k is None else k.clone() for k in state["keeps"]]
         self.count, self.since = int(state["count"]), int(state["since"])
+
+
+class FloorFollower:
+    """Keeps a ``BackgroundErrors`` floor in step with adapting autoencoders.
+
+    ``observe(camera, pan, tilt, errors, keep)``: (N,) joints, (N, S, S) error maps
+    of the current autoencoders and keep masks. Each frame moves the floor view of
+    the grid pose nearest its (pan, tilt) towards its error at the kept pixels, by
+    ``rate`` (0: the floor stays the pretrained one). The floor's uint8 views are
+    rewritten from a float copy, so that small steps are not rounded away; the copy
+    is the state a checkpoint holds."""
+
+    def __init__(self, background: BackgroundErrors, rate: float = 0.05):
+        if not 0.0 <= rate <= 1.0:
+            raise ValueError(f"FloorFollower rate must be in [0, 1], got {rate}")
+        self.background, self.rate = background, rate
+        self.maps = [
+            getattr(background, f"maps_{c}").float() / 255.0
+            for c in range(background.n_cameras)
+        ]
+
+    def observe(
+        self,
+        camera: int,
+        pan: torch.Tensor,
+        tilt: torch.Tensor,
+        errors: torch.Tensor,
+        keep: torch.Tensor,
+    ) -> None:
+        if self.rate == 0.0:
+            return
+        views = self.maps[camera]
+        i = _nearest(getattr(self.background, f"pan_{camera}"), pan)
+        j = _nearest(self.background.tilt, tilt)
+        for n in range(errors.shape[0]):  # in order: frames may share a pose
+            view = views[i[n], j[n]]
+            kept = keep[n]
+            view[kept] += self.rate * (errors[n].clamp(max=1.0)[kept] - view[kept])
+        stored = getattr(self.background, f"maps_{camera}")
+        stored.copy_((views * 255.0).round_().clamp_(0, 255).to(torch.uint8))
+
+    def state_dict(self) -> dict:
+        return {"maps": [m.clone() for m in self.maps]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.maps = [m.clone() for m in state["maps"]]
+        for c, views in enumerate(self.maps):
+            stored = getattr(self.background, f"maps_{c}")
+            stored.copy_((views * 255.0).round().clamp(0, 255).to(torch.uint8))
+
+
+def _nearest(grid: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+    """Index of the grid point nearest ``value`` (a uniform grid, clamped)."""
+    n = len(grid)
+    step = (grid[-1] - grid[0]) / max(n - 1, 1)
+    f = (value.float() - grid[0]) / step if n > 1 else torch.zeros_like(value)
+    return f.round().long().clamp(0, n - 1)
 
 
 def _as_uint8(image: torch.Tensor) -> torch.Tensor:

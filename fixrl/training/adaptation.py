@@ -6,7 +6,8 @@ detection, measures the background error outside it (the drift, against its leve
 over the run's first ``adapt_every`` frames, which the autoencoders were pretrained
 for) and hands the frames to an ``OnlineAdapter``, whose updates change the env's own
 autoencoders in place (a synchronous collector's env lives in this process). The
-background floor stays the pretrained one.
+background floor, when the detector has one, follows the adapted autoencoders
+(``FloorFollower``, at ``adapt_floor_rate``; 0 keeps the pretrained one).
 """
 
 from __future__ import annotations
@@ -17,8 +18,13 @@ from torchrl.envs import TransformedEnv
 
 from fixrl import keys
 from fixrl.config.learner import LearnerConfig
-from fixrl.pretrain.adaptive import DriftSignal, OnlineAdapter, blob_keep
-from fixrl.training.reward_env import autoencoders_of
+from fixrl.pretrain.adaptive import (
+    DriftSignal,
+    FloorFollower,
+    OnlineAdapter,
+    blob_keep,
+)
+from fixrl.training.reward_env import detection_of, scene_detectors
 from fixrl.transforms.anomaly import channel_error
 
 IMAGES = {
@@ -33,9 +39,10 @@ class BackgroundAdaptation:
     """Drift measurement and online updates of a training env's autoencoders."""
 
     def __init__(self, cfg: LearnerConfig, env: TransformedEnv):
-        autoencoders = autoencoders_of(env)
-        if autoencoders is None:
+        detection = detection_of(env)
+        if detection is None:
             raise ValueError("adapt_background: the training env has no detector")
+        autoencoders = list(detection.autoencoders)
         self.images = IMAGES[cfg.detector_input]
         self.size = autoencoders[0].config.image_size
         scale = self.size / cfg.image_size  # full-frame px -> the detector's
@@ -52,6 +59,12 @@ class BackgroundAdaptation:
         )
         # the reference: the run's first frames, in the scene of the pretraining
         self.drift = DriftSignal(window=cfg.adapt_every)
+        background = detection.background
+        self.floor = (
+            FloorFollower(background, rate=cfg.adapt_floor_rate)
+            if background is not None and cfg.adapt_floor_rate > 0
+            else None
+        )
 
     def __call__(self, batch: TensorDictBase) -> dict[str, float]:
         """Measure and store one batch of frames; update when due. The metrics."""
@@ -66,6 +79,10 @@ class BackgroundAdaptation:
             pairs = zip(images, self.autoencoders, strict=True)
             errors = torch.stack([channel_error(x, ae(x)) for x, ae in pairs])
         keep = torch.stack(keeps)
+        if self.floor is not None:  # the empty scene's error, as the models see it
+            q = nxt.get(keys.JOINTS).reshape(-1, 3)
+            for c in range(len(CAMS)):
+                self.floor.observe(c, q[:, c], q[:, 2], errors[c], keep[c])
         ratio = self.drift.update(errors, keep)
         metrics = {}
         if ratio is not None:
@@ -78,8 +95,49 @@ class BackgroundAdaptation:
         return metrics
 
     def state_dict(self) -> dict:
-        return {"adapter": self.adapter.state_dict(), "drift": self.drift.state_dict()}
+        state = {"adapter": self.adapter.state_dict(), "drift": self.drift.state_dict()}
+        if self.floor is not None:
+            state["floor"] = self.floor.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         self.adapter.load_state_dict(state["adapter"])
         self.drift.load_state_dict(state["drift"])
+        if self.floor is not None:
+            self.floor.load_state_dict(state["floor"])
+
+
+class RepretrainedDetectors:
+    """The upper bound of a changing scene (``--repretrain-on-change``): the env's
+    detector becomes, at each scene change, the one pretrained on the new empty
+    scene. Its autoencoders' weights and floor maps are copied into the env's own in
+    place (a synchronous collector's env lives in this process); ``show(version)``
+    is called with each collected batch's scene version, so the swap lags the
+    change by at most one batch."""
+
+    def __init__(self, cfg: LearnerConfig, env: TransformedEnv, version: int = 0):
+        detection = detection_of(env)
+        if detection is None:
+            raise ValueError("repretrain_on_change: the training env has no detector")
+        self.detection = detection
+        self.versions = [
+            ([ae.state_dict() for ae in aes], floor)
+            for aes, floor in scene_detectors(cfg)
+        ]
+        self.version = 0
+        self.show(version)
+
+    def show(self, version: int) -> bool:
+        """Swap to the detector of scene ``version``; True when it changed."""
+        if version == self.version:
+            return False
+        weights, floor = self.versions[version]
+        for ae, state in zip(self.detection.autoencoders, weights, strict=True):
+            ae.load_state_dict(state)
+        background = self.detection.background
+        if background is not None:
+            for c in range(background.n_cameras):
+                maps = getattr(background, f"maps_{c}")
+                maps.copy_(getattr(floor, f"maps_{c}"))
+        self.version = version
+        return True

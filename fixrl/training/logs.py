@@ -13,8 +13,12 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+import torch
+from tensordict import TensorDictBase
 from torchrl.record.loggers import CSVLogger, WandbLogger
 
+from fixrl import keys
+from fixrl.constants import DETECTION_IMPULSE_PX, FULL_IMAGE_SIZE, NEAR_FIXATION_PX
 from fixrl.training.learning_curve import plot_learning_curve
 from fixrl.training.run_folder import (
     ERRORS_CSV,
@@ -25,6 +29,36 @@ from fixrl.training.run_folder import (
 )
 
 GREEDY_KEY = "greedy_fixation_error_px"  # mean greedy e_p during training
+DETECTION_VIEWS = (
+    (keys.DETECTION_LEFT, keys.PROJECTION_LEFT, keys.IN_VIEW_LEFT),
+    (keys.DETECTION_RIGHT, keys.PROJECTION_RIGHT, keys.IN_VIEW_RIGHT),
+)
+
+
+def near_fixation_detection(
+    nxt: TensorDictBase, frame_size: int = FULL_IMAGE_SIZE
+) -> dict[str, float]:
+    """The detector against the truth where a camera is near fixation (its object's
+    projection within ``NEAR_FIXATION_PX`` of the centre): the median error (px) and
+    the rate of impulses (errors > ``DETECTION_IMPULSE_PX``), over the batch's frames
+    and both cameras; empty without detections or near frames."""
+    if keys.DETECTION_LEFT not in nxt.keys():
+        return {}
+    centre = frame_size / 2.0
+    errors = []
+    for detection_key, projection_key, in_view_key in DETECTION_VIEWS:
+        projection = nxt.get(projection_key).reshape(-1, 2).float()
+        error = (nxt.get(detection_key).reshape(-1, 2) - projection).norm(dim=-1)
+        near = (projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX
+        near &= nxt.get(in_view_key).reshape(-1).bool()
+        errors.append(error[near])
+    error = torch.cat(errors)
+    if error.numel() == 0:
+        return {}
+    return {
+        "detection_near_px": float(error.median()),
+        "detection_near_impulses": float((error > DETECTION_IMPULSE_PX).float().mean()),
+    }
 
 
 def truncate_csv(path: Path, step: int) -> int:

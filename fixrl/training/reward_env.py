@@ -25,6 +25,7 @@ from fixrl import keys
 from fixrl.config.learner import LearnerConfig
 from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
 from fixrl.envs import StereoFixationEnv
+from fixrl.envs.scene_variation import SceneConfig, scene_sequence
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
 from fixrl.transforms import AnomalyDetection, DownsampleGray
 from fixrl.transforms.gp_filter import GPOutlierFilter
@@ -181,15 +182,20 @@ def _starting_scene_hash(cfg: LearnerConfig, base: StereoFixationEnv) -> str:
     start = parse_scene(cfg.scene)
     if base.sim.scene == start:
         return base.sim.scene_hash()
-    other = StereoFixationEnv("train", image_size=cfg.image_size, scene=start)
+    return scene_hash(cfg, start)
+
+
+def scene_hash(cfg: LearnerConfig, scene: SceneConfig) -> str:
+    """The hash that names the autoencoders and floor of ``scene``'s empty table."""
+    other = StereoFixationEnv("train", image_size=cfg.image_size, scene=scene)
     learnt = other.sim.scene_hash()
     other.close()
     return learnt
 
 
-def _autoencoders(cfg: LearnerConfig, learnt: str):
+def _autoencoders(cfg: LearnerConfig, learnt: str, scene: SceneConfig | None = None):
     """The pretrained per-camera autoencoders of the scene hashed ``learnt`` (the
-    run's starting scene); trains them first if none match."""
+    run's starting scene, or ``scene``); trains them first if none match."""
     return load_or_pretrain_autoencoders(
         learnt,
         cfg.image_size,
@@ -197,11 +203,37 @@ def _autoencoders(cfg: LearnerConfig, learnt: str):
         ae_grid=cfg.ae_grid,
         ae_epochs=cfg.ae_epochs or None,
         progress=cfg.progress,
-        scene=parse_scene(cfg.scene),
+        scene=parse_scene(cfg.scene) if scene is None else scene,
     )
+
+
+def scene_detectors(cfg: LearnerConfig) -> list[tuple[list, object]]:
+    """Per scene version of the run (its start, then after each change): the
+    autoencoders pretrained on that empty scene and its background floor (None
+    without ``detector_floor``); pretrained first where none are cached."""
+    scenes = scene_sequence(
+        parse_scene(cfg.scene), parse_scene_changes(cfg.scene_changes)
+    )
+    out = []
+    for scene in scenes:
+        learnt = scene_hash(cfg, scene)
+        aes = list(_autoencoders(cfg, learnt, scene))
+        floor = (
+            load_background(learnt, detector_input=cfg.detector_input)
+            if cfg.detector_floor
+            else None
+        )
+        out.append((aes, floor))
+    return out
+
+
+def detection_of(env: TransformedEnv) -> AnomalyDetection | None:
+    """An env's ``AnomalyDetection`` transform (None without one)."""
+    found = [t for t in env.transform if isinstance(t, AnomalyDetection)]
+    return found[0] if found else None
 
 
 def autoencoders_of(env: TransformedEnv):
     """The autoencoders an env's ``AnomalyDetection`` uses (None without one)."""
-    found = [t for t in env.transform if isinstance(t, AnomalyDetection)]
-    return list(found[0].autoencoders) if found else None
+    detection = detection_of(env)
+    return list(detection.autoencoders) if detection is not None else None
