@@ -14,6 +14,10 @@ autoencoders, trained first if none are cached). Loops, side by side, alternatin
   detector methods (``AnomalyDetection.error_maps`` / ``locate``), reward functions
   and GP decision (``GPOutlierFilter.decide``), tensor ring buffers of uint8 images,
   the same networks and a hand-written update of the same losses and fused Adam;
+- ``recipe_sync_adaptive`` (with ``--adaptive``): ``recipe_sync`` with the adaptive
+  background (``--adapt-background``, its defaults, and ``--adapt KEY=VALUE``
+  overrides such as ``adapt_floor_rate=0.05``); ``adaptive_cost`` = recipe_sync /
+  recipe_sync_adaptive - 1, the share of training time the adaptation adds;
 - ``baseline_async`` / ``baseline_sync`` (with ``--baseline-root DIR``): the recipe
   of another checkout (e.g. ``git worktree add /tmp/base <commit>``), run in a
   subprocess that imports that checkout's ``fixrl``.
@@ -29,6 +33,7 @@ Timing starts at the 100th update, after the GP fit (N_gp = learning_starts here
 from __future__ import annotations
 
 import copy
+import dataclasses
 import importlib.util
 import json
 import os
@@ -47,8 +52,8 @@ ROOT = Path(__file__).resolve().parents[1]
 WARMUP_UPDATES = 100
 CHILD = "--child"
 """First argument of a child process (``recipe_rate_in``): ``--child ROOT COLLECTOR
-STEPS``, read by position: that process imports ROOT's own ``fixrl``, which may
-predate ``fixrl.cli``."""
+STEPS [OVERRIDES]``, read by position (OVERRIDES: a JSON dict of learner options):
+that process imports ROOT's own ``fixrl``, which may predate ``fixrl.cli``."""
 
 if sys.argv[1:2] != [CHILD]:
     from fixrl.cli import parse, usage_error
@@ -67,9 +72,13 @@ class Options:
     """Another checkout whose recipe is the baseline."""
     out: str | None = None
     """Write the JSON result here too."""
+    adaptive: bool = False
+    """Also time the sync loop with the adaptive background (``adaptive_cost``)."""
+    adapt: tuple[str, ...] = ()
+    """The adaptive loop's learner options beside --adapt-background, KEY=VALUE."""
 
 
-def bench_config(collector: str, steps: int, run_dir: str):
+def bench_config(collector: str, steps: int, run_dir: str, **overrides):
     """The default filtered learner, shortened: GP fitted when updates begin."""
     from fixrl.config.learner import learner_config
 
@@ -83,10 +92,13 @@ def bench_config(collector: str, steps: int, run_dir: str):
         progress=False,
         collector=collector,
         run_dir=run_dir,
+        **overrides,
     )
 
 
-def recipe_rate(root: str, collector: str, steps: int) -> tuple[float, float]:
+def recipe_rate(
+    root: str, collector: str, steps: int, overrides: dict | None = None
+) -> tuple[float, float]:
     """Iterations/s of ``root``'s recipe loop (``train``) from the 100th update, and
     the mean time of one update (ms) inside it."""
     from fixrl.ddpg.agent import Agent
@@ -98,7 +110,7 @@ def recipe_rate(root: str, collector: str, steps: int) -> tuple[float, float]:
     recipe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(recipe)
     run = Path(tempfile.mkdtemp(prefix="bench_train_"))
-    cfg = bench_config(collector, steps, str(run))
+    cfg = bench_config(collector, steps, str(run), **(overrides or {}))
     torch.set_num_threads(cfg.threads)
     env = build_env(cfg, object_set="train", seed=0, training=True)
     make_env = TrainEnvMaker(cfg, seed=0, autoencoders=autoencoders_of(env))
@@ -126,11 +138,13 @@ def recipe_rate(root: str, collector: str, steps: int) -> tuple[float, float]:
     return timed / (marks["end"] - marks["start"]), 1e3 * marks["in_updates"] / timed
 
 
-def recipe_rate_in(root: str, collector: str, steps: int) -> tuple[float, float]:
+def recipe_rate_in(
+    root: str, collector: str, steps: int, overrides: dict | None = None
+) -> tuple[float, float]:
     """``recipe_rate`` in a fresh process that imports ``root``'s own ``fixrl``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     cmd = [sys.executable, str(Path(__file__).resolve()), CHILD, str(root)]
-    cmd += [collector, str(steps)]
+    cmd += [collector, str(steps)] + ([json.dumps(overrides)] if overrides else [])
     out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
     rate, update_ms = json.loads(out.stdout.strip().splitlines()[-1])
     return rate, update_ms
@@ -284,6 +298,11 @@ def main() -> None:
         )
     # serial loops first, then the asynchronous ones, baseline beside each
     loops = {"recipe_sync": lambda: recipe_rate_in(str(ROOT), "sync", args.steps)}
+    if args.adaptive:
+        adapt = {"adapt_background": True, **adapt_overrides(args.adapt)}
+        loops["recipe_sync_adaptive"] = lambda: recipe_rate_in(
+            str(ROOT), "sync", args.steps, adapt
+        )
     if args.baseline_root:
         base = args.baseline_root
         loops["baseline_sync"] = lambda: recipe_rate_in(base, "sync", args.steps)
@@ -303,6 +322,9 @@ def main() -> None:
     out = {f"{k}_iter_per_s": v for k, v in med.items()}
     out["update_ms"] = {k: float(np.median(v)) for k, v in update_ms.items()}
     out["ratio_sync_vs_bare"] = med["recipe_sync"] / med["bare"]
+    if args.adaptive:
+        out["adaptive_cost"] = med["recipe_sync"] / med["recipe_sync_adaptive"] - 1
+        out["adaptive_options"] = adapt
     if args.baseline_root:
         out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
         out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]
@@ -319,9 +341,31 @@ def main() -> None:
         Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
 
 
+def adapt_overrides(words: tuple[str, ...]) -> dict:
+    """``--adapt`` KEY=VALUE words as learner options, typed like their fields."""
+    from fixrl.config.learner import LearnerConfig
+
+    fields = {
+        f.name: f
+        for f in dataclasses.fields(LearnerConfig)
+        if f.name.startswith("adapt_") and f.name != "adapt_background"
+    }
+    out = {}
+    for word in words:
+        key, sep, value = word.partition("=")
+        if not sep or key not in fields:
+            usage_error(
+                Options,
+                f"--adapt {word!r} must be KEY=VALUE with KEY one of {sorted(fields)}",
+            )
+        out[key] = type(fields[key].default)(value)
+    return out
+
+
 if __name__ == "__main__":
     if sys.argv[1:2] == [CHILD]:  # one recipe_rate in this process
-        root, collector, steps = sys.argv[2:]
-        print(json.dumps(recipe_rate(root, collector, int(steps))))
+        root, collector, steps, *extra = sys.argv[2:]
+        overrides = json.loads(extra[0]) if extra else None
+        print(json.dumps(recipe_rate(root, collector, int(steps), overrides)))
     else:
         main()

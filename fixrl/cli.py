@@ -113,7 +113,10 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             kwargs.update(choices=typing.get_args(tp), type=str)
         elif typing.get_origin(tp) is tuple:
             item = typing.get_args(base_type(extras[field.name]))[0]
-            kwargs.update(nargs="+", type=_item_type(item))
+            if typing.get_origin(item) is typing.Literal:  # each item a choice
+                kwargs.update(nargs="+", choices=typing.get_args(item), type=str)
+            else:
+                kwargs.update(nargs="+", type=_item_type(item))
         elif tp is bool:
             kwargs.update(type=_parse_bool, metavar="BOOL", nargs="?", const=True)
         else:

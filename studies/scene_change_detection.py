@@ -48,6 +48,7 @@ from fixrl.config.learner import (
     seed_everything,
     validate,
 )
+from fixrl.experiments.scene_change import recovery
 from fixrl.options import (
     NON_EMPTY,
     NonNegativeFloat,
@@ -163,16 +164,19 @@ def run_arm(args: Options, arm: str) -> dict:
     start = time.time()
     bar = tqdm(total=args.steps, desc=arm, dynamic_ncols=True)
     while step < args.steps:
-        batch = env.rollout(cfg.episode_steps, policy, break_when_any_done=True)
-        n = batch.numel()
-        if repretrained is not None:
-            repretrained.show(int(batch.get(("next", *keys.SCENE_VERSION)).max()))
-        if adaptation is not None:
-            drift.update(adaptation(batch))
-        gp_filter(batch)
-        if gp_filter.fit_due:
-            gp_filter.fit()
-        window.append(batch)
+        episode = env.rollout(cfg.episode_steps, policy, break_when_any_done=True)
+        # the training loop's cadence: batches of frames_per_batch steps
+        batches = episode.split(cfg.frames_per_batch)
+        for batch in batches:
+            if repretrained is not None:
+                repretrained.show(int(batch.get(("next", *keys.SCENE_VERSION)).max()))
+            if adaptation is not None:
+                drift.update(adaptation(batch))
+            gp_filter(batch)
+            if gp_filter.fit_due:
+                gp_filter.fit()
+        n = episode.numel()
+        window += batches
         step += n
         bar.update(n)
         if sum(b.numel() for b in window) >= args.window or step >= args.steps:
@@ -195,29 +199,15 @@ def window_row(frames: TensorDictBase, step: int, gp_filter, drift: dict) -> dic
 
 
 def summarise(windows: list[dict], change_at: int, bound: float) -> dict:
-    """The level before the change (the median of the windows that end after the
-    first quarter and before the change), the first window end from which every
-    median stays within ``bound`` of it, and the last window's median."""
-    before = [
-        w["detection_near_px"]
-        for w in windows
-        if change_at / 4 < w["step"] <= change_at and "detection_near_px" in w
+    """The detector's recovery (``fixrl.experiments.scene_change.recovery``) and the
+    GP filter's mean drop rate after the change."""
+    key = "detection_near_px"
+    points = [(w["step"], w[key]) for w in windows if key in w]
+    dropped = [
+        w["dropped"] for w in windows if w["step"] > change_at and "dropped" in w
     ]
-    after = [w for w in windows if w["step"] > change_at and "detection_near_px" in w]
-    level = float(np.median(before)) if before else None
-    recovered = None
-    if level is not None:
-        for i, w in enumerate(after):
-            if all(a["detection_near_px"] <= bound * level for a in after[i:]):
-                recovered = w["step"]
-                break
-    dropped = [w["dropped"] for w in after if "dropped" in w]
     return {
-        "median_before_px": level,
-        "peak_after_px": max((w["detection_near_px"] for w in after), default=None),
-        "median_end_px": after[-1]["detection_near_px"] if after else None,
-        "recovered_at_step": recovered,
-        "steps_to_recover": None if recovered is None else recovered - change_at,
+        **recovery(points, change_at, bound),
         "dropped_after": float(np.mean(dropped)) if dropped else None,
     }
 

@@ -6,7 +6,7 @@ import importlib.util
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import pytest
 from conftest import ROOT
@@ -113,6 +113,8 @@ class _Sweep:
         tuple[Annotated[float, Range(0, 1, high_open=True)], ...], NON_EMPTY
     ] = (0.1,)
     """Rates in [0, 1)."""
+    arms: tuple[Literal["a", "b"], ...] = ("a",)
+    """Each a choice."""
 
 
 def test_tuple_items_are_checked_against_their_range(capsys):
@@ -120,3 +122,5 @@ def test_tuple_items_are_checked_against_their_range(capsys):
     assert parse(_Sweep, []).folder == Path("runs")
     read = lambda argv: parse(_Sweep, argv)  # noqa: E731
     assert "[0, 1), got 1.5" in _refused(capsys, read, ["--rates", "0.1", "1.5"])
+    assert parse(_Sweep, ["--arms", "b", "a"]).arms == ("b", "a")
+    assert "invalid choice: 'c'" in _refused(capsys, read, ["--arms", "a", "c"])

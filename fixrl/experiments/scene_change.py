@@ -1,0 +1,42 @@
+"""What a change of scene does to the detector and the learner: the summaries that
+the detection study (``studies/scene_change_detection.py``) and the learner runs'
+report (``studies/changing_scene_report.py``) share.
+
+A curve is a list of ``(step, value)`` points, the value a window's median detection
+error near fixation. Around a change at step ``c``:
+
+- the level before: the median of the points with ``c / 4 < step <= c`` (after the
+  first quarter, where a learner still explores far from fixation);
+- recovered at: the first point after ``c`` from which every later point stays
+  within ``bound`` times that level (None: never);
+- the peak after, and the last point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+
+def recovery(
+    points: Sequence[tuple[int, float]], change_at: int, bound: float
+) -> dict[str, float | int | None]:
+    """The level before the change, the peak after it, the last value and the
+    recovery step of one curve (see the module's docstring)."""
+    before = [v for s, v in points if change_at / 4 < s <= change_at]
+    after = [(s, v) for s, v in points if s > change_at]
+    level = float(np.median(before)) if before else None
+    recovered = None
+    if level is not None:
+        for i, (step, _) in enumerate(after):
+            if all(v <= bound * level for _, v in after[i:]):
+                recovered = step
+                break
+    return {
+        "median_before_px": level,
+        "peak_after_px": max((v for _, v in after), default=None),
+        "median_end_px": after[-1][1] if after else None,
+        "recovered_at_step": recovered,
+        "steps_to_recover": None if recovered is None else recovered - change_at,
+    }

@@ -1,0 +1,227 @@
+"""Learner runs through a change of scene, side by side: final e_p, the detector's
+recovery near fixation, and the GP filter's drop rate, with the change marked.
+
+    python studies/changing_scene_report.py \
+        --runs no_change=runs/light_none frozen=runs/light_frozen \
+               adaptive=runs/light_adaptive repretrain=runs/light_repretrain \
+        --out docs/results/changing_scene/light
+
+Each ``ARM=FOLDER`` is a finished run of ``recipes/ddpg_filtered.py``; the change
+steps are read from the first changed run's ``scene_changes``. Per arm:
+
+- the final e_p of Algorithm 2 on each evaluated set (the evaluation runs in the
+  last scene), and its ratio to ``--reference``'s (the run without the change);
+- the logged ``detection_near_px`` (the detector near fixation, against the
+  truth) around the first change: its level before, peak and recovery within
+  ``--bound`` (``fixrl.experiments.scene_change.recovery``);
+- the GP filter's drop rate before and after the change (from the cumulative
+  ``transitions_filtered_out``).
+
+Writes ``report.json``, ``report.md`` and ``changing_scene.png`` (the greedy and
+the smoothed training e_p, the detection median and the drop rate against the
+training step).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+
+from fixrl.cli import parse, usage_error
+from fixrl.config.scene_options import parse_scene_changes
+from fixrl.experiments.scene_change import recovery
+from fixrl.options import NON_EMPTY, PositiveFloat
+from fixrl.training.learning_curve import (
+    episode_final_errors,
+    exponential_smoothing,
+    read_scalar_csv,
+)
+from fixrl.training.logs import GREEDY_KEY
+from fixrl.training.run_folder import TABLE, RunFolder
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command line of ``studies/changing_scene_report.py``."""
+
+    runs: Annotated[tuple[str, ...], NON_EMPTY]
+    """ARM=FOLDER words, one per finished run."""
+    out: Path = Path("docs/results/changing_scene/light")
+    """Folder of report.json, report.md and changing_scene.png."""
+    reference: str = "no_change"
+    """The arm without the change, whose final e_p the others are compared to."""
+    bound: PositiveFloat = 1.5
+    """Recovered: the detection median back within this factor of its level."""
+    within: PositiveFloat = 0.2
+    """The target: final e_p within this fraction of the reference's."""
+
+
+def read_runs(words: tuple[str, ...]) -> dict[str, RunFolder]:
+    runs = {}
+    for word in words:
+        arm, sep, folder = word.partition("=")
+        if not sep or not arm:
+            usage_error(Options, f"--runs {word!r} must be ARM=FOLDER")
+        run = RunFolder(Path(folder))
+        if not run.finished():
+            usage_error(
+                Options,
+                f"--runs {word!r}: {folder} holds no finished run (trained and "
+                "evaluated); finish it with recipes/ddpg_filtered.py --resume",
+            )
+        runs[arm] = run
+    return runs
+
+
+def change_steps(runs: dict[str, RunFolder]) -> list[int]:
+    for run in runs.values():
+        changes = parse_scene_changes(run.read_config().get("scene_changes", ()))
+        if changes:
+            return [c.at_step for c in changes]
+    return []
+
+
+def drop_rate(run: RunFolder, lo: int, hi: int) -> float | None:
+    """Transitions the filter dropped per env step between steps ``lo`` and ``hi``
+    (the logged cumulative count's increase over the steps)."""
+    steps, dropped = read_scalar_csv(run.scalar("transitions_filtered_out"))
+    inside = (steps >= lo) & (steps <= hi)
+    if inside.sum() < 2:
+        return None
+    s, d = steps[inside], dropped[inside]
+    return float((d[-1] - d[0]) / (s[-1] - s[0]))
+
+
+def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
+    changes = change_steps(runs)
+    first = changes[0] if changes else None
+    out = {"change_steps": changes, "bound": args.bound, "arms": {}}
+    for arm, run in runs.items():
+        cfg = run.read_config()
+        table = json.loads((run.evaluation / TABLE).read_text())
+        entry = {
+            "folder": str(run.path),
+            "total_steps": cfg["total_steps"],
+            "seed": cfg["seed"],
+            "scene": list(cfg.get("scene", ())),
+            "scene_changes": list(cfg.get("scene_changes", ())),
+            "adapt_background": cfg.get("adapt_background", False),
+            "repretrain_on_change": cfg.get("repretrain_on_change", False),
+            "final": {s: {"mean": v["mean"], "n": v["n"]} for s, v in table.items()},
+        }
+        if first is not None:
+            steps, medians = read_scalar_csv(run.scalar("detection_near_px"))
+            points = list(zip(steps.tolist(), medians.tolist(), strict=True))
+            entry["detection"] = recovery(points, first, args.bound)
+            entry["dropped_per_step"] = {
+                "before": drop_rate(run, first // 4, first),
+                "after": drop_rate(run, first, cfg["total_steps"]),
+            }
+        out["arms"][arm] = entry
+    reference = out["arms"].get(args.reference)
+    if reference is not None:
+        for entry in out["arms"].values():
+            entry["ratio_to_reference"] = {
+                s: entry["final"][s]["mean"] / reference["final"][s]["mean"]
+                for s in entry["final"]
+                if s in reference["final"]
+            }
+            entry["within_target"] = all(
+                r <= 1 + args.within for r in entry["ratio_to_reference"].values()
+            )
+    return out
+
+
+def markdown(report: dict, args: Options) -> str:
+    sets = sorted({s for a in report["arms"].values() for s in a["final"]})
+    lines = [
+        f"Scene changes at steps {report['change_steps']}; the evaluation runs in "
+        "the last scene. One run per arm (see `report.json` for the seeds).",
+        "",
+        "| arm | steps | "
+        + " | ".join(f"final e_p {s} (px)" for s in sets)
+        + f" | ratio to {args.reference} | detection before / peak / end (px) "
+        "| steps to recover | dropped per step before / after |",
+        "|---" * (6 + len(sets)) + "|",
+    ]
+
+    def fmt(v, spec=".2f"):
+        return "–" if v is None else format(v, spec)
+
+    for arm, a in report["arms"].items():
+        ratio = a.get("ratio_to_reference", {})
+        d = a.get("detection", {})
+        dropped = a.get("dropped_per_step", {})
+        lines.append(
+            f"| {arm} | {a['total_steps']} | "
+            + " | ".join(fmt(a["final"][s]["mean"]) for s in sets)
+            + " | "
+            + " / ".join(fmt(ratio.get(s)) for s in sets)
+            + f" | {fmt(d.get('median_before_px'))} / {fmt(d.get('peak_after_px'))}"
+            f" / {fmt(d.get('median_end_px'))} | {fmt(d.get('steps_to_recover'), 'd')}"
+            f" | {fmt(dropped.get('before'), '.3f')} / "
+            f"{fmt(dropped.get('after'), '.3f')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot(runs: dict[str, RunFolder], report: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.5), sharex=True)
+    for i, (arm, run) in enumerate(runs.items()):
+        colour = f"C{i}"
+        cfg = run.read_config()
+        steps, errors = episode_final_errors(run.curve, cfg["episode_steps"])
+        if len(steps):
+            axes[0].plot(
+                steps, exponential_smoothing(errors), color=colour, lw=0.8, alpha=0.6
+            )
+        g_steps, greedy = read_scalar_csv(run.scalar(GREEDY_KEY))
+        axes[0].plot(g_steps, greedy, "o-", color=colour, ms=3, label=arm)
+        d_steps, detection = read_scalar_csv(run.scalar("detection_near_px"))
+        axes[1].plot(d_steps, detection, color=colour, lw=0.8, label=arm)
+        f_steps, dropped = read_scalar_csv(run.scalar("transitions_filtered_out"))
+        if len(f_steps) > 1:
+            rate = np.diff(dropped) / np.diff(f_steps)
+            axes[2].plot(f_steps[1:], 100 * rate, color=colour, lw=0.8, label=arm)
+    labels = (
+        "e_p (px): greedy (dots), training (line)",
+        "detection median near fixation (px)",
+        "GP filter drop rate (%)",
+    )
+    for ax, label in zip(axes, labels, strict=True):
+        for step in report["change_steps"]:
+            ax.axvline(step, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_yscale("log")
+    axes[1].set_yscale("log")
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("training step (the scene changes at the dashed line)")
+    fig.tight_layout()
+    fig.savefig(out / "changing_scene.png", dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse(Options, argv, description=__doc__.split("\n\n")[0])
+    runs = read_runs(args.runs)
+    report = summarise(runs, args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    (args.out / "report.md").write_text(markdown(report, args))
+    plot(runs, report, args.out)
+    print(markdown(report, args))
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+"""studies/changing_scene_report.py on synthetic run folders: known final errors,
+detection curves and drop counts in, known ratios, recovery and drop rates out."""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from fixrl.config.learner import LearnerConfig
+from fixrl.config.saved import save_learner_config
+from fixrl.training.logs import GREEDY_KEY
+from fixrl.training.run_folder import RunFolder
+
+ROOT = Path(__file__).resolve().parents[1]
+CHANGE, STEPS = 1000, 2000
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location(
+        "changing_scene_report", ROOT / "studies" / "changing_scene_report.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["changing_scene_report"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _run(root: Path, arm: str, final: float, jump: float, back_at: int) -> str:
+    """A finished run: e_p ``final`` on both sets; detection at 1 px, ``jump`` px
+    from the change until ``back_at``; 1 drop per 100 steps, 5 after the change."""
+    run = RunFolder(root / arm)
+    run.evaluation.mkdir(parents=True)
+    changes = () if arm == "no_change" else (f"{CHANGE}:light_intensity=0.6",)
+    cfg = LearnerConfig(total_steps=STEPS, scene_changes=changes, eval_episodes=10)
+    save_learner_config(cfg, run.config)
+    curve = "".join(f"{s},{30.0 / s**0.5}\n" for s in range(1, STEPS + 1))
+    (run.path / "fixation_error.csv").write_text("step,fixation_error_px\n" + curve)
+    for s in ("train", "test"):
+        run.errors(s).write_text("fixation_error_px\n" + f"{final}\n" * 10)
+    table = {s: {"mean": final, "median": final, "std": 0.0, "n": 10} for s in
+             ("train", "test")}  # fmt: skip
+    (run.evaluation / "table.json").write_text(json.dumps(table))
+    run.scalars.mkdir(parents=True)
+    steps = range(100, STEPS + 1, 100)
+    near = [(s, jump if CHANGE < s < back_at else 1.0) for s in steps]
+    run.scalar("detection_near_px").write_text("".join(f"{s},{v}\n" for s, v in near))
+    dropped, count = [], 0.0
+    for s in steps:
+        count += 5.0 if s > CHANGE else 1.0
+        dropped.append((s, count))
+    text = "".join(f"{s},{v}\n" for s, v in dropped)
+    run.scalar("transitions_filtered_out").write_text(text)
+    run.scalar(GREEDY_KEY).write_text("1000,3.0\n2000,2.0\n")
+    return f"{arm}={run.path}"
+
+
+def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
+    report_module = _module()
+    runs = [
+        _run(tmp_path, "no_change", 2.0, 1.0, 0),
+        _run(tmp_path, "frozen", 3.0, 8.0, 10**9),
+        _run(tmp_path, "adaptive", 2.2, 4.0, 1400),
+    ]
+    out = tmp_path / "report"
+    report = report_module.main(["--runs", *runs, "--out", str(out)])
+    assert report["change_steps"] == [CHANGE]
+    arms = report["arms"]
+    assert arms["frozen"]["ratio_to_reference"] == {"train": 1.5, "test": 1.5}
+    assert not arms["frozen"]["within_target"] and arms["adaptive"]["within_target"]
+    assert arms["adaptive"]["detection"]["median_before_px"] == 1.0
+    assert arms["adaptive"]["detection"]["steps_to_recover"] == 400
+    assert arms["frozen"]["detection"]["recovered_at_step"] is None
+    dropped = arms["frozen"]["dropped_per_step"]
+    assert dropped["before"] == pytest.approx(0.01)
+    assert dropped["after"] == pytest.approx(0.05)
+    for name in ("report.json", "report.md", "changing_scene.png"):
+        assert (out / name).exists()
+    assert "| adaptive | 2000 | 2.20 | 2.20 | 1.10 / 1.10 |" in (
+        out / "report.md"
+    ).read_text()
+    with pytest.raises(SystemExit):
+        report_module.main(["--runs", f"x={tmp_path / 'missing'}", "--out", str(out)])
