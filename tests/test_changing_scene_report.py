@@ -77,8 +77,9 @@ def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
     assert dropped["after"] == pytest.approx(0.05)
     for name in ("report.json", "report.md", "changing_scene.png"):
         assert (out / name).exists()
-    assert "| adaptive | 2000 | 2.20 | 2.20 | 1.10 / 1.10 |" in (
-        out / "report.md"
-    ).read_text()
+    assert (
+        "| adaptive | 2000 | 2.20 | 2.20 | 1.10 / 1.10 |"
+        in (out / "report.md").read_text()
+    )
     with pytest.raises(SystemExit):
         report_module.main(["--runs", f"x={tmp_path / 'missing'}", "--out", str(out)])
