@@ -33,6 +33,7 @@ import numpy as np
 
 from fixrl.cli import parse, usage_error
 from fixrl.config.scene_options import parse_scene_changes
+from fixrl.experiments.report import export_run
 from fixrl.experiments.scene_change import recovery
 from fixrl.options import NON_EMPTY, PositiveFloat
 from fixrl.training.learning_curve import (
@@ -58,6 +59,9 @@ class Options:
     """Recovered: the detection median back within this factor of its level."""
     within: PositiveFloat = 0.2
     """The target: final e_p within this fraction of the reference's."""
+    export: Path | None = None
+    """Copy each run's logs and evaluation here first (``export_run``: no
+    checkpoint), and report from the copies (e.g. docs/results/.../runs)."""
 
 
 def read_runs(words: tuple[str, ...]) -> dict[str, RunFolder]:
@@ -214,6 +218,11 @@ def plot(runs: dict[str, RunFolder], report: dict, out: Path) -> None:
 def main(argv: list[str] | None = None) -> dict:
     args = parse(Options, argv, description=__doc__.split("\n\n")[0])
     runs = read_runs(args.runs)
+    if args.export is not None:
+        runs = {
+            arm: RunFolder(export_run(run.path, args.export))
+            for arm, run in runs.items()
+        }
     report = summarise(runs, args)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")

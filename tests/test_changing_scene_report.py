@@ -64,7 +64,11 @@ def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
         _run(tmp_path, "adaptive", 2.2, 4.0, 1400),
     ]
     out = tmp_path / "report"
-    report = report_module.main(["--runs", *runs, "--out", str(out)])
+    exported = tmp_path / "exported"
+    argv = ["--runs", *runs, "--out", str(out), "--export", str(exported)]
+    report = report_module.main(argv)
+    assert (exported / "adaptive" / "fixation_error.csv.gz").exists()
+    assert report["arms"]["adaptive"]["folder"] == str(exported / "adaptive")
     assert report["change_steps"] == [CHANGE]
     arms = report["arms"]
     assert arms["frozen"]["ratio_to_reference"] == {"train": 1.5, "test": 1.5}

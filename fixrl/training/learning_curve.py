@@ -10,6 +10,7 @@ each episode's restart from s_0.
 from __future__ import annotations
 
 import csv
+import gzip
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +40,13 @@ def exponential_smoothing(values: np.ndarray, alpha: float = 0.01) -> np.ndarray
 def episode_final_errors(
     errors_csv: Path, episode_steps: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, e_p) at the last step of every complete episode in ``errors_csv``."""
+    """(steps, e_p) at the last step of every complete episode in ``errors_csv``
+    (plain, or the gzip copy of ``docs/results/``)."""
     if episode_steps < 1:
         raise ValueError(f"episode_steps must be >= 1, got {episode_steps}")
     steps, errors = [], []
-    with open(errors_csv, newline="") as f:
+    opener = gzip.open if Path(errors_csv).suffix == ".gz" else open
+    with opener(errors_csv, "rt", newline="") as f:
         for row in csv.reader(f):
             if len(row) == 2 and row[0].isdigit() and int(row[0]) % episode_steps == 0:
                 steps.append(int(row[0]))
