@@ -154,6 +154,7 @@ class Controller:
 
 def run_arm(args: Options, arm: str) -> dict:
     cfg = arm_config(args, arm)
+    torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
     env = build_env(cfg, object_set="train", seed=cfg.seed, training=True)
     adaptation = BackgroundAdaptation(cfg, env) if arm == "adaptive" else None

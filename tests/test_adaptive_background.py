@@ -164,8 +164,8 @@ def _floor() -> BackgroundErrors:
 def test_the_floor_follows_the_errors_outside_the_blob_at_the_nearest_pose():
     """Kept pixels of the nearest grid view move by ``rate`` towards the frame's
     error; the blob's pixels, the other views and the other camera keep theirs;
-    small steps accumulate (the float copy), and a restored follower continues
-    identically."""
+    small steps accumulate (the float copy), and a follower restored onto the
+    pretrained floor continues identically; its state holds the touched views only."""
     floor = _floor()
     follower = FloorFollower(floor, rate=0.1)
     keep = torch.ones(1, 4, 4, dtype=torch.bool)
@@ -190,6 +190,7 @@ def test_the_floor_follows_the_errors_outside_the_blob_at_the_nearest_pose():
     for _ in range(60):
         restored.observe(1, pan, tilt, tiny, keep)
     restored.observe(0, pan, tilt, error, keep)
+    assert follower.state_dict()["poses"].tolist() == [[0, 1, 1], [1, 1, 1]]
     assert torch.equal(restored_floor.maps_0, floor.maps_0)
     assert torch.equal(restored_floor.maps_1, floor.maps_1)
     with pytest.raises(ValueError, match="rate must be in"):

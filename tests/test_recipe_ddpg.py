@@ -494,8 +494,9 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
             adaptation["adapter"]["autoencoders"] if part == "adapter" else adaptation
         )
 
-    floors = [adapted(r, "floor")["floor"]["maps"] for r in (whole, split)]
-    assert all(torch.equal(a, b) for a, b in zip(*floors, strict=True))
+    floors = [adapted(r, "floor")["floor"] for r in (whole, split)]
+    assert torch.equal(floors[0]["poses"], floors[1]["poses"])
+    assert torch.equal(floors[0]["views"], floors[1]["views"])
 
     env = build_env(tiny(whole, **opts), object_set="train", seed=0, training=True)
     for a, b, p in zip(
@@ -509,8 +510,10 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
     assert env.base_env.sim.scene.distractors == 2
     env.close()
     pretrained = build_env(tiny(whole), object_set="train", seed=0, training=True)
-    pretrained_floor = detection_of(pretrained).background.maps_0.float() / 255
-    assert not torch.equal(floors[0][0], pretrained_floor)  # it moved
+    maps = [detection_of(pretrained).background.maps_0]
+    maps.append(detection_of(pretrained).background.maps_1)
+    before = torch.stack([maps[c][i, j] for c, i, j in floors[0]["poses"].tolist()])
+    assert not torch.equal(floors[0]["views"], before.float() / 255)  # it moved
     pretrained.close()
     with pytest.raises(ValueError, match="collector sync"):
         ddpg_filtered.main(tiny(tmp_path / "async", collector="async", **opts))

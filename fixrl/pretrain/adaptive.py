@@ -231,18 +231,19 @@ class FloorFollower:
     ``observe(camera, pan, tilt, errors, keep)``: (N,) joints, (N, S, S) error maps
     of the current autoencoders and keep masks. Each frame moves the floor view of
     the grid pose nearest its (pan, tilt) towards its error at the kept pixels, by
-    ``rate`` (0: the floor stays the pretrained one). The floor's uint8 views are
-    rewritten from a float copy, so that small steps are not rounded away; the copy
-    is the state a checkpoint holds."""
+    ``rate`` (0: the floor stays the pretrained one). The views a run has touched
+    are kept as floats, so that small steps are not rounded away in the floor's
+    uint8 maps; they are the state a checkpoint holds (a few per visited pose, not
+    the whole grid)."""
 
     def __init__(self, background: BackgroundErrors, rate: float = 0.05):
         if not 0.0 <= rate <= 1.0:
             raise ValueError(f"FloorFollower rate must be in [0, 1], got {rate}")
         self.background, self.rate = background, rate
-        self.maps = [
-            getattr(background, f"maps_{c}").float() / 255.0
-            for c in range(background.n_cameras)
-        ]
+        self.views: dict[tuple[int, int, int], torch.Tensor] = {}
+
+    def _maps(self, camera: int) -> torch.Tensor:
+        return getattr(self.background, f"maps_{camera}")
 
     def observe(
         self,
@@ -254,24 +255,38 @@ class FloorFollower:
     ) -> None:
         if self.rate == 0.0:
             return
-        views = self.maps[camera]
-        i = _nearest(getattr(self.background, f"pan_{camera}"), pan)
-        j = _nearest(self.background.tilt, tilt)
-        for n in range(errors.shape[0]):  # in order: frames may share a pose
-            view = views[i[n], j[n]]
-            kept = keep[n]
-            view[kept] += self.rate * (errors[n].clamp(max=1.0)[kept] - view[kept])
-        stored = getattr(self.background, f"maps_{camera}")
-        stored.copy_((views * 255.0).round_().clamp_(0, 255).to(torch.uint8))
+        maps = self._maps(camera)
+        i = _nearest(getattr(self.background, f"pan_{camera}"), pan).tolist()
+        j = _nearest(self.background.tilt, tilt).tolist()
+        target = errors.clamp(max=1.0)
+        for n, key in enumerate(zip([camera] * len(i), i, j, strict=True)):
+            view = self.views.get(key)
+            if view is None:
+                view = maps[key[1], key[2]].float() / 255.0
+            view = torch.where(keep[n], view + self.rate * (target[n] - view), view)
+            self.views[key] = view
+            maps[key[1], key[2]] = _quantised(view)
 
     def state_dict(self) -> dict:
-        return {"maps": [m.clone() for m in self.maps]}
+        keys = sorted(self.views)
+        return {
+            "poses": torch.tensor(keys, dtype=torch.long).reshape(-1, 3),
+            "views": torch.stack([self.views[k] for k in keys]) if keys else None,
+        }
 
     def load_state_dict(self, state: dict) -> None:
-        self.maps = [m.clone() for m in state["maps"]]
-        for c, views in enumerate(self.maps):
-            stored = getattr(self.background, f"maps_{c}")
-            stored.copy_((views * 255.0).round().clamp(0, 255).to(torch.uint8))
+        """Restore the touched views onto the pretrained floor they started from."""
+        self.views = {}
+        if state["views"] is None:
+            return
+        for key, view in zip(state["poses"].tolist(), state["views"], strict=True):
+            camera, i, j = key
+            self.views[(camera, i, j)] = view.clone()
+            self._maps(camera)[i, j] = _quantised(view)
+
+
+def _quantised(view: torch.Tensor) -> torch.Tensor:
+    return (view * 255.0).round().clamp(0, 255).to(torch.uint8)
 
 
 def _nearest(grid: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
