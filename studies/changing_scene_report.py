@@ -44,6 +44,8 @@ from fixrl.training.learning_curve import (
 from fixrl.training.logs import GREEDY_KEY
 from fixrl.training.run_folder import TABLE, RunFolder
 
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
+
 
 @dataclass(frozen=True)
 class Options:
@@ -54,14 +56,16 @@ class Options:
     out: Path = Path("docs/results/changing_scene/light")
     """Folder of report.json, report.md and changing_scene.png."""
     reference: str = "no_change"
-    """The arm without the change, whose final e_p the others are compared to."""
+    """The arm(s) without the change (this name, or this name + "_..." for more
+    seeds), whose mean final e_p the others are compared to."""
     bound: PositiveFloat = 1.5
     """Recovered: the detection median back within this factor of its level."""
     within: PositiveFloat = 0.2
     """The target: final e_p within this fraction of the reference's."""
     export: Path | None = None
     """Copy each run's logs and evaluation here first (``export_run``: no
-    checkpoint), and report from the copies (e.g. docs/results/.../runs)."""
+    checkpoint), and report from the copies (e.g. docs/results/.../runs); a run
+    already under docs/results/ is read where it is."""
 
 
 def read_runs(words: tuple[str, ...]) -> dict[str, RunFolder]:
@@ -79,6 +83,14 @@ def read_runs(words: tuple[str, ...]) -> dict[str, RunFolder]:
             )
         runs[arm] = run
     return runs
+
+
+def exported(run: RunFolder, dest: Path) -> RunFolder:
+    """The run's copy in ``dest`` (made now), or the run itself when it already
+    lies in the repository's docs/results/."""
+    if RESULTS in run.path.resolve().parents:
+        return run
+    return RunFolder(export_run(run.path, dest))
 
 
 def change_steps(runs: dict[str, RunFolder]) -> list[int]:
@@ -126,13 +138,22 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
                 "after": drop_rate(run, first, cfg["total_steps"]),
             }
         out["arms"][arm] = entry
-    reference = out["arms"].get(args.reference)
-    if reference is not None:
+    references = [
+        a
+        for name, a in out["arms"].items()
+        if name == args.reference or name.startswith(args.reference + "_")
+    ]
+    if references:
+        sets = set.intersection(*(set(a["final"]) for a in references))
+        level = {
+            s: float(np.mean([a["final"][s]["mean"] for a in references])) for s in sets
+        }
+        out["reference"] = {"arms": len(references), "final_mean": level}
         for entry in out["arms"].values():
             entry["ratio_to_reference"] = {
-                s: entry["final"][s]["mean"] / reference["final"][s]["mean"]
+                s: entry["final"][s]["mean"] / level[s]
                 for s in entry["final"]
-                if s in reference["final"]
+                if s in level
             }
             entry["within_target"] = all(
                 r <= 1 + args.within for r in entry["ratio_to_reference"].values()
@@ -152,6 +173,16 @@ def markdown(report: dict, args: Options) -> str:
         "| steps to recover | dropped per step before / after |",
         "|---" * (6 + len(sets)) + "|",
     ]
+    reference = report.get("reference")
+    if reference is not None:
+        level = ", ".join(
+            f"{s} {v:.2f}" for s, v in sorted(reference["final_mean"].items())
+        )
+        lines[1:1] = [
+            f"Reference ({args.reference}): the mean final e_p of "
+            f"{reference['arms']} run(s) without the change: {level} px.",
+            "",
+        ]
 
     def fmt(v, spec=".2f"):
         return "–" if v is None else format(v, spec)

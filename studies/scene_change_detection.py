@@ -180,7 +180,9 @@ def run_arm(args: Options, arm: str) -> dict:
         window += batches
         step += n
         bar.update(n)
-        if sum(b.numel() for b in window) >= args.window or step >= args.steps:
+        frames_in = sum(b.numel() for b in window)
+        last = step >= args.steps and 2 * frames_in >= args.window  # not a sliver
+        if frames_in >= args.window or last:
             frames = torch.cat([b.reshape(-1) for b in window])
             rows.append(window_row(frames, step, gp_filter, drift))
             window = []

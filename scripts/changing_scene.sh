@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# A light change during learning (beyond the paper, whose SIV names a changing scene
+# as its limit): at step 50,000 of 150,000 the light drops to 60 % and tilts 30 deg.
+# Resumable, one job at a time: rerun after an interruption and finished runs are
+# skipped, the others resume from their last checkpoint.
+#   1. the detector through the change without a learner (frozen, adaptive and
+#      re-pretrained autoencoders on the same frames; minutes);
+#   2. the learner with the adaptive background (sync collector, which it needs),
+#      and with the paper's frozen autoencoders, at seed $SEED;
+#   3. the report: final e_p against Table II's filtered runs (the same defaults,
+#      no change), the detector's recovery and the GP filter's drop rate.
+# RUNS names the run folders (default runs/changing_scene), OUT the results.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export MUJOCO_GL="${MUJOCO_GL:-egl}"
+RUNS="${RUNS:-runs/changing_scene}"
+OUT="${OUT:-docs/results/changing_scene}"
+SEED="${SEED:-0}"
+EPISODES="${EPISODES:-500}"
+LIGHT=(light_intensity=0.6 light_elevation_deg=30)
+ADAPT=(--adapt-every 50 --adapt-updates 4 --adapt-lr 1e-3)
+
+python studies/scene_change_detection.py --change "${LIGHT[@]}" --change-at 5000 \
+    --steps 15000 "${ADAPT[@]}" --floor-rate 0.05 --out "$OUT/light_detection"
+
+learn() {  # learn NAME OPTIONS...: train, or resume, unless evaluated already
+    local dir="$RUNS/$1_s$SEED"
+    shift
+    if [[ -f "$dir/evaluation/table.json" ]]; then return; fi
+    python recipes/ddpg_filtered.py --seed "$SEED" --run-dir "$dir" --resume \
+        --eval-episodes "$EPISODES" --progress false \
+        --scene-changes "${LIGHT[@]/#/50000:}" "$@"
+}
+learn light_adaptive --collector sync --adapt-background "${ADAPT[@]}" \
+    --adapt-floor-rate 0.05
+learn light_frozen
+
+python studies/changing_scene_report.py --out "$OUT/light" --export "$OUT/light/runs" \
+    --runs "adaptive=$RUNS/light_adaptive_s$SEED" "frozen=$RUNS/light_frozen_s$SEED" \
+    no_change=docs/results/table2/filtered_s0 \
+    no_change_s1=docs/results/table2/filtered_s1 \
+    no_change_s2=docs/results/table2/filtered_s2
