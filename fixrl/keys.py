@@ -40,6 +40,10 @@ DETECTION_RIGHT = "detection_right"
 # written by AnomalyDetection(keep_error_map=True) for figures
 ERROR_MAP_LEFT = "error_map_left"
 ERROR_MAP_RIGHT = "error_map_right"
+# written by AnomalyDetection(raw_error_map_keys=...): the error before the background
+# floor is subtracted, for the adaptive background model (its drift and floor)
+RAW_ERROR_MAP_LEFT = "raw_error_map_left"
+RAW_ERROR_MAP_RIGHT = "raw_error_map_right"
 
 REWARD = "reward"
 REWARD_LEFT = "reward_left"  # r^c, eq. 7 (or r_sup^c, eq. 9)

@@ -293,6 +293,13 @@ def test_background_floor_lookup_and_removal():
     above = AnomalyDetection([Zero(), Zero()], stacked=False, background=bg)(td.clone())
     assert (plain[keys.DETECTION_LEFT] - torch.tensor([42.0, 42.0])).norm() < 4
     assert (above[keys.DETECTION_LEFT] - torch.tensor([86.0, 126.0])).norm() < 4
+    # the error before the floor (the adaptive model's input) beside the one above it
+    maps_keys = dict(error_map_keys=("e0", "e1"), raw_error_map_keys=("r0", "r1"))
+    both = AnomalyDetection([Zero(), Zero()], stacked=False, background=bg, **maps_keys)
+    out = both(td.clone())
+    assert torch.equal(out["r0"], image[0]) and out["e0"][10, 10] == 0.0
+    assert out["e0"][31, 21] == pytest.approx(0.6)
+    assert torch.equal(out[keys.DETECTION_LEFT], above[keys.DETECTION_LEFT])
 
 
 def test_background_errors_made_and_cached(tiny_cache):

@@ -25,13 +25,13 @@ from fixrl.pretrain.adaptive import (
     blob_keep,
 )
 from fixrl.training.reward_env import detection_of, scene_detectors
-from fixrl.transforms.anomaly import channel_error
 
 IMAGES = {
     "gray": (keys.GRAY_LEFT, keys.GRAY_RIGHT),
     "rgb": (keys.COLOR_LEFT, keys.COLOR_RIGHT),
 }
 DETECTIONS = (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)
+RAW_ERRORS = (keys.RAW_ERROR_MAP_LEFT, keys.RAW_ERROR_MAP_RIGHT)
 CAMS = ("left", "right")
 
 
@@ -69,15 +69,17 @@ class BackgroundAdaptation:
     def __call__(self, batch: TensorDictBase) -> dict[str, float]:
         """Measure and store one batch of frames; update when due. The metrics."""
         nxt = batch.get("next")
-        images, keeps = [], []
-        for image_key, detection_key in zip(self.images, DETECTIONS, strict=True):
+        images, keeps, errors = [], [], []
+        for image_key, detection_key, raw_key in zip(
+            self.images, DETECTIONS, RAW_ERRORS, strict=True
+        ):
             image = nxt.get(image_key)
             images.append(image.reshape(-1, *image.shape[-3:]))
             centres = nxt.get(detection_key).reshape(-1, 2) * self.scale
             keeps.append(blob_keep(self.size, centres, self.radius))
-        with torch.no_grad():
-            pairs = zip(images, self.autoencoders, strict=True)
-            errors = torch.stack([channel_error(x, ae(x)) for x, ae in pairs])
+            # the autoencoders' own error, before the floor: the detector's pass
+            errors.append(nxt.get(raw_key).reshape(-1, self.size, self.size))
+        errors = torch.stack(errors)
         keep = torch.stack(keeps)
         if self.floor is not None:  # the empty scene's error, as the models see it
             q = nxt.get(keys.JOINTS).reshape(-1, 3)

@@ -115,6 +115,7 @@ def reward_spec(cfg: LearnerConfig) -> RewardSpec:
         vergence_penalty=cfg.vergence_penalty,
         filter_per_camera=cfg.filter_per_camera,
         filter_two_step=cfg.filter_two_step,
+        raw_error_maps=cfg.adapt_background,  # the adaptation reads them
     )
 
 

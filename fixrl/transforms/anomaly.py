@@ -70,6 +70,9 @@ class AnomalyDetection(ObservationTransform):
         frame_size: side of the frame the detections are written in (200).
         error_map_keys: if given, also write the error maps |I - I_hat| (..., S, S)
             there (e.g. ``(ERROR_MAP_LEFT, ERROR_MAP_RIGHT)``), for figures.
+        raw_error_map_keys: if given, also write there the error maps before the
+            background floor is subtracted (the autoencoders' own error: what the
+            adaptive background model reads, so that it needs no second pass).
         refine_steps: mean-shift steps from the argmax P_k (``kde_detect``), a
             sub-pixel refinement beyond eq. 6; 0 is the paper's bare argmax.
         refine_bandwidth: sd of the refinement's Gaussian, gray-map pixels.
@@ -101,6 +104,7 @@ class AnomalyDetection(ObservationTransform):
         squared_norm: bool = True,
         frame_size: int = FULL_IMAGE_SIZE,
         error_map_keys: Sequence | None = None,
+        raw_error_map_keys: Sequence | None = None,
         refine_steps: int = REFINE_STEPS,
         refine_bandwidth: float = REFINE_BANDWIDTH,
         center: str = "kde",
@@ -130,10 +134,12 @@ class AnomalyDetection(ObservationTransform):
                 f"need one autoencoder per in_key/out_key, got "
                 f"{len(autoencoders)}, {in_keys}, {out_keys}"
             )
-        if error_map_keys is not None and len(error_map_keys) != len(in_keys):
-            raise ValueError(
-                f"error_map_keys {error_map_keys} must match in_keys {in_keys}"
-            )
+        for name, given in (
+            ("error_map_keys", error_map_keys),
+            ("raw_error_map_keys", raw_error_map_keys),
+        ):
+            if given is not None and len(given) != len(in_keys):
+                raise ValueError(f"{name} {given} must match in_keys {in_keys}")
         if n_top < 1 or bandwidth <= 0 or refine_steps < 0 or refine_bandwidth <= 0:
             raise ValueError(
                 f"need n_top >= 1, bandwidth > 0, refine_steps >= 0 and "
@@ -146,6 +152,9 @@ class AnomalyDetection(ObservationTransform):
         self.n_top, self.bandwidth, self.squared_norm = n_top, bandwidth, squared_norm
         self.frame_size = frame_size
         self.error_map_keys = list(error_map_keys) if error_map_keys else None
+        self.raw_error_map_keys = (
+            list(raw_error_map_keys) if raw_error_map_keys else None
+        )
         self.refine_steps, self.refine_bandwidth = refine_steps, refine_bandwidth
         self.center, self.blob_threshold = center, blob_threshold
         self.peak_keys = list(peak_keys) if peak_keys else None
@@ -203,10 +212,13 @@ class AnomalyDetection(ObservationTransform):
             images[c] = gray
         if not images:
             return next_tensordict
-        error = self.error_maps(
-            list(images.values()),
-            next_tensordict.get(self.joints_key, None),
-            cameras=list(images),
+        raw = self.error_maps(list(images.values()), cameras=list(images), floor=False)
+        error = (
+            raw
+            if self.background is None
+            else self._above_floor(
+                next_tensordict.get(self.joints_key, None), raw, list(images)
+            )
         )
         # one KDE call for all cameras (half the per-call overhead at batch 1)
         positions, peaks = self._locate(error)
@@ -214,6 +226,8 @@ class AnomalyDetection(ObservationTransform):
             next_tensordict.set(self.out_keys[c], positions[i])
             if self.error_map_keys:
                 next_tensordict.set(self.error_map_keys[c], error[i])
+            if self.raw_error_map_keys:
+                next_tensordict.set(self.raw_error_map_keys[c], raw[i])
             if self.peak_keys:
                 next_tensordict.set(self.peak_keys[c], peaks[i])
         return next_tensordict
@@ -225,12 +239,13 @@ class AnomalyDetection(ObservationTransform):
         joints: torch.Tensor | None = None,
         *,
         cameras: list[int] | None = None,
+        floor: bool = True,
     ) -> torch.Tensor:
         """Camera c's (..., K, S, S) image -> its (..., S, S) error map, stacked
         (C, ..., S, S): |I - A_psi(I)| over the K channels (Fig. 4), in one batched
         call of all autoencoders when it applies, then above the background floor
-        at the joints q (..., 3) when the detector has one. ``cameras``: the camera
-        of each image (default: 0, 1, ...)."""
+        at the joints q (..., 3) when the detector has one (and ``floor``).
+        ``cameras``: the camera of each image (default: 0, 1, ...)."""
         cameras = list(range(len(images))) if cameras is None else cameras
         if (
             self._stacked is not None
@@ -244,7 +259,7 @@ class AnomalyDetection(ObservationTransform):
             error = torch.stack(
                 [self.error_map(g, c) for c, g in zip(cameras, images, strict=True)]
             )
-        if self.background is not None:
+        if self.background is not None and floor:
             error = self._above_floor(joints, error, cameras)
         return error
 
@@ -277,10 +292,13 @@ class AnomalyDetection(ObservationTransform):
             observation_spec[out_key] = Unbounded(
                 (*lead, 2), dtype=torch.float32, device=spec.device
             )
-            if self.error_map_keys:
-                observation_spec[self.error_map_keys[c]] = Unbounded(
-                    (*lead, *spec.shape[-2:]), dtype=torch.float32, device=spec.device
-                )
+            for map_keys in (self.error_map_keys, self.raw_error_map_keys):
+                if map_keys:
+                    observation_spec[map_keys[c]] = Unbounded(
+                        (*lead, *spec.shape[-2:]),
+                        dtype=torch.float32,
+                        device=spec.device,
+                    )
             if self.peak_keys:
                 observation_spec[self.peak_keys[c]] = Unbounded(
                     lead, dtype=torch.float32, device=spec.device

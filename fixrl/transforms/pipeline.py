@@ -51,6 +51,9 @@ class RewardSpec:
     filter_per_camera: bool = True
     """``DetectionChange`` per camera on its own joints (False: the paper's ||Dq||)."""
     filter_two_step: bool = False
+    raw_error_maps: bool = False
+    """Also write the detector's error maps before the floor (``RAW_ERROR_MAP_*``),
+    for the adaptive background model."""
 
     @property
     def weak(self) -> bool:
@@ -70,6 +73,7 @@ class RewardSpec:
             center=self.detector_center,
             background=background,
             gray_present=gray_present,
+            raw_error_maps=self.raw_error_maps,
         )
 
 
@@ -80,10 +84,12 @@ def detector_transforms(
     center: str = "kde",
     background=None,
     gray_present: bool = False,
+    raw_error_maps: bool = False,
 ) -> list[Transform]:
     """The detector's small images and the detection (eqs. 5-6). ``gray_present``:
     the env already makes the 50 x 50 gray images (the policy's), which a gray
-    detector of that size reads as they are."""
+    detector of that size reads as they are. ``raw_error_maps``: also write the
+    error maps before the background floor (``RAW_ERROR_MAP_LEFT/RIGHT``)."""
     size = autoencoders[0].config.image_size
     if detector_input == "rgb":
         small = [DownsampleColor(size=size)]
@@ -96,8 +102,15 @@ def detector_transforms(
         if detector_input == "rgb"
         else (keys.GRAY_LEFT, keys.GRAY_RIGHT)
     )
+    raw = (
+        (keys.RAW_ERROR_MAP_LEFT, keys.RAW_ERROR_MAP_RIGHT) if raw_error_maps else None
+    )
     detect = AnomalyDetection(
-        autoencoders, in_keys=in_keys, center=center, background=background
+        autoencoders,
+        in_keys=in_keys,
+        center=center,
+        background=background,
+        raw_error_map_keys=raw,
     )
     return [*small, detect]
 
