@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # A light change during learning (beyond the paper, whose SIV names a changing scene
-# as its limit): at step 50,000 of 150,000 the light drops to 60 % and tilts 30 deg.
-# Resumable, one job at a time: rerun after an interruption and finished runs are
-# skipped, the others resume from their last checkpoint.
-#   1. the detector through the change without a learner (frozen, adaptive and
-#      re-pretrained autoencoders on the same frames; minutes);
+# as its limit): at step $CHANGE of $TOTAL the light drops to 60 % and tilts 30 deg.
+# The defaults (25,000 of 75,000 steps, seed 0, 500 evaluation episodes per set) are
+# the budget that docs/results/changing_scene/ ran on; TOTAL=150000 CHANGE=50000
+# EPISODES=2000 and SEED=0..2 give the full one. Resumable, one job at a time: rerun
+# after an interruption and finished runs are skipped, the others resume from their
+# last checkpoint.
+#   1. the detector through the change without a learner: frozen, adaptive and
+#      re-pretrained autoencoders on the same frames (minutes);
 #   2. the learner with the adaptive background (sync collector, which it needs),
-#      and with the paper's frozen autoencoders, at seed $SEED;
-#   3. the report: final e_p against Table II's filtered runs (the same defaults,
-#      no change), the detector's recovery and the GP filter's drop rate.
+#      and with the paper's frozen autoencoders (the default async collector);
+#   3. the report against Table II's filtered runs (the same defaults, no change,
+#      150,000 steps): final e_p, the detector's recovery, the GP filter's drop rate.
 # RUNS names the run folders (default runs/changing_scene), OUT the results.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,20 +19,24 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 RUNS="${RUNS:-runs/changing_scene}"
 OUT="${OUT:-docs/results/changing_scene}"
 SEED="${SEED:-0}"
+TOTAL="${TOTAL:-75000}"
+CHANGE="${CHANGE:-25000}"
 EPISODES="${EPISODES:-500}"
 LIGHT=(light_intensity=0.6 light_elevation_deg=30)
 ADAPT=(--adapt-every 50 --adapt-updates 4 --adapt-lr 1e-3)
 
-python studies/scene_change_detection.py --change "${LIGHT[@]}" --change-at 5000 \
-    --steps 15000 "${ADAPT[@]}" --floor-rate 0.05 --out "$OUT/light_detection"
+if [[ ! -f "$OUT/light_detection/study.json" ]]; then
+    python studies/scene_change_detection.py --change "${LIGHT[@]}" --change-at 5000 \
+        --steps 15000 "${ADAPT[@]}" --floor-rate 0.05 --out "$OUT/light_detection"
+fi
 
 learn() {  # learn NAME OPTIONS...: train, or resume, unless evaluated already
     local dir="$RUNS/$1_s$SEED"
     shift
     if [[ -f "$dir/evaluation/table.json" ]]; then return; fi
     python recipes/ddpg_filtered.py --seed "$SEED" --run-dir "$dir" --resume \
-        --eval-episodes "$EPISODES" --progress false \
-        --scene-changes "${LIGHT[@]/#/50000:}" "$@"
+        --total-steps "$TOTAL" --eval-episodes "$EPISODES" --progress false \
+        --scene-changes "${LIGHT[@]/#/$CHANGE:}" "$@"
 }
 learn light_adaptive --collector sync --adapt-background "${ADAPT[@]}" \
     --adapt-floor-rate 0.05
