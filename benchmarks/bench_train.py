@@ -28,6 +28,8 @@ Timing starts at the 100th update, after the GP fit (N_gp = learning_starts here
 
     python benchmarks/bench_train.py [--steps 1500] [--repeats 3] \
         [--baseline-root /tmp/base] [--out docs/results/bench_train.json]
+    python benchmarks/bench_train.py --adaptive --adaptive-only \
+        --adapt adapt_every=50 adapt_updates=4 adapt_lr=1e-3 adapt_floor_rate=0.05
 """
 
 from __future__ import annotations
@@ -76,6 +78,9 @@ class Options:
     """Also time the sync loop with the adaptive background (``adaptive_cost``)."""
     adapt: tuple[str, ...] = ()
     """The adaptive loop's learner options beside --adapt-background, KEY=VALUE."""
+    adaptive_only: bool = False
+    """With --adaptive: time recipe_sync and recipe_sync_adaptive only (the cost is
+    their ratio)."""
 
 
 def bench_config(collector: str, steps: int, run_dir: str, **overrides):
@@ -292,6 +297,8 @@ def bare_loop(steps: int) -> tuple[float, float]:
 
 def main() -> None:
     args = parse(Options, description=__doc__.splitlines()[0])
+    if args.adaptive_only and not args.adaptive:
+        usage_error(Options, "--adaptive-only needs --adaptive")
     if args.baseline_root and not (Path(args.baseline_root) / "recipes").is_dir():
         usage_error(
             Options, f"--baseline-root {args.baseline_root} has no recipes/ folder"
@@ -310,6 +317,8 @@ def main() -> None:
     loops["recipe_async"] = lambda: recipe_rate_in(str(ROOT), "async", args.steps)
     if args.baseline_root:
         loops["baseline_async"] = lambda: recipe_rate_in(base, "async", args.steps)
+    if args.adaptive_only:
+        loops = {k: v for k, v in loops.items() if k.startswith("recipe_sync")}
     runs = {name: [] for name in loops}
     update_ms = {name: [] for name in loops}
     for _ in range(args.repeats):
@@ -321,11 +330,12 @@ def main() -> None:
     med = {k: float(np.median(v)) for k, v in runs.items()}
     out = {f"{k}_iter_per_s": v for k, v in med.items()}
     out["update_ms"] = {k: float(np.median(v)) for k, v in update_ms.items()}
-    out["ratio_sync_vs_bare"] = med["recipe_sync"] / med["bare"]
+    if "bare" in med:
+        out["ratio_sync_vs_bare"] = med["recipe_sync"] / med["bare"]
     if args.adaptive:
         out["adaptive_cost"] = med["recipe_sync"] / med["recipe_sync_adaptive"] - 1
         out["adaptive_options"] = adapt
-    if args.baseline_root:
+    if args.baseline_root and not args.adaptive_only:
         out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
         out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]
         out["baseline_root"] = args.baseline_root
@@ -333,7 +343,7 @@ def main() -> None:
         runs=runs,
         steps=args.steps,
         repeats=args.repeats,
-        minutes_for_150k=150_000 / med["recipe_async"] / 60,
+        minutes_for_150k=150_000 / med.get("recipe_async", med["recipe_sync"]) / 60,
         machine=f"{os.cpu_count()} CPU cores, torch {torch.__version__}",
     )
     print(json.dumps(out, indent=2))
