@@ -8,8 +8,8 @@
 # last checkpoint.
 #   1. the detector through the change without a learner: frozen, adaptive and
 #      re-pretrained autoencoders on the same frames (minutes);
-#   2. the learner with the adaptive background (sync collector, which it needs),
-#      and with the paper's frozen autoencoders (the default async collector);
+#   2. the learner with the adaptive background, and with the paper's frozen
+#      autoencoders, both on the sync collector (which the adaptation needs);
 #   3. the report against Table II's filtered runs (the same defaults, no change,
 #      150,000 steps): final e_p, the detector's recovery, the GP filter's drop rate.
 # RUNS names the run folders (default runs/changing_scene), OUT the results.
@@ -40,7 +40,7 @@ learn() {  # learn NAME OPTIONS...: train, or resume, unless evaluated already
 }
 learn light_adaptive --collector sync --adapt-background "${ADAPT[@]}" \
     --adapt-floor-rate 0.05
-learn light_frozen
+learn light_frozen --collector sync
 
 python studies/changing_scene_report.py --out "$OUT/light" --export "$OUT/light/runs" \
     --runs "adaptive=$RUNS/light_adaptive_s$SEED" "frozen=$RUNS/light_frozen_s$SEED" \
