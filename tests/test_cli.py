@@ -79,6 +79,11 @@ def test_a_benchmark_command_line(capsys):
     assert "--center" in _refused(capsys, read, ["--center", "mean"])
     assert "--repeats" in _refused(capsys, read, ["--repeats", "0"])
     assert "--no-stacked" in _refused(capsys, read, ["--no-stacked"])
+    train = _load_script("benchmarks/bench_train.py")
+    typed = train.adapt_overrides(("adapt_lr=0.001", "adapt_updates=2"))
+    assert typed == {"adapt_lr": 0.001, "adapt_updates": 2}
+    for bad in ("adapt_background=true", "adapt_lr", "lr=1"):
+        assert "--adapt" in _refused(capsys, train.adapt_overrides, (bad,))
 
 
 def test_the_show_command_line(capsys):
