@@ -12,8 +12,9 @@ steps are read from the first changed run's ``scene_changes``. Per arm:
 - the final e_p of Algorithm 2 on each evaluated set (the evaluation runs in the
   last scene), and its ratio to ``--reference``'s (the run without the change);
 - the logged ``detection_near_px`` (the detector near fixation, against the
-  truth) around the first change: its level before, peak and recovery within
-  ``--bound`` (``fixrl.experiments.scene_change.recovery``);
+  truth), as a rolling median over ``--smooth-steps``, around the first change:
+  its level before, peak and recovery within ``--bound``
+  (``fixrl.experiments.scene_change.recovery``);
 - the GP filter's drop rate before and after the change (from the cumulative
   ``transitions_filtered_out``).
 
@@ -34,8 +35,8 @@ import numpy as np
 from fixrl.cli import parse, usage_error
 from fixrl.config.scene_options import parse_scene_changes
 from fixrl.experiments.report import export_run
-from fixrl.experiments.scene_change import recovery
-from fixrl.options import NON_EMPTY, PositiveFloat
+from fixrl.experiments.scene_change import recovery, rolling_median
+from fixrl.options import NON_EMPTY, PositiveFloat, PositiveInt
 from fixrl.training.learning_curve import (
     episode_final_errors,
     exponential_smoothing,
@@ -60,6 +61,9 @@ class Options:
     seeds), whose mean final e_p the others are compared to."""
     bound: PositiveFloat = 1.5
     """Recovered: the detection median back within this factor of its level."""
+    smooth_steps: PositiveInt = 1000
+    """The logged detection median is a rolling median over this many steps before
+    its recovery is read (``fixrl.experiments.scene_change.rolling_median``)."""
     within: PositiveFloat = 0.2
     """The target: final e_p within this fraction of the reference's."""
     export: Path | None = None
@@ -115,7 +119,12 @@ def drop_rate(run: RunFolder, lo: int, hi: int) -> float | None:
 def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
     changes = change_steps(runs)
     first = changes[0] if changes else None
-    out = {"change_steps": changes, "bound": args.bound, "arms": {}}
+    out = {
+        "change_steps": changes,
+        "bound": args.bound,
+        "smooth_steps": args.smooth_steps,
+        "arms": {},
+    }
     for arm, run in runs.items():
         cfg = run.read_config()
         table = json.loads((run.evaluation / TABLE).read_text())
@@ -132,7 +141,8 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
         if first is not None:
             steps, medians = read_scalar_csv(run.scalar("detection_near_px"))
             points = list(zip(steps.tolist(), medians.tolist(), strict=True))
-            entry["detection"] = recovery(points, first, args.bound)
+            smooth = rolling_median(points, args.smooth_steps)
+            entry["detection"] = recovery(smooth, first, args.bound)
             entry["dropped_per_step"] = {
                 "before": drop_rate(run, first // 4, first),
                 "after": drop_rate(run, first, cfg["total_steps"]),
@@ -222,14 +232,17 @@ def plot(runs: dict[str, RunFolder], report: dict, out: Path) -> None:
         g_steps, greedy = read_scalar_csv(run.scalar(GREEDY_KEY))
         axes[0].plot(g_steps, greedy, "o-", color=colour, ms=3, label=arm)
         d_steps, detection = read_scalar_csv(run.scalar("detection_near_px"))
-        axes[1].plot(d_steps, detection, color=colour, lw=0.8, label=arm)
+        if len(d_steps):
+            points = list(zip(d_steps.tolist(), detection.tolist(), strict=True))
+            smooth = rolling_median(points, report["smooth_steps"])
+            axes[1].plot(*zip(*smooth, strict=True), color=colour, lw=0.8, label=arm)
         f_steps, dropped = read_scalar_csv(run.scalar("transitions_filtered_out"))
         if len(f_steps) > 1:
             rate = np.diff(dropped) / np.diff(f_steps)
             axes[2].plot(f_steps[1:], 100 * rate, color=colour, lw=0.8, label=arm)
     labels = (
         "e_p (px): greedy (dots), training (line)",
-        "detection median near fixation (px)",
+        "detection median near fixation (px, rolling)",
         "GP filter drop rate (%)",
     )
     for ax, label in zip(axes, labels, strict=True):

@@ -66,6 +66,7 @@ def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
     out = tmp_path / "report"
     exported = tmp_path / "exported"
     argv = ["--runs", *runs, "--out", str(out), "--export", str(exported)]
+    argv += ["--smooth-steps", "100"]  # one logged point: the curves as they are
     report = report_module.main(argv)
     assert (exported / "adaptive" / "fixation_error.csv.gz").exists()
     assert report["arms"]["adaptive"]["folder"] == str(exported / "adaptive")
@@ -87,3 +88,12 @@ def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
     )
     with pytest.raises(SystemExit):
         report_module.main(["--runs", f"x={tmp_path / 'missing'}", "--out", str(out)])
+
+
+def test_the_rolling_median_spans_the_given_steps():
+    from fixrl.experiments.scene_change import rolling_median
+
+    points = [(100, 1.0), (200, 9.0), (300, 2.0), (400, 3.0)]
+    assert rolling_median(points, 100) == points
+    assert rolling_median(points, 250) == [(100, 1.0), (200, 5.0), (300, 2.0),
+                                           (400, 3.0)]  # fmt: skip

@@ -10,6 +10,10 @@ error near fixation. Around a change at step ``c``:
 - recovered at: the first point after ``c`` from which every later point stays
   within ``bound`` times that level (None: never);
 - the peak after, and the last point.
+
+A training log's detection median is written every few hundred steps, from few
+near-fixation frames each; ``rolling_median`` first makes it a median over a span of
+steps, as the detection study's windows are.
 """
 
 from __future__ import annotations
@@ -40,3 +44,17 @@ def recovery(
         "recovered_at_step": recovered,
         "steps_to_recover": None if recovered is None else recovered - change_at,
     }
+
+
+def rolling_median(
+    points: Sequence[tuple[int, float]], span: int
+) -> list[tuple[int, float]]:
+    """Each point's value replaced by the median of the values logged in the
+    ``span`` steps up to it (itself included)."""
+    steps = np.asarray([s for s, _ in points])
+    values = np.asarray([v for _, v in points], dtype=float)
+    out = []
+    for step in steps:
+        inside = (steps > step - span) & (steps <= step)
+        out.append((int(step), float(np.median(values[inside]))))
+    return out
