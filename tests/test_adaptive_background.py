@@ -199,7 +199,8 @@ def test_the_floor_follows_the_errors_outside_the_blob_at_the_nearest_pose():
 
 def test_the_log_measures_the_detector_near_fixation_only():
     """The median detection error and impulse rate over the cameras whose object
-    projects within 10 px of the image centre (and in view)."""
+    projects within 10 px of the image centre (and in view), and over every camera
+    whose object is in view."""
     projection = torch.tensor([[100.0, 100.0], [104.0, 97.0], [150.0, 40.0]])
     detection = projection + torch.tensor([[1.0, 0.0], [0.0, 30.0], [0.0, 3.0]])
     nxt = TensorDict(
@@ -217,4 +218,7 @@ def test_the_log_measures_the_detector_near_fixation_only():
     # near: left frames 0 and 1, right frame 1 -> errors 1, 30, 30
     assert out["detection_near_px"] == pytest.approx(30.0)
     assert out["detection_near_impulses"] == pytest.approx(2 / 3)
+    # every frame in view: left 0-2 and right 1-2 -> errors 1, 30, 3, 30, 3
+    assert out["detection_px"] == pytest.approx(3.0)
+    assert out["detection_impulses"] == pytest.approx(2 / 5)
     assert near_fixation_detection(nxt.exclude(keys.DETECTION_LEFT)) == {}

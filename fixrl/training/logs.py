@@ -38,27 +38,32 @@ DETECTION_VIEWS = (
 def near_fixation_detection(
     nxt: TensorDictBase, frame_size: int = FULL_IMAGE_SIZE
 ) -> dict[str, float]:
-    """The detector against the truth where a camera is near fixation (its object's
-    projection within ``NEAR_FIXATION_PX`` of the centre): the median error (px) and
-    the rate of impulses (errors > ``DETECTION_IMPULSE_PX``), over the batch's frames
-    and both cameras; empty without detections or near frames."""
+    """The detector against the truth: where a camera is near fixation (its object's
+    projection within ``NEAR_FIXATION_PX`` of the centre), the median error (px) and
+    the rate of impulses (errors > ``DETECTION_IMPULSE_PX``) over the batch's frames
+    and both cameras (``detection_near_px``, ``detection_near_impulses``); and the
+    same over every frame whose object is in view (``detection_px``,
+    ``detection_impulses``: a policy that lost fixation has no near frames). Empty
+    without detections."""
     if keys.DETECTION_LEFT not in nxt.keys():
         return {}
     centre = frame_size / 2.0
-    errors = []
+    near_errors, seen_errors = [], []
     for detection_key, projection_key, in_view_key in DETECTION_VIEWS:
         projection = nxt.get(projection_key).reshape(-1, 2).float()
         error = (nxt.get(detection_key).reshape(-1, 2) - projection).norm(dim=-1)
-        near = (projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX
-        near &= nxt.get(in_view_key).reshape(-1).bool()
-        errors.append(error[near])
-    error = torch.cat(errors)
-    if error.numel() == 0:
-        return {}
-    return {
-        "detection_near_px": float(error.median()),
-        "detection_near_impulses": float((error > DETECTION_IMPULSE_PX).float().mean()),
-    }
+        seen = nxt.get(in_view_key).reshape(-1).bool()
+        near = seen & ((projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX)
+        near_errors.append(error[near])
+        seen_errors.append(error[seen])
+    out = {}
+    for name, errors in (("detection_near", near_errors), ("detection", seen_errors)):
+        error = torch.cat(errors)
+        if error.numel():
+            out[f"{name}_px"] = float(error.median())
+            impulses = (error > DETECTION_IMPULSE_PX).float().mean()
+            out[f"{name}_impulses"] = float(impulses)
+    return out
 
 
 def truncate_csv(path: Path, step: int) -> int:
