@@ -5,6 +5,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -14,6 +15,13 @@ README = (ROOT / "README.md").read_text()
 
 def _json(path: str) -> dict:
     return json.loads((RESULTS / path).read_text())
+
+
+def _late_median(windows: list[dict], after: int = 10_000) -> float:
+    """The median of a detection study's window medians after step ``after`` (the
+    last third of the light-change study)."""
+    values = [w["detection_near_px"] for w in windows if w["step"] > after]
+    return float(np.median(values))
 
 
 def _claims() -> list[tuple[str, str]]:
@@ -98,6 +106,19 @@ def _claims() -> list[tuple[str, str]]:
             ),
             "clutter comparison",
         )
+    )
+    light = _json("changing_scene/light_detection/study.json")["arms"]
+    after = {arm: _late_median(r["windows"]) for arm, r in light.items()}
+    before = light["frozen"]["summary"]["median_before_px"]
+    out.append(
+        (
+            f"median goes from {before:.2f} to {after['frozen']:.1f} px, the adaptive "
+            f"one's comes back to {after['adaptive']:.2f} px",
+            "light-change detection study",
+        )
+    )
+    out.append(
+        (f"empty scene reaches {after['repretrain']:.2f} px", "light detection study")
     )
     run = RESULTS / "precision" / "greedy_baseline_s0"
     with open(run / "metrics" / "scalars" / "greedy_fixation_error_px.csv") as f:
