@@ -172,7 +172,10 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
 
 
 def markdown(report: dict, args: Options) -> str:
-    sets = sorted({s for a in report["arms"].values() for s in a["final"]})
+    found = {s for a in report["arms"].values() for s in a["final"]}
+    sets = [s for s in ("train", "test") if s in found] + sorted(
+        found - {"train", "test"}
+    )
     lines = [
         f"Scene changes at steps {report['change_steps']}; the evaluation runs in "
         "the last scene. One run per arm (see `report.json` for the seeds).",
@@ -188,7 +191,7 @@ def markdown(report: dict, args: Options) -> str:
         level = ", ".join(
             f"{s} {v:.2f}" for s, v in sorted(reference["final_mean"].items())
         )
-        lines[1:1] = [
+        lines[2:2] = [
             f"Reference ({args.reference}): the mean final e_p of "
             f"{reference['arms']} run(s) without the change: {level} px.",
             "",
