@@ -266,10 +266,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parse(Options, argv, description=__doc__.split("\n\n")[0])
     runs = read_runs(args.runs)
     if args.export is not None:
-        runs = {
-            arm: RunFolder(export_run(run.path, args.export))
-            for arm, run in runs.items()
-        }
+        runs = {arm: exported(run, args.export) for arm, run in runs.items()}
     report = summarise(runs, args)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "report.json").write_text(json.dumps(report, indent=2) + "\n")

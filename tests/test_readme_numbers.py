@@ -120,6 +120,24 @@ def _claims() -> list[tuple[str, str]]:
     out.append(
         (f"empty scene reaches {after['repretrain']:.2f} px", "light detection study")
     )
+    scene = _json("changing_scene/light/report.json")["arms"]
+    for arm in ("frozen", "adaptive"):
+        final = scene[arm]["final"]
+        out.append(
+            (
+                f"{final['train']['mean']:.2f} / {final['test']['mean']:.2f} px",
+                f"light-change report: {arm}",
+            )
+        )
+    frozen = RESULTS / "changing_scene/light/runs/light_frozen_s0/metrics/scalars"
+    with open(frozen / "greedy_fixation_error_px.csv") as f:
+        greedy = {int(s): float(v) for s, v in csv.reader(f)}
+    out.append(
+        (
+            f"from {greedy[20_000]:.1f} to {greedy[25_000]:.1f} px under the new light",
+            "light-change frozen run's greedy curve",
+        )
+    )
     run = RESULTS / "precision" / "greedy_baseline_s0"
     with open(run / "metrics" / "scalars" / "greedy_fixation_error_px.csv") as f:
         greedy_curve = {int(s): float(v) for s, v in csv.reader(f)}
