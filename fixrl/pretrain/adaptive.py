@@ -256,8 +256,7 @@ class FloorFollower:
         if self.rate == 0.0:
             return
         maps = self._maps(camera)
-        i = _nearest(getattr(self.background, f"pan_{camera}"), pan).tolist()
-        j = _nearest(self.background.tilt, tilt).tolist()
+        i, j = (x.tolist() for x in self.background.nearest_pose(camera, pan, tilt))
         target = errors.clamp(max=1.0)
         for n, key in enumerate(zip([camera] * len(i), i, j, strict=True)):
             view = self.views.get(key)
@@ -265,7 +264,7 @@ class FloorFollower:
                 view = maps[key[1], key[2]].float() / 255.0
             view = torch.where(keep[n], view + self.rate * (target[n] - view), view)
             self.views[key] = view
-            maps[key[1], key[2]] = _quantised(view)
+            maps[key[1], key[2]] = _as_uint8(view)
 
     def state_dict(self) -> dict:
         keys = sorted(self.views)
@@ -282,19 +281,7 @@ class FloorFollower:
         for key, view in zip(state["poses"].tolist(), state["views"], strict=True):
             camera, i, j = key
             self.views[(camera, i, j)] = view.clone()
-            self._maps(camera)[i, j] = _quantised(view)
-
-
-def _quantised(view: torch.Tensor) -> torch.Tensor:
-    return (view * 255.0).round().clamp(0, 255).to(torch.uint8)
-
-
-def _nearest(grid: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
-    """Index of the grid point nearest ``value`` (a uniform grid, clamped)."""
-    n = len(grid)
-    step = (grid[-1] - grid[0]) / max(n - 1, 1)
-    f = (value.float() - grid[0]) / step if n > 1 else torch.zeros_like(value)
-    return f.round().long().clamp(0, n - 1)
+            self._maps(camera)[i, j] = _as_uint8(view)
 
 
 def _as_uint8(image: torch.Tensor) -> torch.Tensor:

@@ -88,11 +88,27 @@ class BackgroundErrors(nn.Module):
         dilated = F.max_pool2d(worst.reshape(-1, 1, h, w), 3, stride=1, padding=1)
         return dilated.reshape(*lead, h, w)
 
+    def nearest_pose(
+        self, camera: int, pan: torch.Tensor, tilt: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(...,) joints -> the (pan, tilt) indices of the nearest grid pose."""
+        pans = getattr(self, f"pan_{camera}")
+        return _nearest(pans, pan), _nearest(self.tilt, tilt)
+
+
+def _nearest(grid: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+    """Index of the grid point nearest ``value`` (clamped)."""
+    return _grid_position(grid, value).round().long()
+
+
+def _grid_position(grid: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+    """``value`` in units of the uniform grid's points, clamped to its ends."""
+    n = len(grid)
+    step = (grid[-1] - grid[0]) / max(n - 1, 1)
+    return ((value.float() - grid[0]) / step).clamp(0, n - 1)
+
 
 def _neighbours(grid: torch.Tensor, value: torch.Tensor):
     """Indices of the grid points just below and above ``value`` (clamped)."""
-    n = len(grid)
-    step = (grid[-1] - grid[0]) / max(n - 1, 1)
-    f = ((value.float() - grid[0]) / step).clamp(0, n - 1)
-    low = f.floor().long().clamp(0, n - 1)
-    return low, (low + 1).clamp(max=n - 1)
+    low = _grid_position(grid, value).floor().long()
+    return low, (low + 1).clamp(max=len(grid) - 1)
