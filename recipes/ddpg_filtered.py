@@ -129,9 +129,8 @@ def train(
     Returns False when stopped early by ``cfg.stop_after`` (as if killed)."""
     # T_buf (line 2): inliers only; a round of updates draws frames_per_batch x N_b
     # transitions at once (see below); gray images stored as uint8
-    buffer = make_filtered_buffer(
-        cfg.buffer_size, cfg.frames_per_batch * cfg.batch_size
-    )
+    draws = cfg.frames_per_batch * cfg.updates_per_step  # updates per batch
+    buffer = make_filtered_buffer(cfg.buffer_size, draws * cfg.batch_size)
     buffer.append_transform(QuantizeGray())
     # the GP outlier filter of lines 3 and 16 (None for the supervised reward)
     gp_filter = make_gp_filter(cfg)
@@ -195,15 +194,16 @@ def train(
         if gp_filter is not None and gp_filter.fit_due:
             gp_filter.fit()
 
-        # lines 14-15: one DDPG update per env step, on N_b transitions each; one
-        # draw of n x N_b split in n batches (uniform with replacement: the same
-        # distribution as n draws, at one draw's cost)
+        # lines 14-15: one DDPG update per env step (beyond the paper:
+        # updates_per_step), on N_b transitions each; one draw of n x N_b split in n
+        # batches (uniform with replacement: the same distribution as n draws, at
+        # one draw's cost)
         if len(buffer) >= cfg.learning_starts:
             agent.train_mode()
             draw = (
                 buffer.sample()
                 if n == cfg.frames_per_batch
-                else buffer.sample(n * cfg.batch_size)
+                else buffer.sample(n * cfg.updates_per_step * cfg.batch_size)
             )
             for sample in draw.split(cfg.batch_size):
                 updates.append(agent.update(sample))

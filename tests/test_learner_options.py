@@ -39,6 +39,10 @@ BAD = {
     "max_step_rad": 0.0,
     "gamma": 1.5,
     "n_step": 0,
+    "updates_per_step": 0,
+    "twin_critics": "yes",
+    "target_noise": 0.5,  # above max_step_rad, the action bound
+    "actor_update_every": 0,
     "target_update_every": 0,
     "critic_lr": 0.0,
     "actor_lr": -1e-4,

@@ -319,3 +319,88 @@ def test_keypoint_trunk_serves_the_actor_and_critic():
     assert all(p.grad is None for p in critic.trunk.parameters())
     with pytest.raises(ValueError, match="trunk must be one of"):
         NetConfig(trunk="resnet")
+
+
+# -- TD3's changes (beyond the paper) --------------------------------------------
+
+
+def _td3_loss(shared: bool, target_noise: float = 0.0):
+    torch.manual_seed(0)
+    keys_in = ["gray_left", "gray_right", "joints"]
+    net = NetConfig(image_size=16, channels=(4, 4), hidden=16, batch_norm="none")
+    critic_net = FixationCritic(0.1, net, twin=True)
+    actor_net = FixationActor(0.1, net, trunk=critic_net.trunk if shared else None)
+    actor = TensorDictModule(actor_net, in_keys=keys_in, out_keys=["action"])
+    critic = ValueOperator(critic_net, in_keys=[*keys_in, "action"])
+    loss = TrunkSharingDDPGLoss(
+        actor, critic, delay_actor=False, delay_value=True, target_noise=target_noise
+    )
+    loss.make_value_estimator(gamma=0.5)
+    with torch.no_grad():  # a target that differs from Q_phi
+        for p in loss.target_value_network_params.values(True, True):
+            p.add_(0.05 * torch.randn_like(p))
+    return loss, critic_net, actor_net
+
+
+def _hand_target(loss, critic_net, actor_net, batch, noise=None):
+    """y = r + gamma (1 - terminated) min_h Q_T,h(s', pi(s') + noise), by hand: the
+    target parameters loaded into a copy of the critic."""
+    import copy
+
+    target_critic = copy.deepcopy(critic_net)
+    params = loss.target_value_network_params.get("module").flatten_keys(".")
+    target_critic.load_state_dict(dict(params.items()), strict=True)
+    nxt = batch["next"]
+    obs = (nxt["gray_left"], nxt["gray_right"], nxt["joints"])
+    with torch.no_grad():
+        if actor_net.shared_trunk:  # pi reads the online trunk's features of s'
+            features = critic_net.trunk(obs[0], obs[1])
+        else:
+            features = actor_net.trunk(obs[0], obs[1])
+        action = actor_net.act(features, obs[2])
+        if noise is not None:
+            action = (action + noise).clamp(-0.1, 0.1)
+        if actor_net.shared_trunk:  # the target heads on the online trunk
+            target_features = features
+        else:
+            target_features = target_critic.trunk(obs[0], obs[1])
+        q = target_critic.values(target_features, obs[2], action)
+    assert q.shape == (8, 2)
+    not_done = (~nxt["terminated"]).float().reshape(-1)
+    return nxt["reward"].reshape(-1) + 0.5 * not_done * q.min(dim=-1).values
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_twin_critics_target_the_smaller_head_and_train_both(shared):
+    """TD3's clipped double Q: y reads the smaller target head; each head regresses on
+    it and the critic loss is the sum of the two."""
+    loss, critic_net, actor_net = _td3_loss(shared)
+    batch = _transitions()
+    out = loss(batch)
+    expected = _hand_target(loss, critic_net, actor_net, batch)
+    torch.testing.assert_close(out["target_value"], expected, rtol=1e-5, atol=1e-6)
+    with torch.no_grad():
+        features = critic_net.trunk(batch["gray_left"], batch["gray_right"])
+        q = critic_net.values(features, batch["joints"], batch["action"])
+    per_head = ((q - expected[:, None]) ** 2).mean(dim=0)
+    torch.testing.assert_close(out["loss_value"], per_head.sum(), rtol=1e-5, atol=1e-6)
+    out["loss_value"].backward()
+    assert critic_net.head2[0].weight.grad.abs().sum() > 0
+
+
+def test_target_policy_smoothing_adds_clipped_noise_to_pi_of_s_next():
+    """y reads Q_T at pi(s') + eps, eps ~ N(0, sigma^2) clipped at 2.5 sigma, the
+    action kept within its bound; sigma = 0 is the paper's target."""
+    sigma = 0.04
+    loss, critic_net, actor_net = _td3_loss(True, target_noise=sigma)
+    batch = _transitions()
+    torch.manual_seed(7)
+    out = loss(batch)
+    torch.manual_seed(7)
+    noise = (torch.randn(8, 3) * sigma).clamp(-2.5 * sigma, 2.5 * sigma)
+    expected = _hand_target(loss, critic_net, actor_net, batch, noise=noise)
+    torch.testing.assert_close(out["target_value"], expected, rtol=1e-5, atol=1e-6)
+    plain = _hand_target(loss, critic_net, actor_net, batch)
+    assert not torch.allclose(out["target_value"], plain)
+    with pytest.raises(ValueError, match="target_noise must be >= 0"):
+        _td3_loss(True, target_noise=-0.1)

@@ -336,6 +336,40 @@ def test_one_update_per_env_step_after_learning_starts(cache, tmp_path):
     assert state["agent"]["updater"]["n_copies"] == expected // cfg.target_update_every
 
 
+def test_updates_per_step_multiplies_the_updates(cache, tmp_path):
+    """--updates-per-step 2: two DDPG updates per env step after learning_starts."""
+    run = tmp_path / "utd"
+    cfg = tiny(
+        run, reward="supervised", eval_episodes=1, video_episodes=0, updates_per_step=2
+    )
+    ddpg_filtered.main(cfg)
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+    first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))
+    steps = cfg.total_steps - (first - 1) * cfg.frames_per_batch
+    assert state["agent"]["n_updates"] == 2 * steps
+
+
+def test_the_delayed_actor_steps_every_d_updates(transitions):
+    """TD3's delayed actor (--actor-update-every 2): Q steps on every update, pi on
+    every second one (the first included)."""
+    batch, spec = transitions
+    agent = Agent(learner_config("tiny", actor_update_every=2), spec)
+
+    def snapshot(module):
+        return [p.detach().clone() for p in module.parameters()]
+
+    moved = []
+    for i in range(4):
+        actor, critic = snapshot(agent.actor_net.head), snapshot(agent.critic_net)
+        agent.update(batch[i : i + 16].clone())
+        changed = [
+            any(not torch.equal(a, b) for a, b in zip(before, snapshot(m), strict=True))
+            for before, m in ((actor, agent.actor_net.head), (critic, agent.critic_net))
+        ]
+        moved.append(tuple(changed))
+    assert moved == [(True, True), (False, True), (True, True), (False, True)]
+
+
 def test_a_short_supervised_run_learns(cache, tmp_path):
     """A short supervised run on the tiny scene ends with a final e_p well below the
     do-nothing policy's on its training objects, and below it on the unseen test
@@ -426,13 +460,16 @@ def _whole_and_resumed(tmp_path: Path, opts: dict) -> tuple[Path, Path]:
 
 
 def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
-    """A run with a decaying noise and 3-step returns, stopped after its first
-    checkpoint and resumed, ends with the uninterrupted run's e_p log, noise std log
-    and weights; its buffer holds 3-step transitions."""
+    """A run with a decaying noise, 3-step returns and TD3's three changes, stopped
+    after its first checkpoint and resumed, ends with the uninterrupted run's e_p
+    log, noise std log and weights; its buffer holds 3-step transitions."""
     opts = dict(
         n_step=3,
         exploration_std_end=0.005,
         exploration_decay_steps=350,
+        twin_critics=True,
+        target_noise=0.02,
+        actor_update_every=2,
         eval_episodes=1,
         video_episodes=0,
         greedy_eval_every=0,

@@ -72,6 +72,19 @@ class LearnerConfig:
     """Beyond the paper: n-step returns (1: the paper's one-step target of eq. 3);
     an n-step transition is kept only when its n one-step transitions are
     inliers (fixrl.ddpg.n_step)."""
+    updates_per_step: PositiveInt = 1
+    """Beyond the paper: DDPG updates per env step (1: Algorithm 1's one update per
+    step)."""
+    twin_critics: bool = False
+    """Beyond the paper, TD3's clipped double Q: a second head of Q on its trunk, the
+    target the smaller of the two target heads (False: the paper's one Q)."""
+    target_noise: NonNegativeFloat = 0.0
+    """Beyond the paper, TD3's target-policy smoothing: std (rad) of the Gaussian
+    noise on pi(s') in the target, clipped at 2.5 std (<= max_step_rad; 0: the
+    paper's target)."""
+    actor_update_every: PositiveInt = 1
+    """Beyond the paper, TD3's delayed actor: pi steps on every d-th update only (1:
+    every update, the paper's; TD3 uses 2)."""
     target_update_every: PositiveInt = 100
     """K: the target Q_T copies Q_phi every K updates (not given in the paper)."""
     critic_lr: PositiveFloat = 1e-3
@@ -349,6 +362,11 @@ def validate(cfg: LearnerConfig) -> None:
         raise ValueError(
             f"exploration_std_end={end} must not exceed exploration_std="
             f"{cfg.exploration_std}: the noise decays (--exploration-std-end)"
+        )
+    if cfg.target_noise > cfg.max_step_rad:
+        raise ValueError(
+            f"target_noise={cfg.target_noise} must not exceed max_step_rad="
+            f"{cfg.max_step_rad}, the action bound (--target-noise, rad)"
         )
     if cfg.n_step > cfg.episode_steps:
         raise ValueError(

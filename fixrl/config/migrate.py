@@ -38,6 +38,10 @@ BEFORE: dict[str, object] = {
     "exploration_std_end": None,  # a constant exploration noise
     "exploration_decay_steps": 100_000,
     "n_step": 1,
+    "updates_per_step": 1,  # Algorithm 1's one update per env step
+    "twin_critics": False,  # the paper's one Q
+    "target_noise": 0.0,
+    "actor_update_every": 1,
     "trunk": "conv",
     "export_policy": "",
     "scene": [],  # the paper's scene, which never changed
@@ -58,7 +62,8 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     {"filter_two_step", "exploration_std_end", "exploration_decay_steps", "n_step"}
     | {"trunk", "scene", "scene_changes", "adapt_background", "adapt_every"}
     | {"adapt_updates", "adapt_batch", "adapt_lr", "adapt_mask_px", "adapt_memory"}
-    | {"adapt_floor_rate", "repretrain_on_change"}
+    | {"adapt_floor_rate", "repretrain_on_change", "updates_per_step"}
+    | {"twin_critics", "target_noise", "actor_update_every"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

@@ -4,7 +4,9 @@ pi_theta (``FixationActor``, inverting gradients at its output) and Q_phi
 (``FixationCritic``) as TensorDict modules, ``AdditiveGaussianModule`` exploration
 (Algorithm 1, line 9), ``DDPGLoss`` with a target network for Q only (eq. 3, eq. 4; as
 ``TrunkSharingDDPGLoss``, which runs Q's trunk once per update on s),
-``HardUpdateEvery`` (Q_T <- Q_phi every K updates) and the two optimizers.
+``HardUpdateEvery`` (Q_T <- Q_phi every K updates) and the two optimizers. Beyond
+the paper, TD3's three changes as options (``--twin-critics``, ``--target-noise``,
+``--actor-update-every``; off by default).
 """
 
 from __future__ import annotations
@@ -34,7 +36,9 @@ class Agent:
         net = NetConfig(batch_norm=cfg.batch_norm, trunk=cfg.trunk)
         # channels-last conv weights: oneDNN's preferred layout (updates ~4 % faster)
         layout = dict(memory_format=torch.channels_last)
-        self.critic_net = FixationCritic(cfg.max_step_rad, net).to(device, **layout)
+        self.critic_net = FixationCritic(
+            cfg.max_step_rad, net, twin=cfg.twin_critics
+        ).to(device, **layout)
         # shared trunk: pi reads Q's convolutional features, gradient stopped
         trunk = self.critic_net.trunk if cfg.shared_trunk else None
         self.actor_net = FixationActor(cfg.max_step_rad, net, trunk=trunk).to(
@@ -73,6 +77,7 @@ class Agent:
             delay_actor=False,
             delay_value=True,
             loss_function=cfg.critic_loss,
+            target_noise=cfg.target_noise,
         )
         self.loss.make_value_estimator(gamma=cfg.gamma)
         self.updater = HardUpdateEvery(self.loss, every=cfg.target_update_every)
@@ -112,15 +117,20 @@ class Agent:
         self.critic_net.train()
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
-        """One DDPG iteration: eq. 3 targets, the L2 critic loss, eq. 4's actor step."""
+        """One DDPG iteration: eq. 3 targets, the L2 critic loss, eq. 4's actor step
+        (beyond the paper, TD3's delayed actor: pi steps on every
+        ``actor_update_every``-th iteration only)."""
         out = self.loss(batch.to(self.cfg.device))
         self.critic_opt.zero_grad(set_to_none=True)
         self.actor_opt.zero_grad(set_to_none=True)
+        actor_due = self.n_updates % self.cfg.actor_update_every == 0
         # the actor loss reads a detached critic and the target is detached: one
         # backward pass gives each network exactly its own gradient
-        (out["loss_value"] + out["loss_actor"]).backward()
+        loss = out["loss_value"] + out["loss_actor"] if actor_due else out["loss_value"]
+        loss.backward()
         self.critic_opt.step()
-        self.actor_opt.step()
+        if actor_due:
+            self.actor_opt.step()
         self.updater.step()
         self.n_updates += 1
         return {

@@ -22,6 +22,12 @@ running statistics see s once per update instead of three times. A trunk of pi's
 (``--shared-trunk false``) still runs once on s for pi. Its speed-up is measured by
 ``benchmarks/bench_train.py`` (``docs/results/bench_train.json``, docs/learner.md).
 No priority (``td_error``) is written back to the batch: T_buf samples uniformly.
+
+Beyond the paper, two of TD3's changes (Fujimoto et al. 2018) as options, off by
+default: target-policy smoothing (``target_noise``: y reads Q_T at pi(s') + eps, eps
+Gaussian clipped at 2.5 std) and clipped double Q (a critic with ``twin=True``: both
+heads regress on y = r + gamma (1 - terminated) min_h Q_T,h(s', .), pi's loss reads the
+first head). The third, the delayed actor, is the agent's (``Agent.update``).
 """
 
 from __future__ import annotations
@@ -42,7 +48,7 @@ class TrunkSharingDDPGLoss(DDPGLoss):
     (``fixrl.models.actor_critic``), both reading (left, right, joints).
     """
 
-    def __init__(self, actor_network, value_network, **kwargs):
+    def __init__(self, actor_network, value_network, *, target_noise=0.0, **kwargs):
         for name, module, needs in (
             ("actor", actor_network.module, ("trunk", "act", "shared_trunk")),
             ("value", value_network.module, ("trunk", "value", "head_input")),
@@ -54,7 +60,15 @@ class TrunkSharingDDPGLoss(DDPGLoss):
                     f"{type(module).__name__} lacks {missing}: use "
                     "fixrl.models.FixationActor/FixationCritic, or torchrl's DDPGLoss"
                 )
+        if not target_noise >= 0:
+            raise ValueError(
+                f"target_noise must be >= 0 (rad; 0: the paper's target), got "
+                f"{target_noise}"
+            )
         super().__init__(actor_network, value_network, **kwargs)
+        # beyond the paper, TD3's target-policy smoothing: the std (rad) of the
+        # Gaussian noise on pi(s') in the target, clipped at 2.5 std as TD3's 0.5 / 0.2
+        self.target_noise = float(target_noise)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         actor, critic = self.actor_network.module, self.value_network.module
@@ -68,28 +82,36 @@ class TrunkSharingDDPGLoss(DDPGLoss):
             if actor.shared_trunk:
                 next_value = self._shared_trunk_target(next_obs)
             else:  # pi's own trunk online, Q_T whole
-                next_action = actor(*next_obs)
+                left, right, joints = next_obs
+                joints = joints.reshape(-1, joints.shape[-1])
+                next_action = self._smoothed(actor(*next_obs).reshape(joints.shape))
                 with self.target_value_network_params.to_module(
                     self.value_network, preserve_module_state=False
                 ):
-                    next_value = critic(*next_obs, next_action)
+                    features = critic.trunk(left, right).reshape(joints.shape[0], -1)
+                    next_value = critic.values(features, joints, next_action)
+            # one head: Q_T; TD3's twin heads: the smaller of the two
+            next_value = next_value.min(dim=-1).values
             not_terminated = (~nxt.get(self.tensor_keys.terminated)).float()
             gamma = self.value_estimator.gamma
             steps = tensordict.get("steps_to_next_obs", None)  # n-step transitions
             if steps is not None:
                 gamma = gamma ** steps.reshape(not_terminated.shape)
-            target = nxt.get(self.tensor_keys.reward) + gamma * not_terminated * (
-                next_value
-            )
-            target = target.reshape(-1)
+            reward = nxt.get(self.tensor_keys.reward).reshape(-1)
+            target = reward + (gamma * not_terminated).reshape(-1) * next_value
 
         # critic loss on the one trunk pass over s
         left, right, joints = (tensordict.get(k) for k in obs_keys)
         joints = joints.reshape(-1, joints.shape[-1])
         action = tensordict.get(action_key).reshape(-1, joints.shape[-1])
         features = critic.trunk(left, right).reshape(joints.shape[0], -1)
-        pred_value = critic.value(features, joints, action).reshape(-1)
-        loss_value = distance_loss(pred_value, target, self.loss_function).mean()
+        pred_values = critic.values(features, joints, action)  # (B, heads)
+        pred_value = pred_values[:, 0]
+        # every head regresses on the one target (TD3: the sum of both losses)
+        loss_value = sum(
+            distance_loss(pred_values[:, h], target, self.loss_function).mean()
+            for h in range(pred_values.shape[-1])
+        )
 
         # eq. 4: pi on the same features (gradient stopped), Q's head frozen
         frozen = features.detach()
@@ -130,7 +152,22 @@ class TrunkSharingDDPGLoss(DDPGLoss):
         left, right, joints = next_obs
         joints = joints.reshape(-1, joints.shape[-1])
         features = critic.trunk(left, right).reshape(joints.shape[0], -1)
-        action = actor.act(features, joints)
-        target_head = self.target_value_network_params.get(("module", "head"))
-        with target_head.to_module(critic.head, preserve_module_state=False):
-            return critic.value(features, joints, action)
+        action = self._smoothed(actor.act(features, joints))
+        target = self.target_value_network_params.get("module")
+        with target.get("head").to_module(critic.head, preserve_module_state=False):
+            if critic.head2 is None:
+                return critic.values(features, joints, action)
+            with target.get("head2").to_module(
+                critic.head2, preserve_module_state=False
+            ):
+                return critic.values(features, joints, action)
+
+    def _smoothed(self, action: torch.Tensor) -> torch.Tensor:
+        """pi(s') with TD3's clipped Gaussian noise, kept within the action bound
+        (unchanged at target_noise = 0, the paper's target)."""
+        if self.target_noise == 0:
+            return action
+        clip = 2.5 * self.target_noise
+        noise = (torch.randn_like(action) * self.target_noise).clamp(-clip, clip)
+        bound = self.actor_network.module.bound
+        return (action + noise).clamp(-bound, bound)

@@ -24,7 +24,7 @@ from fixrl.config.learner import (
     parse_learner_args,
 )
 from fixrl.config.learner import PRESETS as LEARNER_PRESETS
-from fixrl.experiments.cases import CASES, IMPULSE_STUDY, impulse_name
+from fixrl.experiments.cases import CASES, IMPULSE_STUDY, LEVER_SCREEN, impulse_name
 from fixrl.experiments.sweep import Job, forwarded_env, run_local, run_ray
 from fixrl.options import (
     NON_EMPTY,
@@ -110,6 +110,17 @@ PRESETS = {
         "eval_episodes": 500,
         "oracle_placements": 0,
         "learner_args": "--video-episodes 0",
+    },
+    # beyond the paper: the learner's levers screened on a reduced budget, one seed,
+    # the greedy curve (20 episodes) every 2500 steps to read the learning speed
+    "levers": {
+        "cases": LEVER_SCREEN,
+        "seeds": (0,),
+        "total_steps": 20_000,
+        "eval_episodes": 200,
+        "oracle_placements": 0,
+        "learner_args": "--video-episodes 0 --greedy-eval-every 2500 "
+        "--greedy-eval-episodes 20 --checkpoint-every 5250",
     },
     "tiny": {
         "cases": ("noisy", "filtered"),
@@ -296,7 +307,8 @@ def parse_args(
         PRESETS,
         description=description,
         preset_help="'quick' (the learner's quick preset), 'impulse' (the controlled "
-        "impulse study, 52,500 steps, seed 0; seeds 0-2 at 1.5 %%), 'tiny' (tests)",
+        "impulse study, 52,500 steps, seed 0; seeds 0-2 at 1.5 %%), 'levers' (the "
+        "learner's levers screened, 20,000 steps, seed 0), 'tiny' (tests)",
     )
     known, rest = parser.parse_known_args(argv)
     values = vars(known)

@@ -106,7 +106,42 @@ def impulse_cases() -> dict[str, tuple[str, ...]]:
     }
 
 
-CASES = {**REWARD_CASES, **impulse_cases()}
+LEVER_CASES = {
+    "lever_actor_lr": ("--reward", "filtered", "--actor-lr", "1e-3"),
+    "lever_noise_decay": (
+        "--reward",
+        "filtered",
+        "--exploration-std-end",
+        "0.005",
+        "--exploration-decay-steps",
+        "20000",
+    ),
+    "lever_keypoints": ("--reward", "filtered", "--trunk", "keypoints"),
+    "lever_batch64": ("--reward", "filtered", "--batch-size", "64"),
+    "lever_nstep3": ("--reward", "filtered", "--n-step", "3"),
+    "lever_utd2": ("--reward", "filtered", "--updates-per-step", "2"),
+    "lever_td3": (
+        "--reward",
+        "filtered",
+        "--twin-critics",
+        "true",
+        "--target-noise",
+        "0.01",
+        "--actor-update-every",
+        "2",
+    ),
+}
+"""Beyond the paper: the default (filtered) learner with one lever of the learner
+changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
+10x, the exploration noise decayed to a quarter over 20,000 steps, the keypoint
+trunk, N_b = 64, 3-step returns, two updates per env step, TD3's three changes
+(twin heads, target noise 0.01 rad: half the exploration noise, a delayed actor
+d = 2)."""
+LEVER_SCREEN = ("filtered", *LEVER_CASES)
+"""The cases of ``--preset levers``: the default beside each lever."""
+
+
+CASES = {**REWARD_CASES, **impulse_cases(), **LEVER_CASES}
 """Every case the sweep knows: its name -> the learner options it adds."""
 IMPULSE_STUDY = (
     *(impulse_name(rule, 0.015) for rule in IMPULSE_RULES),

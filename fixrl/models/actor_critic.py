@@ -157,19 +157,29 @@ class FixationActor(nn.Module):
 
 
 class FixationCritic(nn.Module):
-    """Q(I_left, I_right, q, a): the trunk's features joined with q and a."""
+    """Q(I_left, I_right, q, a): the trunk's features joined with q and a.
 
-    def __init__(self, bound: float, cfg: NetConfig | None = None, n_joints: int = 3):
+    ``twin=True`` (beyond the paper, TD3's clipped double Q) adds a second head,
+    ``head2``, on the same trunk: ``values`` gives both heads' Q, ``value`` and
+    ``forward`` the first one's."""
+
+    def __init__(
+        self,
+        bound: float,
+        cfg: NetConfig | None = None,
+        n_joints: int = 3,
+        *,
+        twin: bool = False,
+    ):
         super().__init__()
         cfg = cfg or NetConfig()
         self.bound = bound
         self.trunk = make_trunk(cfg)
-        self.head = mlp_head(
-            self.trunk.out_features + 2 * n_joints,
-            cfg.hidden,
-            1,
-            cfg.batch_norm != "none",
-        )
+        width = self.trunk.out_features + 2 * n_joints
+        batch_norm = cfg.batch_norm != "none"
+        self.head = mlp_head(width, cfg.hidden, 1, batch_norm)
+        self.head2 = mlp_head(width, cfg.hidden, 1, batch_norm) if twin else None
+        self.n_heads = 2 if twin else 1
 
     def forward(self, left, right, joints, action):
         batch = joints.shape[:-1]
@@ -189,3 +199,9 @@ class FixationCritic(nn.Module):
     def value(self, features, joints, action) -> torch.Tensor:
         """(B, F) trunk features, (B, 3) joints, (B, 3) actions -> (B, 1) Q."""
         return self.head(self.head_input(features, joints, action))
+
+    def values(self, features, joints, action) -> torch.Tensor:
+        """As ``value``, every head's Q: (B, n_heads)."""
+        x = self.head_input(features, joints, action)
+        heads = (self.head,) if self.head2 is None else (self.head, self.head2)
+        return torch.cat([head(x) for head in heads], dim=-1)
