@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 
 import pytest
 
 from fixrl import keys
+from fixrl.assets import asset_path
 from fixrl.envs import StereoFixationEnv, load_object_set
+from fixrl.envs.scene import CONVEX_MESHES
+
+TABLE_RGB = (0.8, 0.74, 0.64)  # assets/stereo_head.xml, table_material
 
 
 def is_turquoise(color) -> bool:
@@ -35,6 +40,32 @@ def test_turquoise_only_in_test():
     """Turquoise appears in the test set and nowhere in the training set."""
     assert not any(is_turquoise(o.color) for o in load_object_set("train"))
     assert any(is_turquoise(o.color) for o in load_object_set("test"))
+
+
+def test_the_evaluation_set_is_new_in_shape_size_and_colour():
+    """The evaluation-only set: shapes outside the training and test sets, or
+    training shapes larger or smaller than every training object of that shape;
+    colours >= 0.3 from every other object's and the table's; its new meshes stand
+    on the table (their lowest corner at z = 0)."""
+    train, test = load_object_set("train"), load_object_set("test")
+    others = train + test + load_object_set(asset_path("objects/distractors.json"))
+    evaluation = load_object_set("eval")
+    known_shapes = {o.shape for o in train + test}
+    for obj in evaluation:
+        new_shape = obj.shape not in known_shapes
+        # a training shape: larger or smaller than every training object of it
+        same = [max(o.size) for o in train if o.shape == obj.shape]
+        new_size = bool(same) and (
+            max(obj.size) >= 1.3 * max(same) or max(obj.size) <= 0.7 * min(same)
+        )
+        assert new_shape or new_size, obj.name
+        assert min(math.dist(obj.color, o.color) for o in others) >= 0.3, obj.name
+        assert math.dist(obj.color, TABLE_RGB) >= 0.3, obj.name
+        assert obj.name not in {o.name for o in others}
+    for obj in evaluation:
+        if obj.shape in CONVEX_MESHES:
+            lowest = CONVEX_MESHES[obj.shape](*obj.size)[:, 2].min()
+            assert lowest == pytest.approx(-obj.half_height), obj.name
 
 
 CUSTOM = {

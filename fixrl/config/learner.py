@@ -37,6 +37,9 @@ from fixrl.transforms.anomaly import DetectorCenter
 from fixrl.transforms.gp_fit import GPLikelihood
 from fixrl.transforms.grayscale import DetectorInput
 
+NAMED_SETS = ("train", "test", "eval")
+"""The object sets Algorithm 2 knows by name (``fixrl.envs.objects``)."""
+
 RewardCase = Literal["filtered", "noisy", "supervised"]
 """The paper's three reward cases (SIII-C): r_wf, r_w and r_s."""
 
@@ -150,7 +153,8 @@ class LearnerConfig:
     eval_episodes: PositiveInt = 2000
     """Algorithm 2's N_tot test episodes, on each object set."""
     eval_sets: Annotated[tuple[str, ...], NON_EMPTY] = ("train", "test")
-    """Object sets of Algorithm 2: 'train', 'test' or paths of object-set JSON files
+    """Object sets of Algorithm 2: 'train', 'test', 'eval' (evaluation only: shapes,
+    sizes and colours no run trains on) or paths of object-set JSON files
     (``fixrl.envs.objects``); each gets its Table II row and per-object table."""
     video_episodes: NonNegativeInt = 3
     """Evaluation episodes rendered into evaluation.gif (0: none)."""
@@ -384,10 +388,10 @@ def validate(cfg: LearnerConfig) -> None:
             "(--device)"
         )
     for object_set in cfg.eval_sets:
-        if object_set not in ("train", "test") and not Path(object_set).is_file():
+        if object_set not in NAMED_SETS and not Path(object_set).is_file():
             raise ValueError(
-                f"eval_sets entry {object_set!r} must be 'train', 'test' or the path "
-                "of an object-set JSON file (--eval-sets)"
+                f"eval_sets entry {object_set!r} must be one of {NAMED_SETS} or the "
+                "path of an object-set JSON file (--eval-sets)"
             )
     weak = cfg.reward in ("filtered", "noisy")
     if (cfg.detection == "exact" or cfg.impulse_rate > 0) and not weak:

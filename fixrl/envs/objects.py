@@ -27,8 +27,11 @@ SHAPE_SIZES: dict[str, tuple[str, ...]] = {
     "tri_prism": ("radius", "half_height"),
     "hex_prism": ("radius", "half_height"),
     "wedge": ("half_x", "half_y", "half_z"),
+    # convex meshes of the evaluation-only set (no run trains on them)
+    "octahedron": ("half_width", "half_height"),
+    "frustum": ("bottom_radius", "top_radius", "height"),
 }
-BUILTIN_SETS = ("train", "test", "all")
+BUILTIN_SETS = ("train", "test", "eval", "all")
 MAX_SIZE_M = 0.15  # larger objects would not fit the tabletop region
 
 
@@ -57,6 +60,8 @@ class ObjectSpec:
             "tri_prism": lambda: s[1],
             "hex_prism": lambda: s[1],
             "wedge": lambda: 2.0 * s[2] / 3.0,  # a right triangle's centroid
+            "octahedron": lambda: s[1],  # standing on a corner
+            "frustum": lambda: frustum_centroid(*s),
         }[self.shape]()
 
     @property
@@ -75,7 +80,19 @@ class ObjectSpec:
             "tri_prism": lambda: s[0],
             "hex_prism": lambda: s[0],
             "wedge": lambda: math.hypot(s[0], s[1]),
+            "octahedron": lambda: s[0],
+            "frustum": lambda: max(s[0], s[1]),
         }[self.shape]()
+
+
+def frustum_centroid(bottom: float, top: float, height: float) -> float:
+    """Height of a solid frustum's centroid above its base (h/4 for a cone, h/2 for
+    a cylinder)."""
+    return (
+        height
+        * (bottom**2 + 2 * bottom * top + 3 * top**2)
+        / (4 * (bottom**2 + bottom * top + top**2))
+    )
 
 
 def _entry_error(
@@ -151,7 +168,8 @@ def load_object_file(path: str | Path) -> tuple[ObjectSpec, ...]:
 
 
 def load_object_set(object_set: str | Path) -> tuple[ObjectSpec, ...]:
-    """``"train"``, ``"test"``, ``"all"`` (train + test) or the path of a JSON file."""
+    """``"train"``, ``"test"``, ``"eval"`` (evaluation only: no run trains on it),
+    ``"all"`` (train + test) or the path of a JSON file."""
     if isinstance(object_set, str) and object_set in BUILTIN_SETS:
         if object_set == "all":
             return load_object_set("train") + load_object_set("test")

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from fixrl.assets import asset_path
-from fixrl.envs.objects import ObjectSpec
+from fixrl.envs.objects import ObjectSpec, frustum_centroid
 
 SCENE_FILE = "stereo_head.xml"
 VISIBLE_GROUP = 0
@@ -111,8 +111,29 @@ def _wedge_vertices(half_x: float, half_y: float, half_z: float) -> np.ndarray:
     return np.array([(x, y, z) for x in (-half_x, half_x) for y, z in corners])
 
 
+def _octahedron_vertices(half_width: float, half_height: float) -> np.ndarray:
+    """An octahedron standing on a corner, centred."""
+    w, h = half_width, half_height
+    return np.array(
+        [(w, 0, 0), (-w, 0, 0), (0, w, 0), (0, -w, 0), (0, 0, h), (0, 0, -h)]
+    )
+
+
+def _frustum_vertices(bottom: float, top: float, height: float) -> np.ndarray:
+    """A truncated cone (32-gon rings) whose centroid is the origin."""
+    low = -frustum_centroid(bottom, top, height)
+    angles = np.linspace(0, 2 * math.pi, 32, endpoint=False)
+    rings = [
+        np.c_[r * np.cos(angles), r * np.sin(angles), np.full(32, z)]
+        for r, z in ((bottom, low), (top, low + height))
+    ]
+    return np.vstack(rings)
+
+
 # shape -> corners of a convex mesh (MuJoCo makes the hull: no faces needed)
 CONVEX_MESHES = {
+    "octahedron": _octahedron_vertices,
+    "frustum": _frustum_vertices,
     "square_pyramid": _pyramid_vertices,
     "tri_prism": lambda r, hh: _prism_vertices(r, hh, 3),
     "hex_prism": lambda r, hh: _prism_vertices(r, hh, 6),

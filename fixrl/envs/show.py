@@ -5,7 +5,7 @@ Writes PNGs of
   (red cross) and the exact projection of the object (green cross), like paper
   Fig. 1 (one PNG per view plus ``fixation.png`` with all four and e_p, eq. 11);
 - ``objects.png``: every object of the training and test sets on the table, with
-  its name, like Fig. 7;
+  its name, like Fig. 7, and of the evaluation-only set (beyond the paper);
 - ``scene.png``: the scene from ``overview_camera``, head geoms shown (the head's
   own cameras never draw them; ``--head false`` hides them here too).
 """
@@ -94,14 +94,11 @@ def fixation_views(sim: StereoHeadSim, out: Path) -> list[Path]:
 
 
 def object_overview(out: Path, seed: int, scene: SceneConfig | None = None) -> Path:
-    """Fig. 7: each training and test object on the table, seen by a close camera."""
-    sets = {
-        "training set": load_object_set("train"),
-        "test set": load_object_set("test"),
-    }
-    sim = StereoHeadSim("all", scene=scene)
+    """Fig. 7: each training and test object on the table, seen by a close camera,
+    and the evaluation-only objects."""
+    names = {"training set": "train", "test set": "test", "evaluation only": "eval"}
+    sets = {label: load_object_set(name) for label, name in names.items()}
     rng = np.random.default_rng(seed)
-    renderer = mujoco.Renderer(sim.model, OBJECT_VIEW[1], OBJECT_VIEW[0])
     camera = mujoco.MjvCamera()
     camera.azimuth, camera.elevation = 90.0, -35.0  # from the head's side, looking down
     option = _scene_option(show_head=False)
@@ -109,20 +106,22 @@ def object_overview(out: Path, seed: int, scene: SceneConfig | None = None) -> P
     fig, axes = plt.subplots(
         len(sets), ncols, figsize=(1.6 * ncols, 2.0 * len(sets)), squeeze=False
     )
-    index = 0
     for row, (label, objects) in enumerate(sets.items()):
+        sim = StereoHeadSim(names[label], scene=scene)
+        renderer = mujoco.Renderer(sim.model, OBJECT_VIEW[1], OBJECT_VIEW[0])
         for col in range(ncols):
             ax = axes[row, col]
             ax.axis("off")
             if col >= len(objects):
                 continue
-            sim.place_object(rng, index)
+            sim.place_object(rng, col)
             camera.lookat[:] = sim.object_position
-            camera.distance = 0.15 + 3.0 * sim.objects[index].footprint_radius
+            camera.distance = 0.15 + 3.0 * sim.objects[col].footprint_radius
             renderer.update_scene(sim.data, camera, option)
             ax.imshow(renderer.render())
             ax.set_title(objects[col].name, fontsize=7)
-            index += 1
+        renderer.close()
+        sim.close()
         axes[row, 0].text(
             -0.1,
             0.5,
@@ -133,9 +132,7 @@ def object_overview(out: Path, seed: int, scene: SceneConfig | None = None) -> P
             ha="right",
             fontsize=9,
         )
-    renderer.close()
-    sim.close()
-    fig.suptitle("Training and test sets (Fig. 7)")
+    fig.suptitle("Training and test sets (Fig. 7), evaluation-only set")
     fig.tight_layout()
     path = out / "objects.png"
     fig.savefig(path, dpi=100)
@@ -163,7 +160,8 @@ class ShowOptions(SceneConfig):
     out: Path = Path("runs/show")
     """Folder for the PNGs (created)."""
     object_set: str = "train"
-    """Object set of the fixation views: "train", "test", "all" or a JSON file."""
+    """Object set of the fixation views: "train", "test", "eval", "all" or a JSON
+    file."""
     seed: NonNegativeInt = 0
     """Seed of the placement."""
     head: bool = True

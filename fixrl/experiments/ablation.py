@@ -120,7 +120,7 @@ PRESETS = {
         "eval_episodes": 200,
         "oracle_placements": 0,
         "learner_args": "--video-episodes 0 --greedy-eval-every 2500 "
-        "--greedy-eval-episodes 20 --checkpoint-every 5250",
+        "--greedy-eval-episodes 20 --checkpoint-every 5250 --eval-sets train test eval",
     },
     "tiny": {
         "cases": ("noisy", "filtered"),
