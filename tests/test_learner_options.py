@@ -62,6 +62,7 @@ BAD = {
     "impulse_rate": 1.0,
     "impulse_run_length": 0,
     "image_size": 8,
+    "policy_image_size": 400,
     "eval_episodes": 0,
     "eval_sets": (),
     "video_episodes": -1,

@@ -2,6 +2,7 @@
 and the claims it makes: reproducible, exactly resumable, one update per step, no
 ground truth in the policy or the buffer, and a learner that learns."""
 
+import dataclasses
 import json
 import math
 import shutil
@@ -23,7 +24,7 @@ from fixrl.ddpg.replay import STORED_KEYS, make_filtered_buffer
 from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.adaptation import RepretrainedDetectors
 from fixrl.training.checkpoint import read_manifest
-from fixrl.training.policy_file import load_policy
+from fixrl.training.policy_file import load_policy, policy_settings_of
 from fixrl.training.provenance import read_provenance
 from fixrl.training.reward_env import (
     autoencoders_of,
@@ -347,6 +348,24 @@ def test_updates_per_step_multiplies_the_updates(cache, tmp_path):
     first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))
     steps = cfg.total_steps - (first - 1) * cfg.frames_per_batch
     assert state["agent"]["n_updates"] == 2 * steps
+
+
+def test_a_policy_input_of_another_size_trains_exports_and_evaluates(cache, tmp_path):
+    """--policy-image-size 32: pi and Q read 32 x 32 gray images, the buffer stores
+    them, the policy file records the size and an evaluation of it builds the same
+    network; the gray detector, which reads pi's 50 x 50 images, refuses it."""
+    run, policy = tmp_path / "res", tmp_path / "pi.pt"
+    opts = dict(eval_episodes=1, video_episodes=0, greedy_eval_every=0)
+    cfg = tiny(run, policy_image_size=32, export_policy=str(policy), **opts)
+    ddpg_filtered.main(cfg)
+    assert _stored(run, cfg).get(keys.GRAY_LEFT).shape[-2:] == (32, 32)
+    assert policy_settings_of(policy)["policy_image_size"] == 32
+    argv = ["--preset", "tiny", "--eval-only", "--checkpoint", str(policy)]
+    argv += ["--run-dir", str(tmp_path / "eval"), "--eval-episodes", "1"]
+    argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]
+    assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
+    with pytest.raises(ValueError, match="policy_image_size=32 needs the colour"):
+        validate(dataclasses.replace(cfg, detector_input="gray"))
 
 
 def test_the_delayed_actor_steps_every_d_updates(transitions):

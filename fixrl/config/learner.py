@@ -22,7 +22,7 @@ import torch
 
 from fixrl.cli import build_config, dataclass_parser
 from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
-from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
+from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, GRAY_SIZE, MAX_STEP_RAD
 from fixrl.models.actor_critic import BatchNormPlacement
 from fixrl.options import (
     NON_EMPTY,
@@ -140,6 +140,10 @@ class LearnerConfig:
     """Steps an impulse holds its wrong position (1: isolated impulses)."""
     image_size: Annotated[int, Range(16)] = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
+    policy_image_size: Annotated[int, Range(16, FULL_IMAGE_SIZE)] = GRAY_SIZE
+    """Beyond the paper: side of the gray images pi and Q read (50: the paper's
+    50 x 50, SII-C1a); another size needs --detector-input rgb, since the gray
+    detector reads the policy's 50 x 50 images."""
     scene: tuple[str, ...] = ()
     """Beyond the paper: the scene the run starts in, as SceneConfig field=value
     words, e.g. distractors=4 table=checker light_intensity=0.8 (fixrl.envs.
@@ -367,6 +371,12 @@ def validate(cfg: LearnerConfig) -> None:
             f"exploration_std_end={end} must not exceed exploration_std="
             f"{cfg.exploration_std}: the noise decays (--exploration-std-end)"
         )
+    if cfg.policy_image_size != GRAY_SIZE and reward_spec_needs_gray(cfg):
+        raise ValueError(
+            f"policy_image_size={cfg.policy_image_size} needs the colour detector "
+            f"(--detector-input rgb) or another reward: the gray detector reads the "
+            f"policy's {GRAY_SIZE} x {GRAY_SIZE} images (--policy-image-size)"
+        )
     if cfg.target_noise > cfg.max_step_rad:
         raise ValueError(
             f"target_noise={cfg.target_noise} must not exceed max_step_rad="
@@ -407,6 +417,15 @@ def validate(cfg: LearnerConfig) -> None:
         )
     if cfg.eval_only and not Path(cfg.checkpoint).exists():
         raise ValueError(f"--checkpoint {cfg.checkpoint}: no such file or folder")
+
+
+def reward_spec_needs_gray(cfg: LearnerConfig) -> bool:
+    """Whether the run's reward reads the gray autoencoder detector."""
+    return (
+        cfg.reward in ("filtered", "noisy")
+        and cfg.detection == "autoencoder"
+        and cfg.detector_input == "gray"
+    )
 
 
 def run_dir_of(cfg: LearnerConfig) -> Path:

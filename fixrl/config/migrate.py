@@ -43,6 +43,7 @@ BEFORE: dict[str, object] = {
     "target_noise": 0.0,
     "actor_update_every": 1,
     "trunk": "conv",
+    "policy_image_size": 50,  # the paper's 50 x 50 gray input
     "export_policy": "",
     "scene": [],  # the paper's scene, which never changed
     "scene_changes": [],
@@ -63,7 +64,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"trunk", "scene", "scene_changes", "adapt_background", "adapt_every"}
     | {"adapt_updates", "adapt_batch", "adapt_lr", "adapt_mask_px", "adapt_memory"}
     | {"adapt_floor_rate", "repretrain_on_change", "updates_per_step"}
-    | {"twin_critics", "target_noise", "actor_update_every"}
+    | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

@@ -33,7 +33,11 @@ class Agent:
     def __init__(self, cfg: LearnerConfig, action_spec: TensorSpec):
         self.cfg = cfg
         device = torch.device(cfg.device)
-        net = NetConfig(batch_norm=cfg.batch_norm, trunk=cfg.trunk)
+        net = NetConfig(
+            image_size=cfg.policy_image_size,
+            batch_norm=cfg.batch_norm,
+            trunk=cfg.trunk,
+        )
         # channels-last conv weights: oneDNN's preferred layout (updates ~4 % faster)
         layout = dict(memory_format=torch.channels_last)
         self.critic_net = FixationCritic(

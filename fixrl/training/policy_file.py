@@ -38,10 +38,18 @@ from fixrl.training.run_folder import CONFIG
 
 POLICY_FORMAT = "fixrl-policy"
 POLICY_VERSION = 1
-POLICY_OPTIONS = ("image_size", "max_step_rad", "batch_norm", "trunk", "shared_trunk")
+POLICY_OPTIONS = (
+    "image_size",
+    "policy_image_size",
+    "max_step_rad",
+    "batch_norm",
+    "trunk",
+    "shared_trunk",
+)
 """Learner options that shape pi's network or its input: the camera image side, the
-action bound, BatchNorm's placement, the trunk and whether pi reads Q's trunk."""
-LATER_POLICY_OPTIONS = {"trunk": "conv"}
+side of pi's gray images, the action bound, BatchNorm's placement, the trunk and
+whether pi reads Q's trunk."""
+LATER_POLICY_OPTIONS = {"trunk": "conv", "policy_image_size": 50}
 """Options added after policies were first recorded, with the value those had."""
 
 

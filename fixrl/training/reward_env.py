@@ -71,7 +71,11 @@ def build_env(
         scene=start if training else scene_at(start, changes, scene_step),
         scene_changes=changes if training else (),
     )
-    transforms: list[Transform] = [InitTracker(), DownsampleGray()]  # pi's input
+    # pi's input: the paper's 50 x 50 gray images, or beyond it another size
+    transforms: list[Transform] = [
+        InitTracker(),
+        DownsampleGray(size=cfg.policy_image_size),
+    ]
     spec = reward_spec(cfg)
     if detect is None:
         detect = training and spec.needs_autoencoders
