@@ -223,6 +223,8 @@ def train(
             elapsed = max(time.time() - t0, 1e-9)
             metrics["steps_per_s"] = (state.step - first_step) / elapsed
             metrics["exploration_std"] = agent.exploration_std
+            if cfg.lr_end_factor != 1.0:  # beyond the paper: decaying rates
+                metrics["critic_lr"], metrics["actor_lr"] = agent.learning_rates
             if cfg.scene_changes:
                 metrics["scene_version"] = float(scene_version)
             metrics.update(adapted)

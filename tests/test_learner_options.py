@@ -46,6 +46,7 @@ BAD = {
     "target_update_every": 0,
     "critic_lr": 0.0,
     "actor_lr": -1e-4,
+    "lr_end_factor": 0.0,
     "actor_optimizer": "rmsprop",
     "buffer_size": 0,
     "learning_starts": -1,

@@ -468,6 +468,21 @@ def test_the_noise_schedule_decays_linearly_then_holds(transitions):
     assert constant.exploration_std == pytest.approx(0.02)
 
 
+def test_the_learning_rates_decay_linearly_over_the_updates(transitions):
+    """--lr-end-factor f: after k of the run's N updates both rates are
+    lr (1 - (1 - f) k / N); 1 keeps them constant."""
+    batch, spec = transitions
+    cfg = learner_config("tiny", lr_end_factor=0.25, total_steps=48, learning_starts=32)
+    agent = Agent(cfg, spec)  # N = 48 - 32 = 16 updates
+    for i in range(8):
+        agent.update(batch[i : i + 16].clone())
+    expected = (cfg.critic_lr * (1 - 0.75 * 0.5), cfg.actor_lr * (1 - 0.75 * 0.5))
+    assert agent.learning_rates == pytest.approx(expected)
+    constant = Agent(learner_config("tiny"), spec)
+    constant.update(batch[:16].clone())
+    assert constant.learning_rates == pytest.approx((cfg.critic_lr, cfg.actor_lr))
+
+
 def _whole_and_resumed(tmp_path: Path, opts: dict) -> tuple[Path, Path]:
     """The same tiny run uninterrupted, and stopped at its first checkpoint (175)
     then resumed: their folders."""
@@ -479,7 +494,8 @@ def _whole_and_resumed(tmp_path: Path, opts: dict) -> tuple[Path, Path]:
 
 
 def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
-    """A run with a decaying noise, 3-step returns and TD3's three changes, stopped
+    """A run with a decaying noise, 3-step returns, TD3's three changes and decaying
+    learning rates, stopped
     after its first checkpoint and resumed, ends with the uninterrupted run's e_p
     log, noise std log and weights; its buffer holds 3-step transitions."""
     opts = dict(
@@ -489,6 +505,7 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
         twin_critics=True,
         target_noise=0.02,
         actor_update_every=2,
+        lr_end_factor=0.1,
         eval_episodes=1,
         video_episodes=0,
         greedy_eval_every=0,

@@ -94,6 +94,9 @@ class LearnerConfig:
     """Adam learning rate of Q_phi."""
     actor_lr: PositiveFloat = 1e-4
     """Learning rate of pi_theta (hand-tuned in the paper)."""
+    lr_end_factor: Annotated[float, Range(0, 1, low_open=True)] = 1.0
+    """Beyond the paper: both learning rates decay linearly over the run's updates
+    to this fraction of their start (1: constant, the paper's)."""
     actor_optimizer: Literal["adam", "sgd"] = "adam"
     """Optimizer of pi_theta: 'adam' or 'sgd'."""
     buffer_size: PositiveInt = 100_000

@@ -39,6 +39,7 @@ BEFORE: dict[str, object] = {
     "exploration_decay_steps": 100_000,
     "n_step": 1,
     "updates_per_step": 1,  # Algorithm 1's one update per env step
+    "lr_end_factor": 1.0,  # constant learning rates
     "twin_critics": False,  # the paper's one Q
     "target_noise": 0.0,
     "actor_update_every": 1,
@@ -65,6 +66,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"adapt_updates", "adapt_batch", "adapt_lr", "adapt_mask_px", "adapt_memory"}
     | {"adapt_floor_rate", "repretrain_on_change", "updates_per_step"}
     | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
+    | {"lr_end_factor"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

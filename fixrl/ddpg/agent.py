@@ -108,6 +108,15 @@ class Agent:
             )
         extra = {"fused": True} if opt is torch.optim.Adam else {}
         self.actor_opt = opt(actor_params, lr=cfg.actor_lr, **extra)
+        # beyond the paper: both learning rates decay linearly to lr_end_factor of
+        # their start over the run's updates (1: constant, the paper's)
+        updates = max(1, (cfg.total_steps - cfg.learning_starts) * cfg.updates_per_step)
+        self.schedules = [
+            torch.optim.lr_scheduler.LinearLR(
+                o, start_factor=1.0, end_factor=cfg.lr_end_factor, total_iters=updates
+            )
+            for o in (self.critic_opt, self.actor_opt)
+        ]
         self.n_updates = 0
         self.eval_mode()
 
@@ -135,6 +144,9 @@ class Agent:
         self.critic_opt.step()
         if actor_due:
             self.actor_opt.step()
+        if self.cfg.lr_end_factor != 1.0:
+            for schedule in self.schedules:
+                schedule.step()
         self.updater.step()
         self.n_updates += 1
         return {
@@ -149,6 +161,11 @@ class Agent:
             self.noise.step(steps)
 
     @property
+    def learning_rates(self) -> tuple[float, float]:
+        """(critic, actor) learning rates of the next update."""
+        return tuple(o.param_groups[0]["lr"] for o in (self.critic_opt, self.actor_opt))
+
+    @property
     def exploration_std(self) -> float:
         """The noise std of the next step (rad)."""
         return float(self.noise.std * self.noise.sigma)
@@ -160,6 +177,7 @@ class Agent:
             "critic_opt": self.critic_opt.state_dict(),
             "actor_opt": self.actor_opt.state_dict(),
             "updater": self.updater.state_dict(),
+            "schedules": [s.state_dict() for s in self.schedules],
             "n_updates": self.n_updates,
         }
 
@@ -171,3 +189,8 @@ class Agent:
         self.n_updates = state["n_updates"]
         if "noise" in state:  # checkpoints before the schedule had a constant noise
             self.noise.load_state_dict(state["noise"])
+        # checkpoints before the schedules had constant learning rates
+        for schedule, saved in zip(
+            self.schedules, state.get("schedules", ()), strict=False
+        ):
+            schedule.load_state_dict(saved)

@@ -121,6 +121,7 @@ LEVER_CASES = {
     "lever_nstep3": ("--reward", "filtered", "--n-step", "3"),
     "lever_utd2": ("--reward", "filtered", "--updates-per-step", "2"),
     "lever_input100": ("--reward", "filtered", "--policy-image-size", "100"),
+    "lever_lr_decay": ("--reward", "filtered", "--lr-end-factor", "0.1"),
     "lever_td3": (
         "--reward",
         "filtered",
@@ -136,7 +137,7 @@ LEVER_CASES = {
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
 10x, the exploration noise decayed to a quarter over 20,000 steps, the keypoint
 trunk, N_b = 64, 3-step returns, two updates per env step, 100 x 100 policy
-images, TD3's three changes
+images, both learning rates decayed to a tenth over the run, TD3's three changes
 (twin heads, target noise 0.01 rad: half the exploration noise, a delayed actor
 d = 2)."""
 LEVER_SCREEN = ("filtered", *LEVER_CASES)
