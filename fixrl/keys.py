@@ -34,6 +34,10 @@ GRAY_RIGHT = "gray_right"
 # paper, DownsampleColor); training envs drop it after the detection
 COLOR_LEFT = "color_left"
 COLOR_RIGHT = "color_right"
+# beyond the paper, pi's colour input (--policy-input rgb): float (3, S, S) RGB in
+# [0, 1] at the policy's own size, apart from the detector's COLOR_*
+POLICY_COLOR_LEFT = "policy_color_left"
+POLICY_COLOR_RIGHT = "policy_color_right"
 DETECTION_LEFT = "detection_left"  # P_O^c, eq. 6, (u, v) in the full-frame pixels
 DETECTION_RIGHT = "detection_right"
 # |I - I_hat| of the autoencoder (Fig. 4), float (H, W) on the gray map; optional,

@@ -41,7 +41,7 @@ from fixrl.config.learner import (
 from fixrl.config.saved import fingerprint, save_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.ddpg.n_step import NStepReturns
-from fixrl.ddpg.replay import STORED_KEYS, QuantizeGray, make_filtered_buffer
+from fixrl.ddpg.replay import QuantizeGray, make_filtered_buffer, stored_keys
 from fixrl.evaluation.greedy_curve import GreedyCurve
 from fixrl.evaluation.parallel import evaluate_and_report
 from fixrl.training.adaptation import BackgroundAdaptation, RepretrainedDetectors
@@ -131,7 +131,7 @@ def train(
     # transitions at once (see below); gray images stored as uint8
     draws = cfg.frames_per_batch * cfg.updates_per_step  # updates per batch
     buffer = make_filtered_buffer(cfg.buffer_size, draws * cfg.batch_size)
-    buffer.append_transform(QuantizeGray())
+    buffer.append_transform(QuantizeGray(cfg.policy_input))
     # the GP outlier filter of lines 3 and 16 (None for the supervised reward)
     gp_filter = make_gp_filter(cfg)
     n_step = NStepReturns(cfg.n_step, cfg.gamma) if cfg.n_step > 1 else None
@@ -188,7 +188,8 @@ def train(
             gp_filter(batch)
         # lines 11-13: store the transitions that pass (the buffer drops the rest),
         # as n-step transitions when asked (beyond the paper)
-        stored = batch.select(*STORED_KEYS, strict=False).reshape(-1)
+        stored = batch.select(*stored_keys(cfg.policy_input), strict=False)
+        stored = stored.reshape(-1)
         buffer.extend(n_step(stored) if n_step is not None else stored)
         # line 16: train the GP on the first N_gp transitions
         if gp_filter is not None and gp_filter.fit_due:

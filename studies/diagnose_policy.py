@@ -33,7 +33,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from fixrl import keys  # noqa: E402
 from fixrl.cli import parse
 from fixrl.config.saved import load_learner_config
-from fixrl.ddpg.agent import OBS_KEYS, Agent
+from fixrl.ddpg.agent import Agent
 from fixrl.options import NonNegativeInt, Range
 from fixrl.training.policy_file import load_policy
 from fixrl.training.reward_env import build_env
@@ -54,7 +54,7 @@ def end_states(agent: Agent, env, episodes: int):
                 agent.cfg.episode_steps, agent.actor, break_when_any_done=True
             )
             e_p = rollout.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1)
-            last = rollout[-1]["next"].select(*OBS_KEYS).clone()
+            last = rollout[-1]["next"].select(*agent.obs_keys).clone()
             q = last.get(keys.JOINTS).numpy()
             bound = agent.cfg.max_step_rad
             star = np.clip(env.base_env.oracle_joints() - q, -bound, bound)

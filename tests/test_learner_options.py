@@ -64,6 +64,7 @@ BAD = {
     "impulse_run_length": 0,
     "image_size": 8,
     "policy_image_size": 400,
+    "policy_input": "hsv",
     "eval_episodes": 0,
     "eval_sets": (),
     "video_episodes": -1,

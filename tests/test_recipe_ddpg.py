@@ -368,6 +368,33 @@ def test_a_policy_input_of_another_size_trains_exports_and_evaluates(cache, tmp_
         validate(dataclasses.replace(cfg, detector_input="gray"))
 
 
+def test_a_colour_policy_input_trains_resumes_and_evaluates(cache, tmp_path):
+    """--policy-input rgb: pi and Q read two colour images (6 channels), stored as
+    uint8; beside the gray detector, which makes its own gray images; a resumed run
+    equals the uninterrupted one; the policy file records the input."""
+    policy = tmp_path / "pi.pt"
+    opts = dict(
+        policy_input="rgb",
+        detector_input="gray",
+        eval_episodes=1,
+        video_episodes=0,
+        greedy_eval_every=0,
+    )
+    whole, split = _whole_and_resumed(tmp_path, opts)
+    assert _same_weights(_weights(split), _weights(whole))
+    stored = _stored(whole, tiny(whole, **opts))
+    images = stored.get(keys.POLICY_COLOR_LEFT)
+    assert images.dtype == torch.uint8 and images.shape[-3:] == (3, 50, 50)
+    assert keys.GRAY_LEFT not in stored.keys()
+    cfg = tiny(tmp_path / "export", export_policy=str(policy), **opts)
+    ddpg_filtered.main(cfg)
+    assert policy_settings_of(policy)["policy_input"] == "rgb"
+    argv = ["--preset", "tiny", "--eval-only", "--checkpoint", str(policy)]
+    argv += ["--run-dir", str(tmp_path / "eval"), "--eval-episodes", "1"]
+    argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]
+    assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
+
+
 def test_the_delayed_actor_steps_every_d_updates(transitions):
     """TD3's delayed actor (--actor-update-every 2): Q steps on every update, pi on
     every second one (the first included)."""

@@ -143,6 +143,10 @@ class LearnerConfig:
     """Steps an impulse holds its wrong position (1: isolated impulses)."""
     image_size: Annotated[int, Range(16)] = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
+    policy_input: Literal["gray", "rgb"] = "gray"
+    """What pi and Q read: 'gray' (two gray images, the paper's SII-C1a) or 'rgb'
+    (beyond the paper: two colour images, which show objects whose luminance
+    matches the table's)."""
     policy_image_size: Annotated[int, Range(16, FULL_IMAGE_SIZE)] = GRAY_SIZE
     """Beyond the paper: side of the gray images pi and Q read (50: the paper's
     50 x 50, SII-C1a); another size needs --detector-input rgb, since the gray
@@ -374,7 +378,8 @@ def validate(cfg: LearnerConfig) -> None:
             f"exploration_std_end={end} must not exceed exploration_std="
             f"{cfg.exploration_std}: the noise decays (--exploration-std-end)"
         )
-    if cfg.policy_image_size != GRAY_SIZE and reward_spec_needs_gray(cfg):
+    resized = cfg.policy_image_size != GRAY_SIZE and cfg.policy_input == "gray"
+    if resized and reward_spec_needs_gray(cfg):
         raise ValueError(
             f"policy_image_size={cfg.policy_image_size} needs the colour detector "
             f"(--detector-input rgb) or another reward: the gray detector reads the "

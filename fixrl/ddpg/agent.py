@@ -20,11 +20,18 @@ from torchrl.modules import AdditiveGaussianModule, ValueOperator
 from fixrl import keys
 from fixrl.config.learner import LearnerConfig
 from fixrl.ddpg.loss import TrunkSharingDDPGLoss
+from fixrl.ddpg.replay import IMAGE_KEYS
 from fixrl.ddpg.target_update import HardUpdateEvery
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
 
 OBS_KEYS = (keys.GRAY_LEFT, keys.GRAY_RIGHT, keys.JOINTS)
 """What pi and Q read: the two 50 x 50 gray images and the joints (Fig. 3)."""
+
+
+def obs_keys(cfg: LearnerConfig) -> tuple[str, str, str]:
+    """What pi and Q read under ``cfg.policy_input``: ``OBS_KEYS`` (gray, the
+    paper's) or, beyond the paper, the two colour images and the joints."""
+    return (*IMAGE_KEYS[cfg.policy_input], keys.JOINTS)
 
 
 class Agent:
@@ -35,6 +42,7 @@ class Agent:
         device = torch.device(cfg.device)
         net = NetConfig(
             image_size=cfg.policy_image_size,
+            in_channels=2 if cfg.policy_input == "gray" else 6,
             batch_norm=cfg.batch_norm,
             trunk=cfg.trunk,
         )
@@ -48,10 +56,13 @@ class Agent:
         self.actor_net = FixationActor(cfg.max_step_rad, net, trunk=trunk).to(
             device, **layout
         )
+        self.obs_keys = obs_keys(cfg)
         self.actor = TensorDictModule(
-            self.actor_net, in_keys=list(OBS_KEYS), out_keys=[keys.ACTION]
+            self.actor_net, in_keys=list(self.obs_keys), out_keys=[keys.ACTION]
         )
-        self.critic = ValueOperator(self.critic_net, in_keys=[*OBS_KEYS, keys.ACTION])
+        self.critic = ValueOperator(
+            self.critic_net, in_keys=[*self.obs_keys, keys.ACTION]
+        )
         # zero-mean Gaussian noise (Algorithm 1, line 9), clamped to the spec: constant
         # (the paper's) or, beyond it, std * sigma with sigma decaying linearly from 1
         # to exploration_std_end / std (``step_noise``)

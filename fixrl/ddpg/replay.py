@@ -21,22 +21,34 @@ from torchrl.envs.transforms import Transform
 from fixrl import keys
 
 BATCH_SIZE = 16  # N_b, Table I
-STORED_KEYS = (
-    keys.GRAY_LEFT,
-    keys.GRAY_RIGHT,
-    keys.JOINTS,
-    keys.ACTION,
-    ("next", keys.GRAY_LEFT),
-    ("next", keys.GRAY_RIGHT),
-    ("next", keys.JOINTS),
-    ("next", keys.REWARD),
-    ("next", "done"),
-    ("next", "terminated"),
-    ("next", "truncated"),
-    ("next", keys.INLIER),
-)
-"""What a transition keeps in T_buf: the observation pi and Q read, the action, the
-next observation, the reward and the filter's decision (pixels and truth stay out)."""
+IMAGE_KEYS = {
+    "gray": (keys.GRAY_LEFT, keys.GRAY_RIGHT),
+    "rgb": (keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT),
+}
+"""pi's images per ``--policy-input``: gray (the paper's) or colour (beyond it)."""
+
+
+def stored_keys(policy_input: str = "gray") -> tuple:
+    """What a transition keeps in T_buf: the observation pi and Q read (its images
+    per ``policy_input``), the action, the next observation, the reward and the
+    filter's decision (pixels, the detector's own images and truth stay out)."""
+    images = IMAGE_KEYS[policy_input]
+    return (
+        *images,
+        keys.JOINTS,
+        keys.ACTION,
+        *(("next", k) for k in images),
+        ("next", keys.JOINTS),
+        ("next", keys.REWARD),
+        ("next", "done"),
+        ("next", "terminated"),
+        ("next", "truncated"),
+        ("next", keys.INLIER),
+    )
+
+
+STORED_KEYS = stored_keys("gray")
+"""``stored_keys`` of the paper's gray policy input."""
 STORAGES = ("lazy_tensor", "memmap")
 
 
@@ -144,14 +156,15 @@ def make_filtered_buffer(
 
 
 class QuantizeGray(Transform):
-    """Replay-buffer transform: gray images stored as uint8, sampled as float.
+    """Replay-buffer transform: pi's images stored as uint8, sampled as float.
 
     A float32 50x50 stereo pair is 20 kB; as uint8 it is 5 kB, which lets the
-    paper-size buffer (and its checkpoints) fit in memory and on disk.
+    paper-size buffer (and its checkpoints) fit in memory and on disk. ``policy_input``
+    names the images: 'gray' (the paper's) or 'rgb' (``IMAGE_KEYS``).
     """
 
-    def __init__(self):
-        gray = [keys.GRAY_LEFT, keys.GRAY_RIGHT]
+    def __init__(self, policy_input: str = "gray"):
+        gray = list(IMAGE_KEYS[policy_input])
         gray += [("next", k) for k in gray]
         # the *_inv keys are what the buffer's extend (Transform.inv) converts: with
         # in_keys alone the storage silently kept float32
@@ -177,9 +190,11 @@ def check_quantized_storage(buffer, path) -> None:
     unscaled. Raises ValueError naming the checkpoint and what to do.
     """
     storage = getattr(buffer.storage, "_storage", None)
-    if storage is None or keys.GRAY_LEFT not in storage.keys():
+    images = (keys.GRAY_LEFT, keys.POLICY_COLOR_LEFT)
+    stored = [] if storage is None else [k for k in images if k in storage.keys()]
+    if not stored:
         return  # an empty buffer: nothing stored yet
-    dtype = storage.get(keys.GRAY_LEFT).dtype
+    dtype = storage.get(stored[0]).dtype
     if dtype != torch.uint8:
         raise ValueError(
             f"the replay buffer of checkpoint {path} stores gray images as {dtype}, "

@@ -40,6 +40,7 @@ POLICY_FORMAT = "fixrl-policy"
 POLICY_VERSION = 1
 POLICY_OPTIONS = (
     "image_size",
+    "policy_input",
     "policy_image_size",
     "max_step_rad",
     "batch_norm",
@@ -47,9 +48,13 @@ POLICY_OPTIONS = (
     "shared_trunk",
 )
 """Learner options that shape pi's network or its input: the camera image side, the
-side of pi's gray images, the action bound, BatchNorm's placement, the trunk and
+images pi reads and their side, the action bound, BatchNorm's placement, the trunk and
 whether pi reads Q's trunk."""
-LATER_POLICY_OPTIONS = {"trunk": "conv", "policy_image_size": 50}
+LATER_POLICY_OPTIONS = {
+    "trunk": "conv",
+    "policy_image_size": 50,
+    "policy_input": "gray",
+}
 """Options added after policies were first recorded, with the value those had."""
 
 

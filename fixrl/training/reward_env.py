@@ -27,7 +27,7 @@ from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_a
 from fixrl.envs import StereoFixationEnv
 from fixrl.envs.scene_variation import SceneConfig, scene_sequence
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
-from fixrl.transforms import AnomalyDetection, DownsampleGray
+from fixrl.transforms import AnomalyDetection, DownsampleColor, DownsampleGray
 from fixrl.transforms.gp_filter import GPOutlierFilter
 from fixrl.transforms.pipeline import (
     RewardSpec,
@@ -71,11 +71,18 @@ def build_env(
         scene=start if training else scene_at(start, changes, scene_step),
         scene_changes=changes if training else (),
     )
-    # pi's input: the paper's 50 x 50 gray images, or beyond it another size
-    transforms: list[Transform] = [
-        InitTracker(),
-        DownsampleGray(size=cfg.policy_image_size),
-    ]
+    # pi's input: the paper's 50 x 50 gray images, or beyond it another size, or
+    # colour images (the detector, if gray, then makes its own gray images)
+    gray = cfg.policy_input == "gray"
+    policy_images = (
+        DownsampleGray(size=cfg.policy_image_size)
+        if gray
+        else DownsampleColor(
+            size=cfg.policy_image_size,
+            out_keys=(keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT),
+        )
+    )
+    transforms: list[Transform] = [InitTracker(), policy_images]
     spec = reward_spec(cfg)
     if detect is None:
         detect = training and spec.needs_autoencoders
@@ -90,7 +97,7 @@ def build_env(
         )
     if training:  # the reward case (fixrl.transforms.pipeline: one builder)
         transforms += reward_transforms(
-            spec, autoencoders=aes, background=floor, seed=seed, gray_present=True
+            spec, autoencoders=aes, background=floor, seed=seed, gray_present=gray
         )
         dropped = [keys.PIXELS_LEFT, keys.PIXELS_RIGHT]
         # the colour images are dropped once detected, unless the adaptive
@@ -100,7 +107,7 @@ def build_env(
             dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
         transforms += [RewardSum(), ExcludeTransform(*dropped)]
     elif detect:  # the detections alone, for the evaluation video
-        transforms += spec.detector(aes, background=floor, gray_present=True)
+        transforms += spec.detector(aes, background=floor, gray_present=gray)
     return TransformedEnv(base, Compose(*transforms))
 
 
