@@ -324,57 +324,40 @@ def test_no_truth_reaches_the_actor_or_the_buffer(cache):
         assert set(agent.actor.in_keys) == set(OBS_KEYS)
 
 
-def test_one_update_per_env_step_after_learning_starts(cache, tmp_path):
+@pytest.mark.parametrize("per_step", [1, 2])
+def test_one_update_per_env_step_after_learning_starts(cache, tmp_path, per_step):
     """Supervised (nothing is filtered out): updates start with the batch that
-    brings the buffer to learning_starts, then exactly one per env step."""
+    brings the buffer to learning_starts, then exactly one per env step (the
+    paper's), or --updates-per-step of them."""
     run = tmp_path / "updates"
-    cfg = tiny(run, reward="supervised", eval_episodes=1, video_episodes=0)
+    cfg = tiny(
+        run,
+        reward="supervised",
+        eval_episodes=1,
+        video_episodes=0,
+        updates_per_step=per_step,
+    )
     ddpg_filtered.main(cfg)
     state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
     first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))  # batch index
-    expected = cfg.total_steps - (first - 1) * cfg.frames_per_batch
+    expected = (cfg.total_steps - (first - 1) * cfg.frames_per_batch) * per_step
     assert state["agent"]["n_updates"] == expected
     assert state["agent"]["updater"]["n_copies"] == expected // cfg.target_update_every
 
 
-def test_updates_per_step_multiplies_the_updates(cache, tmp_path):
-    """--updates-per-step 2: two DDPG updates per env step after learning_starts."""
-    run = tmp_path / "utd"
-    cfg = tiny(
-        run, reward="supervised", eval_episodes=1, video_episodes=0, updates_per_step=2
-    )
-    ddpg_filtered.main(cfg)
-    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
-    first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))
-    steps = cfg.total_steps - (first - 1) * cfg.frames_per_batch
-    assert state["agent"]["n_updates"] == 2 * steps
-
-
-def test_a_policy_input_of_another_size_trains_exports_and_evaluates(cache, tmp_path):
-    """--policy-image-size 32: pi and Q read 32 x 32 gray images, the buffer stores
-    them, the policy file records the size and an evaluation of it builds the same
-    network; the gray detector, which reads pi's 50 x 50 images, refuses it."""
-    run, policy = tmp_path / "res", tmp_path / "pi.pt"
-    opts = dict(eval_episodes=1, video_episodes=0, greedy_eval_every=0)
-    cfg = tiny(run, policy_image_size=32, export_policy=str(policy), **opts)
-    ddpg_filtered.main(cfg)
-    assert _stored(run, cfg).get(keys.GRAY_LEFT).shape[-2:] == (32, 32)
-    assert policy_settings_of(policy)["policy_image_size"] == 32
-    argv = ["--preset", "tiny", "--eval-only", "--checkpoint", str(policy)]
-    argv += ["--run-dir", str(tmp_path / "eval"), "--eval-episodes", "1"]
-    argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]
-    assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
-    with pytest.raises(ValueError, match="policy_image_size=32 needs the colour"):
-        validate(dataclasses.replace(cfg, detector_input="gray"))
-
-
-def test_a_colour_policy_input_trains_resumes_and_evaluates(cache, tmp_path):
-    """--policy-input rgb: pi and Q read two colour images (6 channels), stored as
-    uint8; beside the gray detector, which makes its own gray images; a resumed run
-    equals the uninterrupted one; the policy file records the input."""
+def test_a_colour_policy_input_of_another_size_trains_resumes_and_evaluates(
+    cache, tmp_path
+):
+    """--policy-input rgb --policy-image-size 32: pi and Q read two 32 x 32 colour
+    images (6 channels), stored as uint8, beside the gray detector, which makes its
+    own gray images; a resumed run equals the uninterrupted one; the policy file
+    records the input and its size, and an evaluation of it builds the same network.
+    A gray policy input of another size is refused with the gray detector, which
+    reads pi's 50 x 50 images."""
     policy = tmp_path / "pi.pt"
     opts = dict(
         policy_input="rgb",
+        policy_image_size=32,
         detector_input="gray",
         eval_episodes=1,
         video_episodes=0,
@@ -384,11 +367,14 @@ def test_a_colour_policy_input_trains_resumes_and_evaluates(cache, tmp_path):
     assert _same_weights(_weights(split), _weights(whole))
     stored = _stored(whole, tiny(whole, **opts))
     images = stored.get(keys.POLICY_COLOR_LEFT)
-    assert images.dtype == torch.uint8 and images.shape[-3:] == (3, 50, 50)
+    assert images.dtype == torch.uint8 and images.shape[-3:] == (3, 32, 32)
     assert keys.GRAY_LEFT not in stored.keys()
     cfg = tiny(tmp_path / "export", export_policy=str(policy), **opts)
     ddpg_filtered.main(cfg)
-    assert policy_settings_of(policy)["policy_input"] == "rgb"
+    settings = policy_settings_of(policy)
+    assert settings["policy_input"] == "rgb" and settings["policy_image_size"] == 32
+    with pytest.raises(ValueError, match="policy_image_size=32 needs the colour"):
+        validate(dataclasses.replace(cfg, policy_input="gray"))
     argv = ["--preset", "tiny", "--eval-only", "--checkpoint", str(policy)]
     argv += ["--run-dir", str(tmp_path / "eval"), "--eval-episodes", "1"]
     argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]
