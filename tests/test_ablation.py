@@ -353,7 +353,8 @@ def test_help_prints_with_percent_signs_in_the_option_texts():
     ).stdout
     text = " ".join(out.split())  # argparse wraps the lines
     assert (
-        "10 or 30 % of each camera's steps" in text and "{impulse,levers,quick,tiny}" in text
+        "10 or 30 % of each camera's steps" in text
+        and "{impulse,levers,quick,tiny}" in text
     )
 
 
