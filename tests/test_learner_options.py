@@ -65,6 +65,7 @@ BAD = {
     "image_size": 8,
     "policy_image_size": 400,
     "policy_input": "hsv",
+    "policy_color_augment": "yes",
     "eval_episodes": 0,
     "eval_sets": (),
     "video_episodes": -1,
@@ -145,3 +146,14 @@ def test_range_bounds_and_text():
     assert (
         0 not in Range(0, low_open=True) and str(Range(0, low_open=True)) == "(0, inf)"
     )
+
+
+def test_options_that_need_another_option_name_it():
+    """The colour augmentation needs the colour policy input; a gray policy input of
+    another size needs a detector that does not read it."""
+    base = learner_config("tiny")
+    with pytest.raises(ValueError, match="needs --policy-input rgb"):
+        validate(dataclasses.replace(base, policy_color_augment=True))
+    with pytest.raises(ValueError, match="needs the colour detector"):
+        validate(dataclasses.replace(base, policy_image_size=64, detector_input="gray"))
+    validate(dataclasses.replace(base, policy_input="rgb", policy_color_augment=True))

@@ -404,3 +404,41 @@ def test_target_policy_smoothing_adds_clipped_noise_to_pi_of_s_next():
     assert not torch.allclose(out["target_value"], plain)
     with pytest.raises(ValueError, match="target_noise must be >= 0"):
         _td3_loss(True, target_noise=-0.1)
+
+
+def test_colour_augmentation_permutes_channels_alike_across_cameras_and_steps():
+    """Each transition gets one permutation of R, G, B, the same for both cameras
+    and for s and s'; the images are otherwise untouched, the batch left as it was."""
+    from fixrl.ddpg.augment import permute_colour_channels
+
+    n, size = 64, 4
+    base = torch.arange(3.0).reshape(1, 3, 1, 1).expand(n, 3, size, size)
+    names = ("policy_color_left", "policy_color_right")
+    batch = TensorDict(
+        {
+            names[0]: base.clone(),
+            names[1]: base.clone() + 10,
+            ("next", names[0]): base.clone() + 20,
+            ("next", names[1]): base.clone() + 30,
+            ("next", "reward"): torch.zeros(n, 1),
+        },
+        batch_size=[n],
+    )
+    torch.manual_seed(0)
+    out = permute_colour_channels(batch, names)
+    order = out[names[0]][:, :, 0, 0].long()  # channel c holds source order[c]
+    assert all(sorted(row.tolist()) == [0, 1, 2] for row in order)
+    for key, offset in (
+        (names[1], 10),
+        (("next", names[0]), 20),
+        (("next", names[1]), 30),
+    ):
+        torch.testing.assert_close(out[key][:, :, 0, 0] - offset, order.float())
+    assert len({tuple(r) for r in order.tolist()}) == 6  # every permutation occurs
+    torch.testing.assert_close(batch[names[0]], base)  # the input is not changed
+    with pytest.raises(ValueError, match="--policy-input rgb"):
+        gray = TensorDict(
+            {"g": torch.zeros(2, 1, 4, 4), ("next", "g"): torch.zeros(2, 1, 4, 4)},
+            batch_size=[2],
+        )
+        permute_colour_channels(gray, ("g",))

@@ -147,6 +147,11 @@ class LearnerConfig:
     """What pi and Q read: 'gray' (two gray images, the paper's SII-C1a) or 'rgb'
     (beyond the paper: two colour images, which show objects whose luminance
     matches the table's)."""
+    policy_color_augment: bool = False
+    """Beyond the paper, with --policy-input rgb: each sampled transition's colour
+    channels permuted at random, the same for both cameras and s, s' (the target
+    never moves; fixrl.ddpg.augment), so that pi does not tie fixation to the
+    training objects' colours."""
     policy_image_size: Annotated[int, Range(16, FULL_IMAGE_SIZE)] = GRAY_SIZE
     """Beyond the paper: side of the gray images pi and Q read (50: the paper's
     50 x 50, SII-C1a); another size needs --detector-input rgb, since the gray
@@ -377,6 +382,12 @@ def validate(cfg: LearnerConfig) -> None:
         raise ValueError(
             f"exploration_std_end={end} must not exceed exploration_std="
             f"{cfg.exploration_std}: the noise decays (--exploration-std-end)"
+        )
+    if cfg.policy_color_augment and cfg.policy_input != "rgb":
+        raise ValueError(
+            f"policy_color_augment={cfg.policy_color_augment} needs --policy-input "
+            f"rgb (got policy_input={cfg.policy_input!r}): it permutes the colour "
+            "channels of pi's images (--policy-color-augment)"
         )
     resized = cfg.policy_image_size != GRAY_SIZE and cfg.policy_input == "gray"
     if resized and reward_spec_needs_gray(cfg):

@@ -19,6 +19,7 @@ from torchrl.modules import AdditiveGaussianModule, ValueOperator
 
 from fixrl import keys
 from fixrl.config.learner import LearnerConfig
+from fixrl.ddpg.augment import permute_colour_channels
 from fixrl.ddpg.loss import TrunkSharingDDPGLoss
 from fixrl.ddpg.replay import IMAGE_KEYS
 from fixrl.ddpg.target_update import HardUpdateEvery
@@ -144,6 +145,8 @@ class Agent:
         """One DDPG iteration: eq. 3 targets, the L2 critic loss, eq. 4's actor step
         (beyond the paper, TD3's delayed actor: pi steps on every
         ``actor_update_every``-th iteration only)."""
+        if self.cfg.policy_color_augment:  # beyond the paper: colour-invariant pi
+            batch = permute_colour_channels(batch, self.obs_keys[:2])
         out = self.loss(batch.to(self.cfg.device))
         self.critic_opt.zero_grad(set_to_none=True)
         self.actor_opt.zero_grad(set_to_none=True)

@@ -123,6 +123,14 @@ LEVER_CASES = {
     "lever_input100": ("--reward", "filtered", "--policy-image-size", "100"),
     "lever_lr_decay": ("--reward", "filtered", "--lr-end-factor", "0.1"),
     "lever_rgb_input": ("--reward", "filtered", "--policy-input", "rgb"),
+    "lever_rgb_augment": (
+        "--reward",
+        "filtered",
+        "--policy-input",
+        "rgb",
+        "--policy-color-augment",
+        "true",
+    ),
     "lever_td3": (
         "--reward",
         "filtered",
@@ -138,7 +146,8 @@ LEVER_CASES = {
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
 10x, the exploration noise decayed to a quarter over 20,000 steps, the keypoint
 trunk, N_b = 64, 3-step returns, two updates per env step, 100 x 100 policy
-images, colour policy images, both learning rates decayed to a tenth over the
+images, colour policy images (also with their channels permuted at random per
+transition), both learning rates decayed to a tenth over the
 run, TD3's three changes
 (twin heads, target noise 0.01 rad: half the exploration noise, a delayed actor
 d = 2)."""
