@@ -21,6 +21,7 @@ ASSETS = (
     "fixrl/_assets/stereo_head.xml",
     "fixrl/_assets/objects/train.json",
     "fixrl/_assets/objects/test.json",
+    "fixrl/_assets/objects/eval.json",
 )
 
 
