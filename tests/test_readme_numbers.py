@@ -149,6 +149,28 @@ def _claims() -> list[tuple[str, str]]:
             "precision run",
         )
     )
+    levers = _json("levers/screen_s0/report.json")["cases"]
+    base, rgb = levers["filtered"], levers["lever_rgb_input"]
+    out += [
+        (
+            f"ends at {base['final']['eval']:.2f} px on the evaluation-only objects",
+            "levers screen: default, eval set",
+        ),
+        (
+            f"against {base['final']['test']:.2f} px on the test set",
+            "levers screen: default, test set",
+        ),
+        (
+            f"greedy {rgb['greedy_at_step']:.1f} px at 10,000 steps against "
+            f"{base['greedy_at_step']:.1f}",
+            "levers screen: colour input's greedy curve",
+        ),
+        (
+            "do best on the evaluation set "
+            f"({levers['lever_input100']['final']['eval']:.2f} px)",
+            "levers screen: 100 x 100 input, eval set",
+        ),
+    ]
     return out
 
 
