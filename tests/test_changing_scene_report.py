@@ -1,30 +1,22 @@
 """studies/changing_scene_report.py on synthetic run folders: known final errors,
 detection curves and drop counts in, known ratios, recovery and drop rates out."""
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_study
 
 from fixrl.config.learner import LearnerConfig
 from fixrl.config.saved import save_learner_config
 from fixrl.training.logs import GREEDY_KEY
 from fixrl.training.run_folder import RunFolder
 
-ROOT = Path(__file__).resolve().parents[1]
 CHANGE, STEPS = 1000, 2000
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "changing_scene_report", ROOT / "studies" / "changing_scene_report.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["changing_scene_report"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_study("changing_scene_report")
 
 
 def _run(root: Path, arm: str, final: float, jump: float, back_at: int) -> str:

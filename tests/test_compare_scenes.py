@@ -1,20 +1,10 @@
 """studies/compare_scenes.py: per-object ratios of two detection studies."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import load_study
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "compare_scenes", ROOT / "studies" / "compare_scenes.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["compare_scenes"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_study("compare_scenes")
 
 
 def _study(medians: dict[str, float], distractors: int = 0) -> dict:

@@ -1,29 +1,20 @@
 """studies/levers_report.py on synthetic run folders: known final errors, greedy
 curves and rates in, known means, ratios and learning speed out."""
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_study
 
 from fixrl.config.learner import LearnerConfig
 from fixrl.config.saved import save_learner_config
 from fixrl.training.logs import GREEDY_KEY
 from fixrl.training.run_folder import TABLE, RunFolder
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "levers_report", ROOT / "studies" / "levers_report.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["levers_report"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_study("levers_report")
 
 
 def _run(root: Path, name: str, final: dict, greedy: list, rate: float) -> None:

@@ -1,24 +1,14 @@
 """studies/scene_change_detection.py: the detector through a change of scene, frozen,
 adaptive and re-pretrained, on the same frames (tiny autoencoders, a short run)."""
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import load_study
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "scene_change_detection", ROOT / "studies" / "scene_change_detection.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["scene_change_detection"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_study("scene_change_detection")
 
 
 def test_recovery_is_the_first_window_from_which_the_median_stays_in_bound():
