@@ -39,6 +39,7 @@ from fixrl.evaluation.greedy_curve import (
     steps_until_stays_below,
 )
 from fixrl.experiments.cases import CASES
+from fixrl.experiments.table2_stats import load_errors
 from fixrl.options import PositiveFloat, PositiveInt
 from fixrl.training.learning_curve import read_scalar_csv
 from fixrl.training.run_folder import RunFolder
@@ -76,10 +77,10 @@ def find_runs(sweep_dir: Path) -> dict[str, list[RunFolder]]:
 
 
 def mean_errors(run: RunFolder, object_set: str) -> float | None:
-    path = run.errors(object_set)
-    if not path.exists():
+    """Algorithm 2's mean e_p of the run on the set (None: not evaluated on it)."""
+    if not run.errors(object_set).exists():
         return None
-    return float(np.loadtxt(path, skiprows=1, ndmin=1).mean())
+    return float(load_errors(run.path, object_set).mean())
 
 
 def worst_object(run: RunFolder, object_set: str) -> tuple[str, float] | None:
@@ -101,7 +102,7 @@ def _mean(values: list) -> float | None:
     return float(np.mean(kept)) if kept else None
 
 
-def summarise_case(runs: list[RunFolder], args: Options) -> dict:
+def summarise_case(case: str, runs: list[RunFolder], args: Options) -> dict:
     """One case over its seeds: means of each seed's figures, and the seeds'."""
     seeds = []
     for run in runs:
@@ -125,7 +126,7 @@ def summarise_case(runs: list[RunFolder], args: Options) -> dict:
     final = {s: _mean([seed["final"][s] for seed in seeds]) for s in SETS}
     stays = [seed["greedy_stays_below"] for seed in seeds]
     return {
-        "options": list(CASES[runs[0].name.rsplit("_s", 1)[0]]),
+        "options": list(CASES[case]),
         "seeds": len(seeds),
         "final": final,
         "eval_over_test": final["eval"] / final["test"]
@@ -142,7 +143,9 @@ def summarise_case(runs: list[RunFolder], args: Options) -> dict:
 
 
 def summarise(runs: dict[str, list[RunFolder]], args: Options) -> dict:
-    cases = {case: summarise_case(folders, args) for case, folders in runs.items()}
+    cases = {
+        case: summarise_case(case, folders, args) for case, folders in runs.items()
+    }
     base = cases.get(args.baseline)
     for entry in cases.values():
         entry["vs_baseline"] = (

@@ -158,9 +158,8 @@ class Agent:
         self.critic_opt.step()
         if actor_due:
             self.actor_opt.step()
-        if self.cfg.lr_end_factor != 1.0:
-            for schedule in self.schedules:
-                schedule.step()
+        for schedule in self.schedules:  # a factor of 1 at lr_end_factor = 1
+            schedule.step()
         self.updater.step()
         self.n_updates += 1
         return {
