@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import xml.etree.ElementTree as ET
 
 import pytest
 
@@ -13,7 +14,12 @@ from fixrl.assets import asset_path
 from fixrl.envs import StereoFixationEnv, load_object_set
 from fixrl.envs.scene import CONVEX_MESHES
 
-TABLE_RGB = (0.8, 0.74, 0.64)  # assets/stereo_head.xml, table_material
+
+def _table_rgb() -> tuple[float, ...]:
+    """The table's colour, from the scene's ``table_material``."""
+    root = ET.parse(asset_path("stereo_head.xml")).getroot()
+    material = root.find(".//material[@name='table_material']")
+    return tuple(float(v) for v in material.get("rgba").split()[:3])
 
 
 def is_turquoise(color) -> bool:
@@ -60,7 +66,7 @@ def test_the_evaluation_set_is_new_in_shape_size_and_colour():
         )
         assert new_shape or new_size, obj.name
         assert min(math.dist(obj.color, o.color) for o in others) >= 0.3, obj.name
-        assert math.dist(obj.color, TABLE_RGB) >= 0.3, obj.name
+        assert math.dist(obj.color, _table_rgb()) >= 0.3, obj.name
         assert obj.name not in {o.name for o in others}
     for obj in evaluation:
         if obj.shape in CONVEX_MESHES:
