@@ -66,6 +66,7 @@ BAD = {
     "policy_image_size": 400,
     "policy_input": "hsv",
     "policy_color_augment": "yes",
+    "policy_normalize": 1,
     "eval_episodes": 0,
     "eval_sets": (),
     "video_episodes": -1,

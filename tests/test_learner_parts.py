@@ -321,6 +321,39 @@ def test_keypoint_trunk_serves_the_actor_and_critic():
         NetConfig(trunk="resnet")
 
 
+@pytest.mark.parametrize("trunk", ["conv", "keypoints"])
+def test_standardized_trunk_does_not_see_a_change_of_brightness(trunk):
+    """--policy-normalize: each camera's image is standardised before the trunk, so
+    pi's action and Q's value are the same after I -> a I + b (a > 0, another a and
+    b per camera); without it they change. A constant image gives finite values."""
+    torch.manual_seed(0)
+    kinds = {}
+    for normalize in (True, False):
+        net = NetConfig(
+            image_size=16,
+            channels=(4, 4),
+            hidden=16,
+            batch_norm="none",
+            trunk=trunk,
+            normalize=normalize,
+        )
+        critic = FixationCritic(0.1, net)
+        actor = FixationActor(0.1, net, trunk=critic.trunk)
+        left, right = torch.rand(4, 1, 16, 16), torch.rand(4, 1, 16, 16)
+        joints = torch.rand(4, 3)
+        with torch.no_grad():
+            before = actor(left, right, joints), critic(left, right, joints, 0 * joints)
+            dim = 0.6 * left + 0.05, 0.4 * right - 0.1
+            after = actor(*dim, joints), critic(*dim, joints, 0 * joints)
+            flat = actor(torch.full_like(left, 0.3), right, joints)
+        kinds[normalize] = [
+            torch.allclose(b, a, rtol=1e-3, atol=1e-9)
+            for b, a in zip(before, after, strict=True)
+        ]
+        assert torch.isfinite(flat).all()
+    assert kinds == {True: [True, True], False: [False, False]}
+
+
 # -- TD3's changes (beyond the paper) --------------------------------------------
 
 

@@ -348,11 +348,12 @@ def test_one_update_per_env_step_after_learning_starts(cache, tmp_path, per_step
 def test_a_colour_policy_input_of_another_size_trains_resumes_and_evaluates(
     cache, tmp_path
 ):
-    """--policy-input rgb --policy-image-size 32 --policy-color-augment: pi and Q
-    read two 32 x 32 colour images (6 channels, channels permuted per sampled
-    transition), stored as uint8, beside the gray detector, which makes its
-    own gray images; a resumed run equals the uninterrupted one; the policy file
-    records the input and its size, and an evaluation of it builds the same network.
+    """--policy-input rgb --policy-image-size 32 --policy-color-augment
+    --policy-normalize: pi and Q read two 32 x 32 colour images, standardised
+    (6 channels, channels permuted per sampled transition), stored as uint8,
+    beside the gray detector, which makes its own gray images; a resumed run
+    equals the uninterrupted one; the policy file records the input, its size and
+    its standardisation, and an evaluation of it builds the same network.
     A gray policy input of another size is refused with the gray detector, which
     reads pi's 50 x 50 images."""
     policy = tmp_path / "pi.pt"
@@ -360,6 +361,7 @@ def test_a_colour_policy_input_of_another_size_trains_resumes_and_evaluates(
         policy_input="rgb",
         policy_image_size=32,
         policy_color_augment=True,
+        policy_normalize=True,
         detector_input="gray",
         eval_episodes=1,
         video_episodes=0,
@@ -375,6 +377,7 @@ def test_a_colour_policy_input_of_another_size_trains_resumes_and_evaluates(
     ddpg_filtered.main(cfg)
     settings = policy_settings_of(policy)
     assert settings["policy_input"] == "rgb" and settings["policy_image_size"] == 32
+    assert settings["policy_normalize"] is True
     with pytest.raises(ValueError, match="policy_image_size=32 needs the colour"):
         validate(
             dataclasses.replace(cfg, policy_input="gray", policy_color_augment=False)

@@ -152,6 +152,11 @@ class LearnerConfig:
     channels permuted at random, the same for both cameras and s, s' (the target
     never moves; fixrl.ddpg.augment), so that pi does not tie fixation to the
     training objects' colours."""
+    policy_normalize: bool = False
+    """Beyond the paper: pi and Q standardise each camera's image (zero mean, unit
+    variance) before their trunk, so that a change of light's level does not change
+    what they read (``fixrl.models.actor_critic.StandardizedTrunk``). False: the
+    paper's raw intensities."""
     policy_image_size: Annotated[int, Range(16, FULL_IMAGE_SIZE)] = GRAY_SIZE
     """Beyond the paper: side of the gray images pi and Q read (50: the paper's
     50 x 50, SII-C1a); another size needs --detector-input rgb, since the gray

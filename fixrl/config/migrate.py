@@ -47,6 +47,7 @@ BEFORE: dict[str, object] = {
     "policy_image_size": 50,  # the paper's 50 x 50 gray input
     "policy_input": "gray",
     "policy_color_augment": False,
+    "policy_normalize": False,  # raw intensities
     "export_policy": "",
     "scene": [],  # the paper's scene, which never changed
     "scene_changes": [],
@@ -68,7 +69,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"adapt_updates", "adapt_batch", "adapt_lr", "adapt_mask_px", "adapt_memory"}
     | {"adapt_floor_rate", "repretrain_on_change", "updates_per_step"}
     | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
-    | {"lr_end_factor", "policy_input", "policy_color_augment"}
+    | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

@@ -46,6 +46,7 @@ class Agent:
             in_channels=2 if cfg.policy_input == "gray" else 6,
             batch_norm=cfg.batch_norm,
             trunk=cfg.trunk,
+            normalize=cfg.policy_normalize,
         )
         # channels-last conv weights: oneDNN's preferred layout (updates ~4 % faster)
         layout = dict(memory_format=torch.channels_last)

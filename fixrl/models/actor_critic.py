@@ -51,6 +51,10 @@ class NetConfig:
     """'conv': stride-2 convolutions, flattened (``ConvTrunk``); 'keypoints': per
     camera, convolutions and a spatial softmax (``KeypointTrunk``, beyond the
     paper)."""
+    normalize: bool = False
+    """Beyond the paper: standardise each camera's image (zero mean, unit variance
+    over its pixels) before the trunk, so that pi and Q do not see a global change
+    of brightness or contrast (``StandardizedTrunk``)."""
 
     def __post_init__(self):
         if self.trunk not in TRUNK_CHOICES:
@@ -88,9 +92,33 @@ class ConvTrunk(nn.Module):
         return self.net(x.reshape(-1, *x.shape[-3:])).reshape(*batch, -1)
 
 
+def standardize(image: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """(..., C, H, W) images, each standardised over its own C x H x W values:
+    (I - mean) / sqrt(var + eps). Invariant to I -> a I + b for a > 0 (up to eps)."""
+    mean = image.mean(dim=(-3, -2, -1), keepdim=True)
+    var = image.var(dim=(-3, -2, -1), keepdim=True, unbiased=False)
+    return (image - mean) * torch.rsqrt(var + eps)
+
+
+class StandardizedTrunk(nn.Module):
+    """A trunk whose two camera images are first standardised one by one
+    (``standardize``; ``NetConfig.normalize``, beyond the paper): a light that
+    dims or brightens the whole scene leaves pi's and Q's input unchanged."""
+
+    def __init__(self, trunk: nn.Module):
+        super().__init__()
+        self.inner = trunk
+        self.out_features = trunk.out_features
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return self.inner(standardize(left), standardize(right))
+
+
 def make_trunk(cfg: NetConfig) -> nn.Module:
-    """The trunk of ``cfg.trunk``: ``ConvTrunk`` or ``KeypointTrunk``."""
-    return KeypointTrunk(cfg) if cfg.trunk == "keypoints" else ConvTrunk(cfg)
+    """The trunk of ``cfg.trunk``: ``ConvTrunk`` or ``KeypointTrunk``, standardised
+    inputs first when ``cfg.normalize``."""
+    trunk = KeypointTrunk(cfg) if cfg.trunk == "keypoints" else ConvTrunk(cfg)
+    return StandardizedTrunk(trunk) if cfg.normalize else trunk
 
 
 def mlp_head(

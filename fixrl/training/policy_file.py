@@ -42,18 +42,20 @@ POLICY_OPTIONS = (
     "image_size",
     "policy_input",
     "policy_image_size",
+    "policy_normalize",
     "max_step_rad",
     "batch_norm",
     "trunk",
     "shared_trunk",
 )
 """Learner options that shape pi's network or its input: the camera image side, the
-images pi reads and their side, the action bound, BatchNorm's placement, the trunk and
-whether pi reads Q's trunk."""
+images pi reads, their side and whether they are standardised, the action bound,
+BatchNorm's placement, the trunk and whether pi reads Q's trunk."""
 LATER_POLICY_OPTIONS = {
     "trunk": "conv",
     "policy_image_size": 50,
     "policy_input": "gray",
+    "policy_normalize": False,
 }
 """Options added after policies were first recorded, with the value those had."""
 
