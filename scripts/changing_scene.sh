@@ -13,6 +13,10 @@
 #   3. the report against Table II's filtered runs (the same defaults, no change,
 #      150,000 steps): final e_p, the detector's recovery, the GP filter's drop rate.
 # RUNS names the run folders (default runs/changing_scene), OUT the results.
+# OPTS adds learner options to every run and TAG names the arms' folders (e.g.
+# TAG=light_normalized OPTS="--policy-normalize"); NO_CHANGE=1 also runs the
+# learner without the change at the same budget, the report's reference instead of
+# Table II's runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
@@ -22,6 +26,9 @@ SEED="${SEED:-0}"
 TOTAL="${TOTAL:-75000}"
 CHANGE="${CHANGE:-25000}"
 EPISODES="${EPISODES:-500}"
+TAG="${TAG:-light}"
+read -r -a OPTS <<< "${OPTS:-}"
+NO_CHANGE="${NO_CHANGE:-0}"
 LIGHT=(light_intensity=0.6 light_elevation_deg=30)
 ADAPT=(--adapt-every 50 --adapt-updates 4 --adapt-lr 1e-3)
 
@@ -36,14 +43,21 @@ learn() {  # learn NAME OPTIONS...: train, or resume, unless evaluated already
     if [[ -f "$dir/evaluation/table.json" ]]; then return; fi
     python recipes/ddpg_filtered.py --seed "$SEED" --run-dir "$dir" --resume \
         --total-steps "$TOTAL" --eval-episodes "$EPISODES" --progress false \
-        --scene-changes "${LIGHT[@]/#/$CHANGE:}" "$@"
+        "${OPTS[@]}" "$@"
 }
-learn light_adaptive --collector sync --adapt-background "${ADAPT[@]}" \
-    --adapt-floor-rate 0.05
-learn light_frozen --collector sync
+CHANGED=(--scene-changes "${LIGHT[@]/#/$CHANGE:}")
+learn "${TAG}_frozen" "${CHANGED[@]}" --collector sync
+if [[ "$NO_CHANGE" == 1 ]]; then
+    learn "${TAG}_none" --collector sync
+    REFERENCE=("no_change=$RUNS/${TAG}_none_s$SEED")
+else
+    REFERENCE=(no_change=docs/results/table2/filtered_s0
+        no_change_s1=docs/results/table2/filtered_s1
+        no_change_s2=docs/results/table2/filtered_s2)
+fi
+learn "${TAG}_adaptive" "${CHANGED[@]}" --collector sync --adapt-background \
+    "${ADAPT[@]}" --adapt-floor-rate 0.05
 
-python studies/changing_scene_report.py --out "$OUT/light" --export "$OUT/light/runs" \
-    --runs "adaptive=$RUNS/light_adaptive_s$SEED" "frozen=$RUNS/light_frozen_s$SEED" \
-    no_change=docs/results/table2/filtered_s0 \
-    no_change_s1=docs/results/table2/filtered_s1 \
-    no_change_s2=docs/results/table2/filtered_s2
+python studies/changing_scene_report.py --out "$OUT/$TAG" --export "$OUT/$TAG/runs" \
+    --runs "adaptive=$RUNS/${TAG}_adaptive_s$SEED" "frozen=$RUNS/${TAG}_frozen_s$SEED" \
+    "${REFERENCE[@]}"
