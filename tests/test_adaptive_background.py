@@ -17,6 +17,7 @@ from fixrl.pretrain.adaptive import (
     OnlineAdapter,
     blob_keep,
     masked_reconstruction_loss,
+    trim_keep,
 )
 from fixrl.training.logs import near_fixation_detection
 from fixrl.transforms.anomaly import channel_error
@@ -54,6 +55,24 @@ def test_the_blob_is_left_out_of_the_loss_and_of_its_gradient():
         masked_reconstruction_loss(image, reconstruction, keep),
         masked_reconstruction_loss(other, reconstruction, keep),
     )
+
+
+def test_trimming_leaves_out_a_target_the_detection_missed():
+    """--adapt-trim: a target away from the detection's disc, the most anomalous
+    pixels of its frame, is left out too; the rest of the keep mask stays, and a
+    fraction of 0 changes nothing. A fraction outside [0, 1) is refused."""
+    torch.manual_seed(0)
+    residual = 0.05 * torch.rand(2, SIZE, SIZE)
+    residual[0, 1:4, 11:14] = 0.8  # 9 px: the target, missed by the detection
+    residual[1, 6:9, 6:9] = 0.8  # found: inside the disc
+    keep = blob_keep(SIZE, torch.tensor([[8.0, 8.0], [7.5, 7.5]]), radius=3.0)
+    trimmed = trim_keep(residual, keep, fraction=9 / SIZE**2)
+    assert not trimmed[0, 1:4, 11:14].any() and keep[0, 1:4, 11:14].all()
+    assert torch.equal(trimmed[0] | ~keep[0], residual[0] < 0.8)  # only the target
+    assert torch.equal(trimmed[1], keep[1])  # its target was in the disc already
+    assert trim_keep(residual, keep, 0.0) is keep
+    with pytest.raises(ValueError, match="trim fraction must be in"):
+        trim_keep(residual, keep, 1.0)
 
 
 def test_the_drift_signal_rises_on_a_lighting_change_and_stays_flat_without():

@@ -28,6 +28,7 @@ BAD = {
     "adapt_lr": 0.0,
     "adapt_mask_px": -1.0,
     "adapt_memory": 0,
+    "adapt_trim": 1.0,
     "adapt_floor_rate": 1.5,
     "repretrain_on_change": "yes",
     "total_steps": -5,

@@ -545,7 +545,8 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
 
 def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_path):
     """A cluttered run whose light and table change at steps 140 and 245, its
-    autoencoders adapting online: the scene version steps up at those steps, the
+    autoencoders adapting online (each frame's 5 % most anomalous pixels trimmed
+    from the loss besides the disc): the scene version steps up at those steps, the
     drift rises after the light change, the env's autoencoders move away from the
     pretrained ones, and a run stopped at its first checkpoint (175) and resumed
     ends with the uninterrupted run's logs, weights and adapted autoencoders; the
@@ -556,6 +557,7 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
         scene_changes=("140:light_intensity=0.5", "245:table=dark_wood"),
         adapt_background=True,
         adapt_floor_rate=0.05,
+        adapt_trim=0.05,
         adapt_every=35,
         adapt_updates=2,
         adapt_batch=8,

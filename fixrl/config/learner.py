@@ -260,6 +260,10 @@ class LearnerConfig:
     adapt_mask_px: PositiveFloat = 20.0
     """Radius (full-frame px) of the disc around each detection left out of the
     loss."""
+    adapt_trim: Annotated[float, Range(0, 1, high_open=True)] = 0.0
+    """Share of each frame's pixels with the largest error above the background
+    floor also left out of the loss (``trim_keep``): the target where the
+    detection missed it (0: the detection's disc only)."""
     adapt_memory: PositiveInt = 2000
     """Recent frames per camera the updates draw from."""
     adapt_floor_rate: Annotated[float, Range(0, 1)] = 0.0

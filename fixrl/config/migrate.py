@@ -58,6 +58,7 @@ BEFORE: dict[str, object] = {
     "adapt_lr": 1e-4,
     "adapt_mask_px": 20.0,
     "adapt_memory": 2000,
+    "adapt_trim": 0.0,  # the detection's disc only
     "adapt_floor_rate": 0.0,  # the floor stayed the pretrained one
     "repretrain_on_change": False,
 }
@@ -70,6 +71,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"adapt_floor_rate", "repretrain_on_change", "updates_per_step"}
     | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
     | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
+    | {"adapt_trim"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

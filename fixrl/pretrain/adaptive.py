@@ -10,6 +10,9 @@ environment", so a plain update would learn the target as background. Here:
   (``masked_reconstruction_loss``), so the target is never learned; what persists
   across episodes (the light, a moved distractor) is in every frame's kept pixels
   and is learned.
+- ``trim_keep`` (optional): also leaves out each frame's most anomalous pixels, so
+  that a target the detection missed (a policy that lost it, a detector the change
+  broke) stays out of the loss too.
 - ``DriftSignal``: the mean reconstruction error outside the blob, smoothed, against
   its level on the pretraining images. It rises when the scene changes under the
   autoencoders and stays near 1 while it does not.
@@ -42,6 +45,22 @@ def blob_keep(size: int, centres: torch.Tensor, radius: float) -> torch.Tensor:
     du = u - centres[:, 0, None, None]
     dv = v - centres[:, 1, None, None]
     return du.square() + dv.square() > radius**2
+
+
+def trim_keep(residual: torch.Tensor, keep: torch.Tensor, fraction: float):
+    """(N, S, S) keep mask, less each frame's round(``fraction`` x S^2) pixels with
+    the largest ``residual`` (N, S, S) (the error the empty scene does not explain):
+    the target is the most anomalous thing in its frame, wherever the detection
+    put the disc. No pixel to leave out returns ``keep`` itself."""
+    if not 0.0 <= fraction < 1.0:
+        raise ValueError(f"trim fraction must be in [0, 1), got {fraction}")
+    flat = residual.reshape(residual.shape[0], -1)
+    k = int(round(fraction * flat.shape[-1]))
+    if k == 0:
+        return keep
+    out = keep.reshape(flat.shape).clone()
+    out.scatter_(-1, flat.topk(k, dim=-1).indices, False)
+    return out.reshape(keep.shape)
 
 
 def masked_reconstruction_loss(

@@ -2,12 +2,14 @@
 
 Each collected batch brings, per camera, the detector's small images and the
 detections; ``BackgroundAdaptation`` masks a disc of ``adapt_mask_px`` around each
-detection, measures the background error outside it (the drift, against its level
-over the run's first ``adapt_every`` frames, which the autoencoders were pretrained
-for) and hands the frames to an ``OnlineAdapter``, whose updates change the env's own
-autoencoders in place (a synchronous collector's env lives in this process). The
-background floor, when the detector has one, follows the adapted autoencoders
-(``FloorFollower``, at ``adapt_floor_rate``; 0 keeps the pretrained one).
+detection (and, with ``adapt_trim``, each frame's most anomalous pixels above the
+background floor), measures the background error outside it (the drift, against
+its level over the run's first ``adapt_every`` frames, which the autoencoders were
+pretrained for) and hands the frames to an ``OnlineAdapter``, whose updates change
+the env's own autoencoders in place (a synchronous collector's env lives in this
+process). The background floor, when the detector has one, follows the adapted
+autoencoders (``FloorFollower``, at ``adapt_floor_rate``; 0 keeps the pretrained
+one).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from fixrl.pretrain.adaptive import (
     FloorFollower,
     OnlineAdapter,
     blob_keep,
+    trim_keep,
 )
 from fixrl.training.reward_env import detection_of, scene_detectors
 
@@ -60,6 +63,7 @@ class BackgroundAdaptation:
         # the reference: the run's first frames, in the scene of the pretraining
         self.drift = DriftSignal(window=cfg.adapt_every)
         background = detection.background
+        self.background, self.trim = background, cfg.adapt_trim
         self.floor = (
             FloorFollower(background, rate=cfg.adapt_floor_rate)
             if background is not None and cfg.adapt_floor_rate > 0
@@ -80,9 +84,16 @@ class BackgroundAdaptation:
             # the autoencoders' own error, before the floor: the detector's pass
             errors.append(nxt.get(raw_key).reshape(-1, self.size, self.size))
         errors = torch.stack(errors)
+        q = nxt.get(keys.JOINTS).reshape(-1, 3)
+        if self.trim > 0:  # the target, also where the detection missed it
+            for c in range(len(CAMS)):
+                residual = errors[c]
+                if self.background is not None:
+                    floor = self.background.floor(c, q[:, c], q[:, 2])
+                    residual = residual - floor
+                keeps[c] = trim_keep(residual, keeps[c], self.trim)
         keep = torch.stack(keeps)
         if self.floor is not None:  # the empty scene's error, as the models see it
-            q = nxt.get(keys.JOINTS).reshape(-1, 3)
             for c in range(len(CAMS)):
                 self.floor.observe(c, q[:, c], q[:, 2], errors[c], keep[c])
         ratio = self.drift.update(errors, keep)
