@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from conftest import load_study
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
@@ -168,6 +169,22 @@ def test_empty_table_has_no_object():
     assert torch.isnan(td[keys.PROJECTION_LEFT]).all()
     assert not td[keys.IN_VIEW_LEFT].item()
     assert td[keys.PIXELS_LEFT].float().std() > 5.0
+
+
+def test_parked_objects_leave_the_empty_table(env):
+    """park_objects takes the object off the table: at fixation the object covers
+    part of the image (studies/object_footprint.py's measure), and after parking the
+    image equals the empty table's at the same pose."""
+    footprint = load_study("object_footprint").footprint
+    env.reset()
+    env.set_joints(env.sim.oracle_joints())
+    assert 0 < footprint(env, 16, 10) < 0.2
+    assert env.sim.object_index is None and footprint(env, 16, 10) == 0.0
+    empty = StereoFixationEnv("train", seed=0, image_size=SIZE, empty_table=True)
+    empty.reset()
+    empty.set_joints(env.sim.joints)
+    assert np.array_equal(empty.sim.render()[0], env.sim.render()[0])
+    empty.close()
 
 
 def test_serial_env():

@@ -191,14 +191,21 @@ class StereoHeadSim:
         bound = self.config.max_step_rad
         return self.set_joints(self.joints + np.clip(delta_q, -bound, bound))
 
-    def place_object(self, rng: np.random.Generator, index: int | None = None) -> None:
-        """Park all objects, then put one (random unless ``index``) at a uniformly
-        random position and yaw in the placement region, resting on the tabletop."""
+    def park_objects(self) -> None:
+        """Take every object off the table (hidden, out of view): the empty table
+        until the next ``place_object``."""
         m, d = self.model, self.data
         for mocap, geom in zip(self._object_mocap, self._object_geom, strict=True):
             d.mocap_pos[mocap] = PARKED_POSITION
             m.geom_group[geom] = OBJECT_GROUP
         self.object_index = None
+        mujoco.mj_kinematics(m, d)
+
+    def place_object(self, rng: np.random.Generator, index: int | None = None) -> None:
+        """Park all objects, then put one (random unless ``index``) at a uniformly
+        random position and yaw in the placement region, resting on the tabletop."""
+        m, d = self.model, self.data
+        self.park_objects()
         if self.empty_table:
             return
         index = int(rng.integers(len(self.objects))) if index is None else index
