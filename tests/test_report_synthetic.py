@@ -10,12 +10,17 @@ import pytest
 from fixrl.config.learner import LearnerConfig
 from fixrl.config.saved import save_learner_config
 from fixrl.experiments.report import write_report
+from fixrl.experiments.table2_stats import sets_of
 from fixrl.training.logs import GREEDY_KEY
 from fixrl.training.run_folder import RunFolder
 
-# per case: the e_p level of its evaluation episodes (train, test) and of its
-# greedy curve; seed s adds s * SEED_STEP to every error
-LEVELS = {"noisy": (6.0, 7.0), "filtered": (2.0, 2.2), "supervised": (2.0, 2.1)}
+# per case: the e_p level of its evaluation episodes (train, test, eval) and of
+# its greedy curve; seed s adds s * SEED_STEP to every error
+LEVELS = {
+    "noisy": (6.0, 7.0, 8.0),
+    "filtered": (2.0, 2.2, 3.5),
+    "supervised": (2.0, 2.1, 2.5),
+}
 SEED_STEP, SEEDS, EPISODES, STEPS = 0.1, (0, 1, 2), 40, 350
 GREEDY_BELOW_FROM = {"noisy": None, "filtered": 200, "supervised": 100}
 
@@ -26,7 +31,9 @@ def _episode_errors(level: float, seed: int, object_set: str) -> np.ndarray:
     return level + seed * SEED_STEP + spread
 
 
-def _synthetic_run(root: Path, case: str, seed: int) -> Path:
+def _synthetic_run(
+    root: Path, case: str, seed: int, sets=("train", "test", "eval")
+) -> Path:
     run = RunFolder(root / f"{case}_s{seed}")
     run.evaluation.mkdir(parents=True)
     cfg = LearnerConfig(reward=case, seed=seed, total_steps=STEPS, eval_episodes=40)
@@ -36,7 +43,7 @@ def _synthetic_run(root: Path, case: str, seed: int) -> Path:
     rows = "".join(f"{s},{e}\n" for s, e in zip(steps, curve, strict=True))
     (run.path / "fixation_error.csv").write_text("step,fixation_error_px\n" + rows)
     per_object = {}
-    for i, object_set in enumerate(("train", "test")):
+    for i, object_set in enumerate(sets):
         errors = _episode_errors(LEVELS[case][i], seed, object_set)
         text = "\n".join(f"{e:.6f}" for e in errors)
         run.errors(object_set).write_text("fixation_error_px\n" + text + "\n")
@@ -113,3 +120,28 @@ def test_the_budget_and_the_markdown_state_what_the_runs_used(report):
     per_object = summary["per_object"]["train"]
     assert set(per_object) == {"cube", "ball"}
     assert per_object["cube"]["filtered"] < per_object["ball"]["filtered"]
+
+
+def test_the_evaluation_set_is_reported_where_every_run_has_it(report, tmp_path):
+    """Every synthetic run was evaluated on the evaluation-only set: Table II, the
+    per-object table, the budget and the markdown carry it, and its check (at most
+    1.3x the test set) fails on the filtered case (3.6 / 2.3 px) only. A run
+    without it leaves it out of the report."""
+    report_dir, summary = report
+    assert list(summary["table"]) == ["train", "test", "eval"]
+    assert summary["table"]["eval"]["filtered"]["mean"] == pytest.approx(3.6)
+    assert set(summary["per_object"]["eval"]) == {"cube", "ball"}
+    assert (
+        summary["budget"]["cases"]["noisy"]["episodes_per_seed"]["eval"]
+        == [EPISODES] * 3
+    )
+    check = next(c for c in summary["findings"] if c["check"].startswith("evaluation"))
+    assert check["ratios"]["filtered: eval/test"] == pytest.approx(3.6 / 2.3)
+    assert check["ci_verdict"]["noisy: eval/test"] == "inside"
+    assert check["ci_verdict"]["filtered: eval/test"] == "outside"
+    assert check["verdict"] == "FAIL"
+    assert "eval filtered (r_wf)" in (report_dir / "report.md").read_text()
+    runs = {"filtered": [_synthetic_run(tmp_path, "filtered", 0)]}
+    assert sets_of(runs) == ("train", "test", "eval")
+    runs["filtered"].append(_synthetic_run(tmp_path, "filtered", 1, ("train", "test")))
+    assert sets_of(runs) == ("train", "test")

@@ -37,6 +37,7 @@ from fixrl.experiments.table2_stats import (
     load_errors,
     per_object_table,
     percentile_interval,
+    sets_of,
     table_ii,
 )
 from fixrl.training.learning_curve import steps_to_reach
@@ -138,7 +139,8 @@ def write_report(
             f"# Reward-noise ablation\n\nNo finished run yet: {', '.join(missing)}\n"
         )
         return {"table": {}, "findings": [], "missing": missing}
-    table = table_ii(included)
+    sets = sets_of(included)  # train, test and, where every run has it, eval
+    table = table_ii(included, sets)
     table_md = write_table(table, report_dir)
     curves = learning_curves(included, smoothing)
     speed = {
@@ -159,14 +161,14 @@ def write_report(
 
         oracle = {s: oracle_floor(s, oracle_placements, seed=0) for s in SETS}
     plot_fig8(curves, reach_px, oracle, report_dir / "fig8_learning_curves.png")
-    plot_fig9(included, report_dir / "fig9_cdf.png")
-    per_object = per_object_table(included)
+    plot_fig9(included, report_dir / "fig9_cdf.png", sets)
+    per_object = per_object_table(included, sets)
     if not any(per_object.values()):
         per_object = None
     else:
         plot_per_object(per_object, list(included), report_dir / "per_object.png")
-    boot = bootstrap_means(included, bootstrap) if bootstrap else None
-    checks, used = findings(table, boot), budget(included)
+    boot = bootstrap_means(included, bootstrap, sets=sets) if bootstrap else None
+    checks, used = findings(table, boot), budget(included, sets)
     summary = {
         "table": table,
         "steps_to_reach": speed,

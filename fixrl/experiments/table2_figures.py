@@ -42,14 +42,19 @@ def plot_fig8(curves: dict, reach_px: float, oracle: dict | None, path: Path) ->
     plt.close(fig)
 
 
-def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
+def plot_fig9(
+    runs: dict[str, list[Path]], path: Path, sets: tuple[str, ...] = SETS
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
-    for ax, object_set in zip(axes, SETS, strict=True):
+    fig, axes = plt.subplots(
+        1, len(sets), figsize=(4.5 * len(sets), 3.6), sharey=True, squeeze=False
+    )
+    axes = axes[0]
+    for ax, object_set in zip(axes, sets, strict=True):
         for case, dirs in runs.items():
             pooled = np.concatenate([load_errors(d, object_set) for d in dirs])
             x, pct = error_cdf(pooled)
@@ -68,7 +73,7 @@ def plot_fig9(runs: dict[str, list[Path]], path: Path) -> None:
 
 
 def _save_panels(fig, axes, ylabel: str, title: str, path: Path) -> None:
-    """The train/test panel figures' common ending: labels, legend, title, save."""
+    """The per-set panel figures' common ending: labels, legend, title, save."""
     import matplotlib.pyplot as plt
 
     axes[0].set_ylabel(ylabel)
@@ -85,12 +90,19 @@ def plot_per_object(table: dict, cases: list[str], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    widths = [max(1, len(table[s])) for s in SETS]
+    sets = list(table)
+    widths = [max(1, len(table[s])) for s in sets]
     fig, axes = plt.subplots(
-        1, 2, figsize=(10, 3.8), sharey=True, gridspec_kw={"width_ratios": widths}
+        1,
+        len(sets),
+        figsize=(5 * len(sets), 3.8),
+        sharey=True,
+        squeeze=False,
+        gridspec_kw={"width_ratios": widths},
     )
+    axes = axes[0]
     bar = 0.8 / max(1, len(cases))
-    for ax, object_set in zip(axes, SETS, strict=True):
+    for ax, object_set in zip(axes, sets, strict=True):
         names = list(table[object_set])
         x = np.arange(len(names))
         for i, case in enumerate(cases):

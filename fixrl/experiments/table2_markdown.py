@@ -14,7 +14,6 @@ from fixrl.experiments.table2_stats import (
     CI_LEVEL,
     LABELS,
     PAPER_TABLE_II,
-    SETS,
     SHARE_PX,
     STATS,
 )
@@ -32,8 +31,8 @@ def _per_object_markdown(table: dict, cases: list[str]) -> list[str]:
         "| set | object | " + " | ".join(cases) + " |",
         "|---|---|" + "---|" * len(cases),
     ]
-    for object_set in SETS:
-        for name, by_case in table[object_set].items():
+    for object_set, objects in table.items():
+        for name, by_case in objects.items():
             cells = [f"{by_case[c]:.2f}" if c in by_case else "-" for c in cases]
             lines.append(f"| {object_set} | {name} | " + " | ".join(cells) + " |")
     return lines + [""]
@@ -43,11 +42,12 @@ def budget_line(case: str, entry: dict) -> str:
     """'noisy: 2 seeds, 150000 steps, 2000 + 500 episodes per set' from ``budget``."""
     steps = "/".join(map(str, entry["total_steps"]))
     per_set = entry["episodes_per_seed"]
-    if per_set["train"] == per_set["test"]:
-        episodes = " + ".join(map(str, per_set["train"])) + " episodes per set"
+    counts = list(per_set.values())
+    if all(c == counts[0] for c in counts):
+        episodes = " + ".join(map(str, counts[0])) + " episodes per set"
     else:
         episodes = "; ".join(
-            f"{s} " + " + ".join(map(str, per_set[s])) + " episodes" for s in SETS
+            f"{s} " + " + ".join(map(str, n)) + " episodes" for s, n in per_set.items()
         )
     seeds = entry["seeds"]
     return f"{case}: {seeds} seed{'s' * (seeds != 1)}, {steps} steps, {episodes}"
@@ -74,7 +74,7 @@ def write_table(table: dict, out: Path) -> str:
         )
         for object_set, cases in table.items():
             for case, e in cases.items():
-                paper = PAPER_TABLE_II[object_set].get(case, ("",) * 3)
+                paper = PAPER_TABLE_II.get(object_set, {}).get(case, ("",) * 3)
                 writer.writerow(
                     [
                         object_set,
@@ -87,7 +87,7 @@ def write_table(table: dict, out: Path) -> str:
                     ]
                 )
     (out / "table_ii.json").write_text(json.dumps(table, indent=2) + "\n")
-    cols = [(s, c) for s in SETS for c in table[s]]
+    cols = [(s, c) for s in table for c in table[s]]
     header = " | ".join(f"{s} {_label(c)}" for s, c in cols)
     lines = [f"| statistic (px) | {header} |", "|---|" + "---|" * len(cols)]
     for stat in STATS:
@@ -96,7 +96,7 @@ def write_table(table: dict, out: Path) -> str:
             cell = f"{table[s][c][stat]:.2f}"
             if stat == "mean" and table[s][c]["seeds"] > 1:
                 cell += f" ± {table[s][c]['mean_sd']:.2f}"
-            paper = PAPER_TABLE_II[s].get(c)
+            paper = PAPER_TABLE_II.get(s, {}).get(c)
             cells.append(cell + (f" [{paper[STATS.index(stat)]:.2f}]" if paper else ""))
         lines.append(f"| {stat}(e_p) | " + " | ".join(cells) + " |")
     for px in SHARE_PX:

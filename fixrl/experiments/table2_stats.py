@@ -21,6 +21,12 @@ from fixrl.training.learning_curve import exponential_smoothing
 from fixrl.training.run_folder import RunFolder
 
 SETS, STATS = ("train", "test"), ("mean", "median", "std")
+"""The paper's two object sets, which every run is evaluated on."""
+EXTRA_SETS = ("eval",)
+"""Sets beyond the paper's, reported where every run was evaluated on them: the
+evaluation-only objects (``assets/objects/eval.json``)."""
+EVAL_VS_TEST = 1.3
+"""Target: the evaluation set's mean e_p at most this times the test set's."""
 SHARE_PX = (5.0, 10.0)
 """Table II also gives the share of episodes that end below each of these e_p."""
 LABELS = {"noisy": "r_w", "filtered": "r_wf", "supervised": "r_s"}  # Table II columns
@@ -52,12 +58,24 @@ def load_errors(run_dir: Path, object_set: str) -> np.ndarray:
     return np.loadtxt(RunFolder(run_dir).errors(object_set), skiprows=1, ndmin=1)
 
 
-def table_ii(runs: dict[str, list[Path]]) -> dict:
+def sets_of(runs: dict[str, list[Path]]) -> tuple[str, ...]:
+    """The object sets to report: ``SETS``, then each of ``EXTRA_SETS`` that every
+    run was evaluated on."""
+    dirs = [d for ds in runs.values() for d in ds]
+    extra = tuple(
+        s
+        for s in EXTRA_SETS
+        if dirs and all(RunFolder(d).errors(s).exists() for d in dirs)
+    )
+    return SETS + extra
+
+
+def table_ii(runs: dict[str, list[Path]], sets: tuple[str, ...] = SETS) -> dict:
     """{set: {case: mean/median/std averaged over seeds, mean_sd, below_px (the
     share of episodes below each ``SHARE_PX``, averaged over seeds), seeds,
-    episodes}}."""
+    episodes}}, for each of ``sets``."""
     table = {}
-    for object_set in SETS:
+    for object_set in sets:
         table[object_set] = {}
         for case, dirs in runs.items():
             errors = [load_errors(d, object_set) for d in dirs]
@@ -76,21 +94,24 @@ def table_ii(runs: dict[str, list[Path]]) -> dict:
 
 
 def bootstrap_means(
-    runs: dict[str, list[Path]], replicates: int = BOOTSTRAP_REPLICATES, seed: int = 0
+    runs: dict[str, list[Path]],
+    replicates: int = BOOTSTRAP_REPLICATES,
+    seed: int = 0,
+    sets: tuple[str, ...] = SETS,
 ) -> dict:
     """{set: {case: (replicates,) seed-averaged means}}: seeds, then episodes resampled.
 
     Replicate r draws k seeds of the case with replacement and, for each draw, a
     bootstrap mean of that seed's episodes; the replicate is their average. The seed
-    draw of a replicate is shared by the training and test sets of a case, so a
-    test/train ratio keeps each policy paired with itself.
+    draw of a replicate is shared by all the sets of a case, so a test/train ratio
+    keeps each policy paired with itself.
     """
     rng = np.random.default_rng(seed)
-    out = {object_set: {} for object_set in SETS}
+    out = {object_set: {} for object_set in sets}
     rows = np.arange(replicates)[:, None]
     for case, dirs in runs.items():
         pick = rng.integers(len(dirs), size=(replicates, len(dirs)))
-        for object_set in SETS:
+        for object_set in sets:
             per_seed = np.stack(
                 [
                     e[rng.integers(e.size, size=(replicates, e.size))].mean(1)
@@ -113,19 +134,19 @@ def learning_curves(runs: dict[str, list[Path]], alpha: float) -> dict:
     return curves
 
 
-def per_object_table(runs: dict[str, list[Path]]) -> dict:
+def per_object_table(runs: dict[str, list[Path]], sets: tuple[str, ...] = SETS) -> dict:
     """{set: {object: {case: mean e_p over its episodes, averaged over seeds}}}.
 
     Read from each run's ``evaluation/per_object.json``; a run without it is left out.
     """
-    table: dict = {s: {} for s in SETS}
+    table: dict = {s: {} for s in sets}
     for case, dirs in runs.items():
         loaded = [
             json.loads(f.read_text())
             for f in (RunFolder(d).per_object for d in dirs)
             if f.exists()
         ]
-        for object_set in SETS:
+        for object_set in sets:
             names = sorted({n for run in loaded for n in run.get(object_set, {})})
             for name in names:
                 means = [
@@ -145,7 +166,7 @@ def _ratios(table: dict, pairs: dict) -> dict:
     return {
         label: _mean(table[sa][ca]) / _mean(table[sb][cb])
         for label, ((sa, ca), (sb, cb)) in pairs.items()
-        if ca in table[sa] and cb in table[sb]
+        if ca in table.get(sa, {}) and cb in table.get(sb, {})
     }
 
 
@@ -201,6 +222,14 @@ def findings(table: dict, boot: dict | None = None) -> list[dict]:
             (1 - TEST_VS_TRAIN, 1 + TEST_VS_TRAIN),
         ),
     ]
+    if "eval" in table:  # beyond the paper: objects no run trains on
+        specs.append(
+            (
+                f"evaluation set at most {EVAL_VS_TEST:g}x the test set, every case",
+                {f"{c}: eval/test": (("eval", c), ("test", c)) for c in table["eval"]},
+                (0.0, EVAL_VS_TEST),
+            )
+        )
     out = []
     for name, pairs, (a, b) in specs:
         ours = _ratios(table, pairs)
@@ -244,7 +273,7 @@ def greedy_stays_below(run_dir: Path) -> int | str | None:
     return steps_until_stays_below(steps, values) if steps.size else "n/a"
 
 
-def budget(runs: dict[str, list[Path]]) -> dict:
+def budget(runs: dict[str, list[Path]], sets: tuple[str, ...] = SETS) -> dict:
     """Per case, the seeds, training steps and evaluation episodes (per set, per seed)
     its runs actually used, read from their folders, against the paper's budget."""
     cases = {}
@@ -254,11 +283,11 @@ def budget(runs: dict[str, list[Path]]) -> dict:
             "seeds": len(dirs),
             "total_steps": sorted({c["total_steps"] for c in configs}),
             "episodes_per_seed": {
-                s: [len(load_errors(d, s)) for d in dirs] for s in SETS
+                s: [len(load_errors(d, s)) for d in dirs] for s in sets
             },
         }
     episodes = [
-        n for c in cases.values() for s in SETS for n in c["episodes_per_seed"][s]
+        n for c in cases.values() for s in sets for n in c["episodes_per_seed"][s]
     ]
     used = {
         "total_steps": sorted({n for c in cases.values() for n in c["total_steps"]}),
