@@ -179,6 +179,8 @@ def train(
                 tqdm.write(f"[scene] the detector of scene version {version}")
         if adaptation is not None:  # drift, then updates of the env's autoencoders
             adapted = {**adapted, **adaptation(batch)}
+        # beyond the paper: no learning from a detector the scene has left
+        learn = adaptation is None or not adaptation.paused
 
         # line 3 (cond): t < N_gp, or |Delta Det - f(||Delta q||)| < th
         if gp_filter is None:  # supervised reward: every transition is kept
@@ -190,7 +192,9 @@ def train(
         # as n-step transitions when asked (beyond the paper)
         stored = batch.select(*stored_keys(cfg.policy_input), strict=False)
         stored = stored.reshape(-1)
-        buffer.extend(n_step(stored) if n_step is not None else stored)
+        stored = n_step(stored) if n_step is not None else stored
+        if learn:
+            buffer.extend(stored)
         # line 16: train the GP on the first N_gp transitions
         if gp_filter is not None and gp_filter.fit_due:
             gp_filter.fit()
@@ -199,7 +203,7 @@ def train(
         # updates_per_step), on N_b transitions each; one draw of n x N_b split in n
         # batches (uniform with replacement: the same distribution as n draws, at
         # one draw's cost)
-        if len(buffer) >= cfg.learning_starts:
+        if learn and len(buffer) >= cfg.learning_starts:
             agent.train_mode()
             draw = (
                 buffer.sample()

@@ -29,6 +29,7 @@ BAD = {
     "adapt_mask_px": -1.0,
     "adapt_memory": 0,
     "adapt_trim": 1.0,
+    "adapt_pause_drift": -1.0,
     "adapt_floor_rate": 1.5,
     "repretrain_on_change": "yes",
     "total_steps": -5,
@@ -152,10 +153,17 @@ def test_range_bounds_and_text():
 
 def test_options_that_need_another_option_name_it():
     """The colour augmentation needs the colour policy input; a gray policy input of
-    another size needs a detector that does not read it."""
+    another size needs a detector that does not read it; pausing on the drift
+    needs the adaptive background and a ratio above 1."""
     base = learner_config("tiny")
     with pytest.raises(ValueError, match="needs --policy-input rgb"):
         validate(dataclasses.replace(base, policy_color_augment=True))
     with pytest.raises(ValueError, match="needs the colour detector"):
         validate(dataclasses.replace(base, policy_image_size=64, detector_input="gray"))
     validate(dataclasses.replace(base, policy_input="rgb", policy_color_augment=True))
+    with pytest.raises(ValueError, match="needs --adapt-background and a ratio above"):
+        validate(dataclasses.replace(base, adapt_pause_drift=2.0))
+    sync = dataclasses.replace(base, collector="sync", adapt_background=True)
+    with pytest.raises(ValueError, match="needs --adapt-background and a ratio above"):
+        validate(dataclasses.replace(sync, adapt_pause_drift=0.9))
+    validate(dataclasses.replace(sync, adapt_pause_drift=1.5))

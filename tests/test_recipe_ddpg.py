@@ -546,7 +546,8 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
 def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_path):
     """A cluttered run whose light and table change at steps 140 and 245, its
     autoencoders adapting online (each frame's 5 % most anomalous pixels trimmed
-    from the loss besides the disc): the scene version steps up at those steps, the
+    from the loss besides the disc, the learner paused while the drift is above
+    1.05): the scene version steps up at those steps, the
     drift rises after the light change, the env's autoencoders move away from the
     pretrained ones, and a run stopped at its first checkpoint (175) and resumed
     ends with the uninterrupted run's logs, weights and adapted autoencoders; the
@@ -558,6 +559,7 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
         adapt_background=True,
         adapt_floor_rate=0.05,
         adapt_trim=0.05,
+        adapt_pause_drift=1.05,
         adapt_every=35,
         adapt_updates=2,
         adapt_batch=8,
@@ -567,7 +569,7 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
     )
     whole, split = _whole_and_resumed(tmp_path, opts)
     scalars = ("scene_version", "greedy_fixation_error_px")
-    scalars += ("background_drift_left", "adapt_loss")
+    scalars += ("background_drift_left", "adapt_loss", "paused_steps")
     logs = ["fixation_error.csv", *(f"metrics/scalars/{m}.csv" for m in scalars)]
     for name in logs:
         assert (split / name).read_text() == (whole / name).read_text(), name
@@ -581,6 +583,16 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
     assert [versions[s] for s in (105, 140, 210, 245, 350)] == [0, 1, 1, 2, 2]
     drift = scalar("background_drift_left")
     assert max(v for s, v in drift.items() if s >= 140) > 1.0  # the darker light
+    # while the drift was above 1.05, nothing was learned: one update fewer per step
+    paused = max(scalar("paused_steps").values())
+    assert (
+        paused > 0 and max(v for s, v in scalar("paused_steps").items() if s < 140) == 0
+    )
+    cfg = tiny(whole, **opts)
+    state = torch.load(whole / "checkpoint" / "state.pt", weights_only=True)
+    first = int(np.ceil(cfg.learning_starts / cfg.frames_per_batch))
+    unpaused = cfg.total_steps - (first - 1) * cfg.frames_per_batch
+    assert state["agent"]["n_updates"] == unpaused - paused
 
     def adapted(run, part="adapter"):
         state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)

@@ -265,6 +265,12 @@ class LearnerConfig:
     floor also left out of the loss (``trim_keep``): the target where the
     detection missed it (0: the detection's disc only)."""
     adapt_memory: PositiveInt = 2000
+    adapt_pause_drift: NonNegativeFloat = 0.0
+    """While the background drift of either camera is above this ratio, the learner
+    stores no transition and makes no update: their rewards come from a detector
+    the scene has left, and a policy trained on them learns the detector's errors;
+    pi keeps acting, so that the autoencoders adapt on its frames (0: never
+    pause; otherwise above 1, the drift's level before a change)."""
     """Recent frames per camera the updates draw from."""
     adapt_floor_rate: Annotated[float, Range(0, 1)] = 0.0
     """How far each frame moves the background floor of its nearest grid pose
@@ -365,6 +371,14 @@ def validate(cfg: LearnerConfig) -> None:
             f"autoencoders (got collector={cfg.collector!r}, reward={cfg.reward!r}, "
             f"detection={cfg.detection!r}): the updates change the env's own "
             "autoencoders, in this process"
+        )
+    if cfg.adapt_pause_drift and (
+        not cfg.adapt_background or cfg.adapt_pause_drift <= 1.0
+    ):
+        raise ValueError(
+            f"adapt_pause_drift={cfg.adapt_pause_drift} needs --adapt-background and a "
+            "ratio above 1 (the drift before a change is about 1), or 0 to never "
+            "pause"
         )
     if cfg.repretrain_on_change and (
         cfg.collector != "sync"

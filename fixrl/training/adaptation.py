@@ -9,7 +9,8 @@ pretrained for) and hands the frames to an ``OnlineAdapter``, whose updates chan
 the env's own autoencoders in place (a synchronous collector's env lives in this
 process). The background floor, when the detector has one, follows the adapted
 autoencoders (``FloorFollower``, at ``adapt_floor_rate``; 0 keeps the pretrained
-one).
+one). With ``adapt_pause_drift``, ``paused`` says when the drift is too high for
+the detections to be trusted: the learner then stores and learns nothing.
 """
 
 from __future__ import annotations
@@ -64,6 +65,8 @@ class BackgroundAdaptation:
         self.drift = DriftSignal(window=cfg.adapt_every)
         background = detection.background
         self.background, self.trim = background, cfg.adapt_trim
+        self.pause_above = cfg.adapt_pause_drift
+        self.paused_steps = 0  # env steps whose transitions were not learned from
         self.floor = (
             FloorFollower(background, rate=cfg.adapt_floor_rate)
             if background is not None and cfg.adapt_floor_rate > 0
@@ -101,14 +104,31 @@ class BackgroundAdaptation:
         if ratio is not None:
             named = zip(CAMS, ratio.tolist(), strict=True)
             metrics = {f"background_drift_{c}": r for c, r in named}
+        if self.paused:
+            self.paused_steps += batch.numel()
+        if self.pause_above:
+            metrics["paused_steps"] = float(self.paused_steps)
         self.adapter.observe(images, keeps)
         loss = self.adapter.step()
         if loss is not None:
             metrics["adapt_loss"] = loss
         return metrics
 
+    @property
+    def paused(self) -> bool:
+        """Whether the latest drift of either camera is above ``adapt_pause_drift``
+        (never while the drift's reference is being measured, nor when 0)."""
+        ratio = self.drift.ratio
+        return bool(
+            self.pause_above and ratio is not None and ratio.max() > self.pause_above
+        )
+
     def state_dict(self) -> dict:
-        state = {"adapter": self.adapter.state_dict(), "drift": self.drift.state_dict()}
+        state = {
+            "adapter": self.adapter.state_dict(),
+            "drift": self.drift.state_dict(),
+            "paused_steps": self.paused_steps,
+        }
         if self.floor is not None:
             state["floor"] = self.floor.state_dict()
         return state
@@ -116,6 +136,7 @@ class BackgroundAdaptation:
     def load_state_dict(self, state: dict) -> None:
         self.adapter.load_state_dict(state["adapter"])
         self.drift.load_state_dict(state["drift"])
+        self.paused_steps = int(state.get("paused_steps", 0))  # older checkpoints
         if self.floor is not None:
             self.floor.load_state_dict(state["floor"])
 
