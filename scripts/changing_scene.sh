@@ -16,8 +16,9 @@
 # OPTS adds learner options to every run and TAG names the arms' folders (e.g.
 # TAG=light_normalized OPTS="--policy-normalize"); NO_CHANGE=1 also runs the
 # learner without the change at the same budget, the report's reference instead of
-# Table II's runs. ADAPT_OPTS adds options to the adaptive run only (e.g.
-# ADAPT_OPTS="--adapt-trim 0.05").
+# Table II's runs. ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
+# ";" (default "adaptive=": one arm, the settings below), e.g.
+# ADAPTIVE="adaptive=--adapt-trim 0.05;paused=--adapt-trim 0.05 --adapt-pause-drift 1.5".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
@@ -30,7 +31,7 @@ EPISODES="${EPISODES:-500}"
 TAG="${TAG:-light}"
 read -r -a OPTS <<< "${OPTS:-}"
 NO_CHANGE="${NO_CHANGE:-0}"
-read -r -a ADAPT_OPTS <<< "${ADAPT_OPTS:-}"
+IFS=";" read -r -a ADAPTIVE <<< "${ADAPTIVE:-adaptive=}"
 LIGHT=(light_intensity=0.6 light_elevation_deg=30)
 ADAPT=(--adapt-every 50 --adapt-updates 4 --adapt-lr 1e-3)
 
@@ -57,9 +58,14 @@ else
         no_change_s1=docs/results/table2/filtered_s1
         no_change_s2=docs/results/table2/filtered_s2)
 fi
-learn "${TAG}_adaptive" "${CHANGED[@]}" --collector sync --adapt-background \
-    "${ADAPT[@]}" --adapt-floor-rate 0.05 "${ADAPT_OPTS[@]}"
+ARMS=()
+for arm in "${ADAPTIVE[@]}"; do
+    name="${arm%%=*}"
+    read -r -a extra <<< "${arm#*=}"
+    learn "${TAG}_$name" "${CHANGED[@]}" --collector sync --adapt-background \
+        "${ADAPT[@]}" --adapt-floor-rate 0.05 "${extra[@]}"
+    ARMS+=("$name=$RUNS/${TAG}_${name}_s$SEED")
+done
 
 python studies/changing_scene_report.py --out "$OUT/$TAG" --export "$OUT/$TAG/runs" \
-    --runs "adaptive=$RUNS/${TAG}_adaptive_s$SEED" "frozen=$RUNS/${TAG}_frozen_s$SEED" \
-    "${REFERENCE[@]}"
+    --runs "${ARMS[@]}" "frozen=$RUNS/${TAG}_frozen_s$SEED" "${REFERENCE[@]}"
