@@ -131,6 +131,7 @@ LEVER_CASES = {
         "--policy-color-augment",
         "true",
     ),
+    "lever_normalize": ("--reward", "filtered", "--policy-normalize", "true"),
     "lever_td3": (
         "--reward",
         "filtered",
@@ -148,7 +149,7 @@ changed, for screening on a reduced budget (``--preset levers``): pi's learning 
 trunk, N_b = 64, 3-step returns, two updates per env step, 100 x 100 policy
 images, colour policy images (also with their channels permuted at random per
 transition), both learning rates decayed to a tenth over the
-run, TD3's three changes
+run, pi's and Q's images standardised one by one, TD3's three changes
 (twin heads, target noise 0.01 rad: half the exploration noise, a delayed actor
 d = 2)."""
 LEVER_SCREEN = ("filtered", *LEVER_CASES)
