@@ -171,6 +171,28 @@ def test_empty_table_has_no_object():
     assert td[keys.PIXELS_LEFT].float().std() > 5.0
 
 
+def test_closing_one_env_leaves_another_rendering(env):
+    """An env closed beside another (the greedy curve's, rebuilt at a scene change,
+    beside the training env) frees its own GL resources only: the other still
+    renders what its cameras see (before the fix its images froze)."""
+
+    def moved(e):
+        e.set_joints(np.zeros(3))
+        first = e.sim.render()[0].copy()
+        e.set_joints(np.array([0.2, 0.2, 0.1]))
+        return not np.array_equal(first, e.sim.render()[0])
+
+    other = StereoFixationEnv("train", seed=1, image_size=SIZE)
+    other.reset()
+    env.reset()  # env renders last: its GL context is the current one
+    other.close()
+    assert moved(env)
+    third = StereoFixationEnv("train", seed=2, image_size=SIZE)
+    third.reset()
+    assert moved(third) and moved(env)
+    third.close()
+
+
 def test_parked_objects_leave_the_empty_table(env):
     """park_objects takes the object off the table: at fixation the object covers
     part of the image (studies/object_footprint.py's measure), and after parking the

@@ -93,7 +93,12 @@ class MultiCameraRenderer:
         ]
 
     def close(self) -> None:
+        """Free this renderer's GL resources in its own context: ``MjrContext.free``
+        frees those of whichever context is current, and another renderer of the
+        process (the training env's, beside a greedy-curve env) may have rendered
+        last, whose framebuffer would go and whose images would freeze."""
         if self._gl is not None:
+            self._gl.make_current()
             self._context.free()
             self._gl.free()
             self._gl = None
