@@ -1,37 +1,39 @@
 #!/usr/bin/env bash
 # A light change during learning (beyond the paper, whose SIV names a changing scene
 # as its limit): at step $CHANGE of $TOTAL the light drops to 60 % and tilts 30 deg.
-# The defaults (25,000 of 75,000 steps, seed 0, 500 evaluation episodes per set) are
-# the budget that docs/results/changing_scene/ ran on; TOTAL=150000 CHANGE=50000
-# EPISODES=2000 and SEED=0..2 give the full one. Resumable, one job at a time: rerun
-# after an interruption and finished runs are skipped, the others resume from their
-# last checkpoint.
+# The defaults (the change at 8,000 of 24,000 steps, seed 0, 200 evaluation episodes
+# per set) are the budget that docs/results/changing_scene/light ran on;
+# TOTAL=150000 CHANGE=50000 EPISODES=2000 and SEED=0..2 give the full one.
+# Resumable, one job at a time: rerun after an interruption and finished runs are
+# skipped, the others resume from their last checkpoint.
 #   1. the detector through the change without a learner: frozen, adaptive and
 #      re-pretrained autoencoders on the same frames (minutes);
-#   2. the learner with the adaptive background, and with the paper's frozen
-#      autoencoders, both on the sync collector (which the adaptation needs);
-#   3. the report against Table II's filtered runs (the same defaults, no change,
-#      150,000 steps): final e_p, the detector's recovery, the GP filter's drop rate.
-# RUNS names the run folders (default runs/changing_scene), OUT the results.
-# OPTS adds learner options to every run and TAG names the arms' folders (e.g.
-# TAG=light_normalized OPTS="--policy-normalize"); NO_CHANGE=1 also runs the
-# learner without the change at the same budget, the report's reference instead of
-# Table II's runs. ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
-# ";" (default "adaptive=": one arm, the settings below), e.g.
-# ADAPTIVE="adaptive=--adapt-trim 0.05;paused=--adapt-trim 0.05 --adapt-pause-drift 1.5".
+#   2. the learner with the paper's frozen autoencoders, without the change (the
+#      reference, NO_CHANGE=1), and with each adaptive background of ADAPTIVE, all
+#      on the sync collector (which the adaptation needs);
+#   3. the report: final e_p against the reference, the detector's recovery, the GP
+#      filter's drop rate.
+# RUNS names the run folders (default runs/changing_scene), OUT the results, TAG
+# the arms' folders (default light). OPTS holds the learner options of every run
+# (default: pi's images standardised, the greedy curve every 2,000 steps on 20
+# episodes). NO_CHANGE=0 compares with Table II's filtered runs instead (150,000
+# steps, no change). ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
+# ";" (default: "adaptive", 5 % of each frame trimmed from the loss, and "paused",
+# the same with the learner paused while the drift is above 1.5).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 RUNS="${RUNS:-runs/changing_scene}"
 OUT="${OUT:-docs/results/changing_scene}"
 SEED="${SEED:-0}"
-TOTAL="${TOTAL:-75000}"
-CHANGE="${CHANGE:-25000}"
-EPISODES="${EPISODES:-500}"
+TOTAL="${TOTAL:-24000}"
+CHANGE="${CHANGE:-8000}"
+EPISODES="${EPISODES:-200}"
 TAG="${TAG:-light}"
-read -r -a OPTS <<< "${OPTS:-}"
-NO_CHANGE="${NO_CHANGE:-0}"
-IFS=";" read -r -a ADAPTIVE <<< "${ADAPTIVE:-adaptive=}"
+read -r -a OPTS <<< "${OPTS---policy-normalize --greedy-eval-every 2000 --greedy-eval-episodes 20}"
+NO_CHANGE="${NO_CHANGE:-1}"
+TRIM=(--adapt-trim 0.05)
+IFS=";" read -r -a ADAPTIVE <<< "${ADAPTIVE:-adaptive=${TRIM[*]};paused=${TRIM[*]} --adapt-pause-drift 1.5}"
 LIGHT=(light_intensity=0.6 light_elevation_deg=30)
 ADAPT=(--adapt-every 50 --adapt-updates 4 --adapt-lr 1e-3)
 
