@@ -121,7 +121,7 @@ def _claims() -> list[tuple[str, str]]:
         (f"empty scene reaches {after['repretrain']:.2f} px", "light detection study")
     )
     scene = _json("changing_scene/light/report.json")["arms"]
-    for arm in ("frozen", "adaptive"):
+    for arm in ("frozen", "adaptive", "no_change"):
         final = scene[arm]["final"]
         out.append(
             (
@@ -129,13 +129,11 @@ def _claims() -> list[tuple[str, str]]:
                 f"light-change report: {arm}",
             )
         )
-    frozen = RESULTS / "changing_scene/light/runs/light_frozen_s0/metrics/scalars"
-    with open(frozen / "greedy_fixation_error_px.csv") as f:
-        greedy = {int(s): float(v) for s, v in csv.reader(f)}
+    ratio = scene["adaptive"]["ratio_to_reference"]
     out.append(
         (
-            f"from {greedy[20_000]:.1f} to {greedy[25_000]:.1f} px under the new light",
-            "light-change frozen run's greedy curve",
+            f"{ratio['train']:.2f}× / {ratio['test']:.2f}×",
+            "light-change report: adaptive against no change",
         )
     )
     run = RESULTS / "precision" / "greedy_baseline_s0"
@@ -171,6 +169,16 @@ def _claims() -> list[tuple[str, str]]:
             "levers screen: 100 x 100 input, eval set",
         ),
     ]
+    norm = levers["lever_normalize"]
+    out.append(
+        (
+            f"{norm['final']['train']:.2f} / {norm['final']['test']:.2f} px (train / "
+            f"test, two seeds) against {base['final']['train']:.2f} / "
+            f"{base['final']['test']:.2f} px, and {norm['greedy_at_step']:.1f} px "
+            f"greedy at 10,000 steps against {base['greedy_at_step']:.1f}",
+            "levers screen: standardised images",
+        )
+    )
     return out
 
 
