@@ -121,7 +121,7 @@ def _claims() -> list[tuple[str, str]]:
         (f"empty scene reaches {after['repretrain']:.2f} px", "light detection study")
     )
     scene = _json("changing_scene/light/report.json")["arms"]
-    for arm in ("frozen", "adaptive", "no_change"):
+    for arm in ("frozen", "adaptive", "paused", "no_change"):
         final = scene[arm]["final"]
         out.append(
             (
@@ -129,13 +129,14 @@ def _claims() -> list[tuple[str, str]]:
                 f"light-change report: {arm}",
             )
         )
-    ratio = scene["adaptive"]["ratio_to_reference"]
-    out.append(
-        (
-            f"{ratio['train']:.2f}× / {ratio['test']:.2f}×",
-            "light-change report: adaptive against no change",
+    for arm in ("adaptive", "paused"):
+        ratio = scene[arm]["ratio_to_reference"]
+        out.append(
+            (
+                f"{ratio['train']:.2f}× / {ratio['test']:.2f}×",
+                f"light-change report: {arm} against no change",
+            )
         )
-    )
     run = RESULTS / "precision" / "greedy_baseline_s0"
     with open(run / "metrics" / "scalars" / "greedy_fixation_error_px.csv") as f:
         greedy_curve = {int(s): float(v) for s, v in csv.reader(f)}
