@@ -160,8 +160,8 @@ def _claims() -> list[tuple[str, str]]:
             "levers screen: default, test set",
         ),
         (
-            f"greedy {rgb['greedy_at_step']:.1f} px at 10,000 steps against "
-            f"{base['greedy_at_step']:.1f}",
+            f"(greedy {rgb['greedy_at_step']:.1f} px at 10,000 steps against "
+            f"{base['greedy_at_step']:.1f})",
             "levers screen: colour input's greedy curve",
         ),
         (
@@ -174,7 +174,7 @@ def _claims() -> list[tuple[str, str]]:
     out.append(
         (
             f"{norm['final']['train']:.2f} / {norm['final']['test']:.2f} px (train / "
-            f"test, two seeds) against {base['final']['train']:.2f} / "
+            f"test) against {base['final']['train']:.2f} / "
             f"{base['final']['test']:.2f} px, and {norm['greedy_at_step']:.1f} px "
             f"greedy at 10,000 steps against {base['greedy_at_step']:.1f}",
             "levers screen: standardised images",
