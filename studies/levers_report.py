@@ -39,14 +39,13 @@ from fixrl.evaluation.greedy_curve import (
     steps_until_stays_below,
 )
 from fixrl.experiments.cases import CASES
-from fixrl.experiments.table2_stats import load_errors
+from fixrl.experiments.table2_stats import EVAL_VS_TEST, EXTRA_SETS, load_errors
+from fixrl.experiments.table2_stats import SETS as PAPER_SETS
 from fixrl.options import PositiveFloat, PositiveInt
 from fixrl.training.learning_curve import read_scalar_csv
 from fixrl.training.run_folder import RunFolder
 
-SETS = ("train", "test", "eval")
-EVAL_OVER_TEST = 1.3
-"""The evaluation-only set's target: mean e_p at most 1.3x the test set's."""
+SETS = PAPER_SETS + EXTRA_SETS  # train, test, eval
 
 
 @dataclass(frozen=True)
@@ -177,7 +176,7 @@ def summarise(runs: dict[str, list[RunFolder]], args: Options) -> dict:
         },
         "at_step": args.at_step,
         "stay_below_px": args.stay_below_px,
-        "eval_over_test_target": EVAL_OVER_TEST,
+        "eval_over_test_target": EVAL_VS_TEST,
         "cases": cases,
     }
 
