@@ -18,6 +18,8 @@ autoencoders, trained first if none are cached). Loops, side by side, alternatin
   background (``--adapt-background``, its defaults, and ``--adapt KEY=VALUE``
   overrides such as ``adapt_floor_rate=0.05``); ``adaptive_cost`` = recipe_sync /
   recipe_sync_adaptive - 1, the share of training time the adaptation adds;
+  ``recipe_sync_adaptive_baseline`` (with ``--adapt-baseline KEY=VALUE``): the same
+  with other adaptive options on top, side by side (``adaptive_cost_baseline``);
 - ``baseline_async`` / ``baseline_sync`` (with ``--baseline-root DIR``): the recipe
   of another checkout (e.g. ``git worktree add /tmp/base <commit>``), run in a
   subprocess that imports that checkout's ``fixrl``.
@@ -29,7 +31,8 @@ Timing starts at the 100th update, after the GP fit (N_gp = learning_starts here
     python benchmarks/bench_train.py [--steps 1500] [--repeats 3] \
         [--baseline-root /tmp/base] [--out docs/results/bench_train.json]
     python benchmarks/bench_train.py --adaptive --adaptive-only \
-        --adapt adapt_every=50 adapt_updates=4 adapt_lr=1e-3 adapt_floor_rate=0.05
+        --adapt adapt_every=50 adapt_updates=4 adapt_lr=1e-3 adapt_floor_rate=0.05 \
+        adapt_trim=0.05 --adapt-baseline adapt_overlap=false
 """
 
 from __future__ import annotations
@@ -81,6 +84,10 @@ class Options:
     adaptive_only: bool = False
     """With --adaptive: time recipe_sync and recipe_sync_adaptive only (the cost is
     their ratio)."""
+    adapt_baseline: tuple[str, ...] = ()
+    """With --adaptive: a second adaptive loop beside it, --adapt with these
+    KEY=VALUE options on top (e.g. adapt_overlap=false: the rounds in line), and
+    its cost (``adaptive_cost_baseline``)."""
 
 
 def bench_config(collector: str, steps: int, run_dir: str, **overrides):
@@ -297,8 +304,8 @@ def bare_loop(steps: int) -> tuple[float, float]:
 
 def main() -> None:
     args = parse(Options, description=__doc__.splitlines()[0])
-    if args.adaptive_only and not args.adaptive:
-        usage_error(Options, "--adaptive-only needs --adaptive")
+    if (args.adaptive_only or args.adapt_baseline) and not args.adaptive:
+        usage_error(Options, "--adaptive-only and --adapt-baseline need --adaptive")
     if args.baseline_root and not (Path(args.baseline_root) / "recipes").is_dir():
         usage_error(
             Options, f"--baseline-root {args.baseline_root} has no recipes/ folder"
@@ -310,6 +317,11 @@ def main() -> None:
         loops["recipe_sync_adaptive"] = lambda: recipe_rate_in(
             str(ROOT), "sync", args.steps, adapt
         )
+        if args.adapt_baseline:
+            adapt_base = {**adapt, **adapt_overrides(args.adapt_baseline)}
+            loops["recipe_sync_adaptive_baseline"] = lambda: recipe_rate_in(
+                str(ROOT), "sync", args.steps, adapt_base
+            )
     if args.baseline_root:
         base = args.baseline_root
         loops["baseline_sync"] = lambda: recipe_rate_in(base, "sync", args.steps)
@@ -335,6 +347,10 @@ def main() -> None:
     if args.adaptive:
         out["adaptive_cost"] = med["recipe_sync"] / med["recipe_sync_adaptive"] - 1
         out["adaptive_options"] = adapt
+        if args.adapt_baseline:
+            base_rate = med["recipe_sync_adaptive_baseline"]
+            out["adaptive_cost_baseline"] = med["recipe_sync"] / base_rate - 1
+            out["adaptive_baseline_options"] = adapt_base
     if args.baseline_root and not args.adaptive_only:
         out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
         out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]

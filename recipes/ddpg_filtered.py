@@ -250,6 +250,8 @@ def train(
                 break
     bar.close()
     greedy.close()
+    if adaptation is not None:
+        adaptation.close()
     collector.shutdown()
     if env is not None:
         env.close()

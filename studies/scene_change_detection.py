@@ -187,6 +187,8 @@ def run_arm(args: Options, arm: str) -> dict:
             rows.append(window_row(frames, step, gp_filter, drift))
             window = []
     bar.close()
+    if adaptation is not None:
+        adaptation.close()
     env.close()
     seconds = time.time() - start
     return {"config": dataclasses.asdict(cfg), "seconds": seconds, "windows": rows}

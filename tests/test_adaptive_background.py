@@ -241,3 +241,95 @@ def test_the_log_measures_the_detector_near_fixation_only():
     assert out["detection_px"] == pytest.approx(3.0)
     assert out["detection_impulses"] == pytest.approx(2 / 5)
     assert near_fixation_detection(nxt.exclude(keys.DETECTION_LEFT)) == {}
+
+
+def _rounds(adapter: OnlineAdapter, rounds: range) -> list[dict]:
+    """Feed ``rounds`` batches of a brightening table, one round each; after each,
+    the detector's (``autoencoders``) and the trained weights."""
+    out = []
+    for i in rounds:
+        frames = _table(4, 0.5 + 0.05 * i)
+        adapter.observe([frames], [torch.ones(4, SIZE, SIZE, dtype=torch.bool)])
+        adapter.step()
+        out.append(
+            {
+                "live": copy.deepcopy(adapter.autoencoders[0].state_dict()),
+                "trained": copy.deepcopy(adapter.trained[0].state_dict()),
+            }
+        )
+    return out
+
+
+def _equal(a: dict, b: dict) -> bool:
+    return all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_overlapped_rounds_are_the_in_line_rounds_one_round_later():
+    """--adapt-overlap: the rounds run on a thread, on a copy; the detector's
+    autoencoders after round k are exactly the in-line adapter's after round k - 1
+    (where the steps ran changes no number), and the copy's are its round k's."""
+    kwargs = dict(lr=3e-3, every=4, batch=4, updates=2, memory=6, seed=3)
+    in_line = _rounds(OnlineAdapter([_autoencoder()], **kwargs), range(4))
+    overlapped = OnlineAdapter([_autoencoder()], overlap=True, **kwargs)
+    pretrained = copy.deepcopy(overlapped.autoencoders[0].state_dict())
+    out = _rounds(overlapped, range(4))
+    overlapped.wait()
+    assert _equal(out[0]["live"], pretrained)  # round 1 is still running
+    for k in range(1, 4):
+        assert _equal(out[k]["live"], in_line[k - 1]["live"])
+    assert _equal(overlapped.trained[0].state_dict(), in_line[3]["live"])
+    assert overlapped.take() is not None  # the last round, taken on demand
+    assert _equal(overlapped.autoencoders[0].state_dict(), in_line[3]["live"])
+
+
+def test_an_overlapped_adapter_resumes_exactly_with_a_round_pending():
+    """A state saved while a round runs (it is waited for, not taken) restores the
+    detector's weights, the trained copy and the pending round: the resumed adapter
+    continues like the uninterrupted one."""
+    kwargs = dict(every=4, batch=4, updates=2, memory=6, overlap=True)
+    whole = OnlineAdapter([_autoencoder()], **kwargs)
+    _rounds(whole, range(3))
+    state = copy.deepcopy(whole.state_dict())
+    assert state["pending"] and state["pending_loss"] is not None
+    after = _rounds(whole, range(3, 5))
+    resumed = OnlineAdapter([_autoencoder(5)], **kwargs)
+    resumed.load_state_dict(state)
+    again = _rounds(resumed, range(3, 5))
+    for a, b in zip(after, again, strict=True):
+        assert _equal(a["live"], b["live"]) and _equal(a["trained"], b["trained"])
+
+
+def test_a_failed_overlapped_round_is_raised_in_the_caller():
+    adapter = OnlineAdapter([_autoencoder()], every=1, batch=2, overlap=True)
+    adapter.observe(
+        [torch.rand(2, 3, SIZE, SIZE)], [torch.ones(2, SIZE, SIZE, dtype=bool)]
+    )
+    adapter.step()  # three channels into a one-channel autoencoder: fails there
+    with pytest.raises(RuntimeError, match="update round failed"):
+        adapter.wait()
+
+
+def test_the_drift_against_the_pretrained_scene_ignores_where_the_policy_looks():
+    """With ``expected`` (the empty scene's error at each frame's pose), a policy
+    moving between poses of low and high background error reads no drift, where the
+    run's first frames as reference would; the same poses with twice the error
+    (a change of light) read 2."""
+    keep = blob_keep(SIZE, torch.full((4, 2), 8.0), radius=3.0)[None]
+    poses = [torch.full((1, 4, SIZE, SIZE), level) for level in (0.1, 0.3, 0.05)]
+    pretrained = DriftSignal(smoothing=0.5)
+    first_frames = DriftSignal(window=4, smoothing=0.5)
+    for expected in [poses[0]] + [poses[1]] * 10:  # calibrated, then looks away
+        assert pretrained.update(expected, keep, expected).item() == pytest.approx(1.0)
+        first_frames.update(expected, keep)
+    assert first_frames.ratio.item() > 2.9  # it reads the pose, not the scene
+    for _ in range(30):
+        for expected in poses:
+            ratio = pretrained.update(2 * expected, keep, expected)
+    assert ratio.item() == pytest.approx(2.0, rel=1e-3)
+    state = copy.deepcopy(pretrained.state_dict())
+    again = DriftSignal(smoothing=0.5)
+    again.load_state_dict(state)
+    assert torch.equal(
+        again.update(poses[0], keep, poses[0]),
+        pretrained.update(poses[0], keep, poses[0]),
+    )

@@ -30,6 +30,8 @@ BAD = {
     "adapt_memory": 0,
     "adapt_trim": 1.0,
     "adapt_pause_drift": -1.0,
+    "adapt_overlap": "yes",
+    "adapt_drift_reference": "yesterday",
     "adapt_floor_rate": 1.5,
     "repretrain_on_change": "yes",
     "total_steps": -5,
@@ -154,7 +156,8 @@ def test_range_bounds_and_text():
 def test_options_that_need_another_option_name_it():
     """The colour augmentation needs the colour policy input; a gray policy input of
     another size needs a detector that does not read it; pausing on the drift
-    needs the adaptive background and a ratio above 1."""
+    needs the adaptive background and a ratio above 1; the drift against the
+    pretrained scene needs the background floor."""
     base = learner_config("tiny")
     with pytest.raises(ValueError, match="needs --policy-input rgb"):
         validate(dataclasses.replace(base, policy_color_augment=True))
@@ -167,3 +170,10 @@ def test_options_that_need_another_option_name_it():
     with pytest.raises(ValueError, match="needs --adapt-background and a ratio above"):
         validate(dataclasses.replace(sync, adapt_pause_drift=0.9))
     validate(dataclasses.replace(sync, adapt_pause_drift=1.5))
+    with pytest.raises(ValueError, match="--adapt-drift-reference first_frames"):
+        validate(dataclasses.replace(sync, detector_floor=False))
+    validate(
+        dataclasses.replace(
+            sync, detector_floor=False, adapt_drift_reference="first_frames"
+        )
+    )

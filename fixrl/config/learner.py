@@ -265,13 +265,23 @@ class LearnerConfig:
     floor also left out of the loss (``trim_keep``): the target where the
     detection missed it (0: the detection's disc only)."""
     adapt_memory: PositiveInt = 2000
+    """Recent frames per camera the updates draw from."""
+    adapt_overlap: bool = True
+    """Run each round of updates on a second thread, on a copy of the autoencoders
+    that the detector takes over at the next round (one round later; as
+    reproducible as in line): a sync run's second core does the updates while the
+    first collects and learns. false: in line, taken at once (the light-change runs
+    of docs/results/changing_scene/light were made so)."""
+    adapt_drift_reference: Literal["pretraining", "first_frames"] = "pretraining"
+    """What the background drift is measured against: 'pretraining', the empty
+    scene's error at each frame's pose in the background floor's maps (needs
+    --detector-floor true); 'first_frames', the run's first adapt_every frames."""
     adapt_pause_drift: NonNegativeFloat = 0.0
     """While the background drift of either camera is above this ratio, the learner
     stores no transition and makes no update: their rewards come from a detector
     the scene has left, and a policy trained on them learns the detector's errors;
     pi keeps acting, so that the autoencoders adapt on its frames (0: never
     pause; otherwise above 1, the drift's level before a change)."""
-    """Recent frames per camera the updates draw from."""
     adapt_floor_rate: Annotated[float, Range(0, 1)] = 0.0
     """How far each frame moves the background floor of its nearest grid pose
     towards the adapted autoencoders' error outside the blob (0: the floor stays
@@ -371,6 +381,16 @@ def validate(cfg: LearnerConfig) -> None:
             f"autoencoders (got collector={cfg.collector!r}, reward={cfg.reward!r}, "
             f"detection={cfg.detection!r}): the updates change the env's own "
             "autoencoders, in this process"
+        )
+    if (
+        cfg.adapt_background
+        and cfg.adapt_drift_reference == "pretraining"
+        and not cfg.detector_floor
+    ):
+        raise ValueError(
+            "adapt_drift_reference='pretraining' reads the background floor's maps of "
+            "the empty scene, and detector_floor=False has none: pass "
+            "--detector-floor true, or --adapt-drift-reference first_frames"
         )
     if cfg.adapt_pause_drift and (
         not cfg.adapt_background or cfg.adapt_pause_drift <= 1.0

@@ -60,6 +60,8 @@ BEFORE: dict[str, object] = {
     "adapt_memory": 2000,
     "adapt_trim": 0.0,  # the detection's disc only
     "adapt_pause_drift": 0.0,  # the learner never paused
+    "adapt_overlap": False,  # the updates ran in line
+    "adapt_drift_reference": "first_frames",
     "adapt_floor_rate": 0.0,  # the floor stayed the pretrained one
     "repretrain_on_change": False,
 }
@@ -72,7 +74,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"adapt_floor_rate", "repretrain_on_change", "updates_per_step"}
     | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
     | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
-    | {"adapt_trim", "adapt_pause_drift"}
+    | {"adapt_trim", "adapt_pause_drift", "adapt_overlap", "adapt_drift_reference"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

@@ -14,12 +14,17 @@ environment", so a plain update would learn the target as background. Here:
   that a target the detection missed (a policy that lost it, a detector the change
   broke) stays out of the loss too.
 - ``DriftSignal``: the mean reconstruction error outside the blob, smoothed, against
-  its level on the pretraining images. It rises when the scene changes under the
-  autoencoders and stays near 1 while it does not.
+  its level on the pretraining images (the empty scene's error at each frame's own
+  pose, from the background floor's maps) or, without them, on the run's first
+  frames. It rises when the scene changes under the autoencoders and stays near 1
+  while it does not.
 - ``OnlineAdapter``: a ring buffer of recent frames with their keep masks, and a few
   Adam steps on the masked loss every ``every`` observed frames; its ``state_dict``
   holds the weights, the optimizer, the buffer and its generator, so a checkpointed
-  run resumes it exactly.
+  run resumes it exactly. With ``overlap`` the steps run on a second thread, on a
+  copy of the autoencoders that the detector's take over at the next round: the
+  detector sees each round's result one round later, the same on any machine, and
+  the training loop does not wait for it.
 - ``FloorFollower``: the background floor (``fixrl.transforms.background``) follows
   the adapted autoencoders. The empty scene cannot be seen again (the object is in
   every frame), so each frame's error outside the blob is folded into the floor view
@@ -29,6 +34,8 @@ environment", so a plain update would learn the target as background. Here:
 
 from __future__ import annotations
 
+import copy
+import threading
 from collections.abc import Sequence
 
 import torch
@@ -79,9 +86,13 @@ class DriftSignal:
 
     ``reference``: the level the autoencoders were made for, one number per camera;
     None: the mean over the first ``window`` frames ``update`` sees (a run's first
-    frames, in the scene the autoencoders were pretrained on). ``update`` folds a
-    batch's mean error over kept pixels into an exponential average; ``ratio`` is
-    that average over the reference (1: no drift; None while calibrating)."""
+    frames, in the scene the autoencoders were pretrained on), unless ``update`` is
+    given ``expected``, the error each frame should have in the pretrained scene
+    (the empty scene's error map at its pose): then the reference is that map's
+    mean over the same kept pixels, averaged like the level, so that a policy
+    looking elsewhere does not read as drift. ``update`` folds a batch's mean
+    error over kept pixels into an exponential average; ``ratio`` is that average
+    over the reference (1: no drift; None while calibrating)."""
 
     def __init__(
         self,
@@ -106,10 +117,28 @@ class DriftSignal:
             raise ValueError(f"DriftSignal needs positive references, got {reference}")
         self.reference, self.level = reference, reference.clone()
 
-    def update(self, errors: torch.Tensor, keep: torch.Tensor) -> torch.Tensor | None:
-        """(cameras, N, S, S) error maps and keep masks -> the new ratio per camera."""
+    def update(
+        self,
+        errors: torch.Tensor,
+        keep: torch.Tensor,
+        expected: torch.Tensor | None = None,
+    ) -> torch.Tensor | None:
+        """(cameras, N, S, S) error maps and keep masks (and ``expected`` maps) ->
+        the new ratio per camera."""
         kept = keep.to(errors.dtype)
         error_sum, pixels = (errors * kept).sum((-1, -2, -3)), kept.sum((-1, -2, -3))
+        if expected is not None:  # the pretrained scene's error at these poses
+            batch = error_sum / pixels.clamp(1.0)
+            floor = ((expected * kept).sum((-1, -2, -3)) / pixels.clamp(1.0)).clamp(
+                min=1e-6
+            )
+            if self.reference is None:
+                self.reference, self.level = floor, batch
+            else:
+                s = self.smoothing
+                self.reference = (1 - s) * self.reference + s * floor
+                self.level = (1 - s) * self.level + s * batch
+            return self.ratio
         if self.reference is None:
             self._sum = error_sum if self._sum is None else self._sum + error_sum
             self._count = pixels if self._count is None else self._count + pixels
@@ -147,7 +176,14 @@ class OnlineAdapter:
     their keep masks in a ring buffer of ``memory`` frames; every ``every`` observed
     frames ``step`` draws ``batch`` of them per camera and takes ``updates`` Adam
     steps of ``lr`` on the masked loss. The cost per frame is about
-    ``updates * batch / every`` autoencoder passes forward and backward."""
+    ``updates * batch / every`` autoencoder passes forward and backward.
+
+    ``overlap``: the steps of a round run on a second thread, on ``trained`` (a copy
+    of ``autoencoders``), while the caller goes on; the next round first waits for
+    them and copies ``trained`` into ``autoencoders`` in place. The detector's
+    models so lag the trained ones by one round, deterministically: the draws are
+    made by the caller, and where the steps run changes no number. Without it the
+    steps run in the call and ``trained`` is ``autoencoders``."""
 
     def __init__(
         self,
@@ -159,6 +195,7 @@ class OnlineAdapter:
         updates: int = 1,
         memory: int = 2000,
         seed: int = 0,
+        overlap: bool = False,
     ):
         for name, value in (("every", every), ("batch", batch), ("memory", memory)):
             if value < 1:
@@ -168,9 +205,15 @@ class OnlineAdapter:
                 f"OnlineAdapter needs updates >= 0 and lr > 0, got {updates}, {lr}"
             )
         self.autoencoders = list(autoencoders)
+        self.overlap = overlap
+        self.trained = (
+            [copy.deepcopy(ae) for ae in self.autoencoders]
+            if overlap
+            else self.autoencoders
+        )
         self.every, self.batch, self.updates = every, batch, updates
         self.memory = memory
-        params = [p for ae in self.autoencoders for p in ae.parameters()]
+        params = [p for ae in self.trained for p in ae.parameters()]
         for param in params:  # a detector's autoencoders are frozen until now
             param.requires_grad_(True)
         self.optimizer = torch.optim.Adam(params, lr=lr)
@@ -179,6 +222,9 @@ class OnlineAdapter:
         self.keeps: list[torch.Tensor | None] = [None] * len(self.autoencoders)
         self.count = 0  # frames observed (per camera)
         self.since = 0  # frames observed since the last update
+        self._thread: threading.Thread | None = None
+        self._outcome: dict = {}  # the running round's loss or error
+        self.pending = False  # trained holds a round the detector has not taken
 
     def observe(self, images: Sequence[torch.Tensor], keeps: Sequence[torch.Tensor]):
         """Store one batch of frames per camera (the newest replace the oldest)."""
@@ -200,31 +246,91 @@ class OnlineAdapter:
         return self.since >= self.every and self.count > 0
 
     def step(self) -> float | None:
-        """The updates, when due: the mean masked loss before them (None: not due)."""
+        """The round, when due: the mean masked loss before its steps (None: not
+        due). With ``overlap``: the previous round's, whose result the detector's
+        autoencoders take now (None for the first round)."""
         if not self.due:
             return None
         self.since = 0
         stored = min(self.count, self.memory)
-        losses = []
-        for ae in self.autoencoders:
-            ae.train()
+        draws = []  # drawn here, in the caller's order: the same on any thread
         for _ in range(self.updates):
             index = torch.randint(stored, (self.batch,), generator=self.generator)
+            draws.append(
+                [
+                    (f[index], k[index])
+                    for f, k in zip(self.frames, self.keeps, strict=True)
+                ]
+            )
+        if not self.overlap:
+            return self._round(draws)
+        loss = self.take()
+        self._outcome = {}
+        self._thread = threading.Thread(
+            target=self._run, args=(draws,), name="fixrl-adapter"
+        )
+        self._thread.start()
+        return loss
+
+    def take(self) -> float | None:
+        """Wait for the running round (``overlap``) and copy its result into the
+        detector's autoencoders; its loss (None: no round was pending)."""
+        loss = self.wait()
+        if not self.pending:
+            return None
+        with torch.no_grad():
+            for ae, trained in zip(self.autoencoders, self.trained, strict=True):
+                for live, new in zip(
+                    ae.state_dict().values(),
+                    trained.state_dict().values(),
+                    strict=True,
+                ):
+                    live.copy_(new)
+        self.pending = False
+        return loss
+
+    def wait(self) -> float | None:
+        """Wait for the running round, if any, and return its loss."""
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+            if "error" in self._outcome:
+                raise RuntimeError("the adapter's update round failed") from (
+                    self._outcome.pop("error")
+                )
+            self.pending = True
+        return self._outcome.get("loss")
+
+    def _run(self, draws: list) -> None:
+        try:
+            self._outcome["loss"] = self._round(draws)
+        except BaseException as error:  # re-raised by wait(), in the caller
+            self._outcome["error"] = error
+
+    def _round(self, draws: list) -> float | None:
+        """The Adam steps on ``draws``: per step, per camera, (frames, keeps)."""
+        losses = []
+        for ae in self.trained:
+            ae.train()
+        for batches in draws:
             loss = torch.zeros(())
-            for c, ae in enumerate(self.autoencoders):
-                x = self.frames[c][index].float() / 255.0
-                loss = loss + masked_reconstruction_loss(x, ae(x), self.keeps[c][index])
+            for ae, (frames, keep) in zip(self.trained, batches, strict=True):
+                x = frames.float() / 255.0
+                loss = loss + masked_reconstruction_loss(x, ae(x), keep)
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
-            losses.append(float(loss.detach()) / len(self.autoencoders))
-        for ae in self.autoencoders:
+            losses.append(float(loss.detach()) / len(self.trained))
+        for ae in self.trained:
             ae.eval()
         return sum(losses) / len(losses) if losses else None
 
     def state_dict(self) -> dict:
-        """Everything a resumed run needs to continue the adaptation exactly."""
-        return {
+        """Everything a resumed run needs to continue the adaptation exactly (a
+        running round is waited for, not taken: the detector takes it when it
+        would have)."""
+        self.wait()
+        state = {
             "autoencoders": [ae.state_dict() for ae in self.autoencoders],
             "optimizer": self.optimizer.state_dict(),
             "generator": self.generator.get_state(),
@@ -233,10 +339,22 @@ class OnlineAdapter:
             "count": self.count,
             "since": self.since,
         }
+        if self.overlap:
+            state["trained"] = [ae.state_dict() for ae in self.trained]
+            state["pending"] = self.pending
+            state["pending_loss"] = self._outcome.get("loss")
+        return state
 
     def load_state_dict(self, state: dict) -> None:
+        self.wait()
         for ae, weights in zip(self.autoencoders, state["autoencoders"], strict=True):
             ae.load_state_dict(weights)
+        if self.overlap:  # a state saved without overlap: trained = the detector's
+            trained = state.get("trained", state["autoencoders"])
+            for ae, weights in zip(self.trained, trained, strict=True):
+                ae.load_state_dict(weights)
+            self.pending = bool(state.get("pending", False))
+            self._outcome = {"loss": state.get("pending_loss")}
         self.optimizer.load_state_dict(state["optimizer"])
         self.generator.set_state(state["generator"])
         self.frames = [None if f is None else f.clone() for f in state["frames"]]

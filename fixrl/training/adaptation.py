@@ -4,16 +4,21 @@ Each collected batch brings, per camera, the detector's small images and the
 detections; ``BackgroundAdaptation`` masks a disc of ``adapt_mask_px`` around each
 detection (and, with ``adapt_trim``, each frame's most anomalous pixels above the
 background floor), measures the background error outside it (the drift, against
-its level over the run's first ``adapt_every`` frames, which the autoencoders were
-pretrained for) and hands the frames to an ``OnlineAdapter``, whose updates change
-the env's own autoencoders in place (a synchronous collector's env lives in this
-process). The background floor, when the detector has one, follows the adapted
-autoencoders (``FloorFollower``, at ``adapt_floor_rate``; 0 keeps the pretrained
-one). With ``adapt_pause_drift``, ``paused`` says when the drift is too high for
-the detections to be trusted: the learner then stores and learns nothing.
+the pretrained empty scene's error at each frame's pose, or with
+``adapt_drift_reference='first_frames'`` against the run's first ``adapt_every``
+frames) and hands the frames to an ``OnlineAdapter``, whose updates change the
+env's own autoencoders in place (a synchronous collector's env lives in this
+process; with ``adapt_overlap`` the updates run on a second thread and the env's
+autoencoders take them one round later). The background floor, when the detector
+has one, follows the adapted autoencoders (``FloorFollower``, at
+``adapt_floor_rate``; 0 keeps the pretrained one). With ``adapt_pause_drift``,
+``paused`` says when the drift is too high for the detections to be trusted: the
+learner then stores and learns nothing.
 """
 
 from __future__ import annotations
+
+import copy
 
 import torch
 from tensordict import TensorDictBase
@@ -60,8 +65,8 @@ class BackgroundAdaptation:
             updates=cfg.adapt_updates,
             memory=cfg.adapt_memory,
             seed=cfg.seed,
+            overlap=cfg.adapt_overlap,
         )
-        # the reference: the run's first frames, in the scene of the pretraining
         self.drift = DriftSignal(window=cfg.adapt_every)
         background = detection.background
         self.background, self.trim = background, cfg.adapt_trim
@@ -72,6 +77,18 @@ class BackgroundAdaptation:
             if background is not None and cfg.adapt_floor_rate > 0
             else None
         )
+        # the drift's reference: the empty scene's error at each frame's pose, as
+        # pretraining measured it (a copy, when the floor follows the adaptation),
+        # or the run's first frames
+        self.pretrained = None
+        if cfg.adapt_drift_reference == "pretraining":
+            if background is None:
+                raise ValueError(
+                    "adapt_drift_reference='pretraining' needs the detector's "
+                    "background floor (--detector-floor true)"
+                )
+            follows = self.floor is not None
+            self.pretrained = copy.deepcopy(background) if follows else background
 
     def __call__(self, batch: TensorDictBase) -> dict[str, float]:
         """Measure and store one batch of frames; update when due. The metrics."""
@@ -99,7 +116,12 @@ class BackgroundAdaptation:
         if self.floor is not None:  # the empty scene's error, as the models see it
             for c in range(len(CAMS)):
                 self.floor.observe(c, q[:, c], q[:, 2], errors[c], keep[c])
-        ratio = self.drift.update(errors, keep)
+        expected = None
+        if self.pretrained is not None:
+            expected = torch.stack(
+                [self.pretrained.view(c, q[:, c], q[:, 2]) for c in range(len(CAMS))]
+            )
+        ratio = self.drift.update(errors, keep, expected)
         metrics = {}
         if ratio is not None:
             named = zip(CAMS, ratio.tolist(), strict=True)
@@ -113,6 +135,10 @@ class BackgroundAdaptation:
         if loss is not None:
             metrics["adapt_loss"] = loss
         return metrics
+
+    def close(self) -> None:
+        """Wait for a round of updates still running (``adapt_overlap``)."""
+        self.adapter.wait()
 
     @property
     def paused(self) -> bool:

@@ -88,6 +88,12 @@ class BackgroundErrors(nn.Module):
         dilated = F.max_pool2d(worst.reshape(-1, 1, h, w), 3, stride=1, padding=1)
         return dilated.reshape(*lead, h, w)
 
+    def view(self, camera: int, pan: torch.Tensor, tilt: torch.Tensor) -> torch.Tensor:
+        """(...,) joints -> (..., S, S) float: the empty scene's error map at the
+        nearest grid pose, as pretraining measured it (no max, no dilation)."""
+        i, j = self.nearest_pose(camera, pan, tilt)
+        return getattr(self, f"maps_{camera}")[i, j].float().div_(255.0)
+
     def nearest_pose(
         self, camera: int, pan: torch.Tensor, tilt: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
