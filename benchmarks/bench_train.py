@@ -368,8 +368,9 @@ def main() -> None:
 
 
 def adapt_overrides(words: tuple[str, ...]) -> dict:
-    """``--adapt`` KEY=VALUE words as learner options, typed like their fields."""
-    from fixrl.config.learner import LearnerConfig
+    """``--adapt`` KEY=VALUE words as learner options, read by the learner's own
+    parser (so that ``adapt_overlap=false`` is False)."""
+    from fixrl.config.learner import LearnerConfig, parse_learner_args
 
     fields = {
         f.name: f
@@ -384,7 +385,8 @@ def adapt_overrides(words: tuple[str, ...]) -> dict:
                 Options,
                 f"--adapt {word!r} must be KEY=VALUE with KEY one of {sorted(fields)}",
             )
-        out[key] = type(fields[key].default)(value)
+        cfg = parse_learner_args([f"--{key.replace('_', '-')}", value])
+        out[key] = getattr(cfg, key)
     return out
 
 
