@@ -243,15 +243,16 @@ def plot(runs: dict[str, RunFolder], report: dict, out: Path) -> None:
         if len(f_steps) > 1:
             rate = np.diff(dropped) / np.diff(f_steps)
             axes[2].plot(f_steps[1:], 100 * rate, color=colour, lw=0.8, label=arm)
-    labels = (
-        "e_p (px): greedy (dots), training (line)",
-        "detection median near fixation (px, rolling)",
-        "GP filter drop rate (%)",
+    panels = (  # (y label, title): short labels, so that they do not overlap
+        ("e_p (px)", "fixation error: greedy (dots), training (line)"),
+        ("detection (px)", "the detector near fixation: rolling median"),
+        ("drops (%)", "the GP filter's drop rate"),
     )
-    for ax, label in zip(axes, labels, strict=True):
+    for ax, (label, title) in zip(axes, panels, strict=True):
         for step in report["change_steps"]:
             ax.axvline(step, color="k", ls="--", lw=0.8)
         ax.set_ylabel(label)
+        ax.set_title(title, fontsize=9, loc="left")
         ax.grid(alpha=0.3)
     axes[0].set_yscale("log")
     axes[1].set_yscale("log")
