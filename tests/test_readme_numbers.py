@@ -71,6 +71,14 @@ def _claims() -> list[tuple[str, str]]:
     greedy = _json("bench_greedy_eval.json")
     out.append((f"+{100 * greedy['cost']:.1f} % training time", "bench_greedy_eval"))
     out.append((f"{greedy['greedy_s_per_eval']:.1f} s each", "bench_greedy_eval"))
+    overlap = _json("bench_adaptive_overlap.json")
+    out.append(
+        (
+            f"(the default) {100 * overlap['adaptive_cost']:.0f} % of the sync loop's "
+            f"time, in line {100 * overlap['adaptive_cost_baseline']:.0f} %",
+            "bench_adaptive_overlap.json",
+        )
+    )
     evaluation = _json("bench_eval.json")["median_seconds"]
     out.append(
         (
