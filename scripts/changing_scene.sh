@@ -20,10 +20,9 @@
 # steps, no change). ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
 # ";" (default: "adaptive", 5 % of each frame trimmed from the loss, and "paused",
 # the same with the learner paused while the drift is above 1.5).
-# docs/results/changing_scene/light ran before the adaptive rounds overlapped and the
-# drift was measured against the pretrained scene (--adapt-overlap and
-# --adapt-drift-reference pretraining, the defaults since): add
-# "--adapt-overlap false --adapt-drift-reference first_frames" to OPTS to rerun them.
+# docs/results/changing_scene/light ran before the adaptive rounds overlapped
+# (--adapt-overlap, the default since): add "--adapt-overlap false" to OPTS to rerun
+# them exactly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"

@@ -170,10 +170,7 @@ def test_options_that_need_another_option_name_it():
     with pytest.raises(ValueError, match="needs --adapt-background and a ratio above"):
         validate(dataclasses.replace(sync, adapt_pause_drift=0.9))
     validate(dataclasses.replace(sync, adapt_pause_drift=1.5))
+    floorless = dataclasses.replace(sync, detector_floor=False)
     with pytest.raises(ValueError, match="--adapt-drift-reference first_frames"):
-        validate(dataclasses.replace(sync, detector_floor=False))
-    validate(
-        dataclasses.replace(
-            sync, detector_floor=False, adapt_drift_reference="first_frames"
-        )
-    )
+        validate(dataclasses.replace(floorless, adapt_drift_reference="pretraining"))
+    validate(floorless)

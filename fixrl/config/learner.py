@@ -272,10 +272,13 @@ class LearnerConfig:
     reproducible as in line): a sync run's second core does the updates while the
     first collects and learns. false: in line, taken at once (the light-change runs
     of docs/results/changing_scene/light were made so)."""
-    adapt_drift_reference: Literal["pretraining", "first_frames"] = "pretraining"
-    """What the background drift is measured against: 'pretraining', the empty
-    scene's error at each frame's pose in the background floor's maps (needs
-    --detector-floor true); 'first_frames', the run's first adapt_every frames."""
+    adapt_drift_reference: Literal["first_frames", "pretraining"] = "first_frames"
+    """What the background drift is measured against: 'first_frames', the run's
+    first adapt_every frames; 'pretraining', the empty scene's error at each
+    frame's pose in the background floor's maps (needs --detector-floor true). On
+    the light-change detection study the second read 1.84 at its first window (the
+    first frames 1.48) and 0.98-1.25 before the change (0.86-0.97):
+    docs/results/changing_scene/README.md."""
     adapt_pause_drift: NonNegativeFloat = 0.0
     """While the background drift of either camera is above this ratio, the learner
     stores no transition and makes no update: their rewards come from a detector
@@ -390,7 +393,8 @@ def validate(cfg: LearnerConfig) -> None:
         raise ValueError(
             "adapt_drift_reference='pretraining' reads the background floor's maps of "
             "the empty scene, and detector_floor=False has none: pass "
-            "--detector-floor true, or --adapt-drift-reference first_frames"
+            "--detector-floor true, or --adapt-drift-reference first_frames (the "
+            "default)"
         )
     if cfg.adapt_pause_drift and (
         not cfg.adapt_background or cfg.adapt_pause_drift <= 1.0

@@ -4,10 +4,10 @@ Each collected batch brings, per camera, the detector's small images and the
 detections; ``BackgroundAdaptation`` masks a disc of ``adapt_mask_px`` around each
 detection (and, with ``adapt_trim``, each frame's most anomalous pixels above the
 background floor), measures the background error outside it (the drift, against
-the pretrained empty scene's error at each frame's pose, or with
-``adapt_drift_reference='first_frames'`` against the run's first ``adapt_every``
-frames) and hands the frames to an ``OnlineAdapter``, whose updates change the
-env's own autoencoders in place (a synchronous collector's env lives in this
+its level over the run's first ``adapt_every`` frames, or with
+``adapt_drift_reference='pretraining'`` against the pretrained empty scene's error
+at each frame's pose) and hands the frames to an ``OnlineAdapter``, whose updates
+change the env's own autoencoders in place (a synchronous collector's env lives in this
 process; with ``adapt_overlap`` the updates run on a second thread and the env's
 autoencoders take them one round later). The background floor, when the detector
 has one, follows the adapted autoencoders (``FloorFollower``, at
@@ -77,9 +77,9 @@ class BackgroundAdaptation:
             if background is not None and cfg.adapt_floor_rate > 0
             else None
         )
-        # the drift's reference: the empty scene's error at each frame's pose, as
-        # pretraining measured it (a copy, when the floor follows the adaptation),
-        # or the run's first frames
+        # the drift's reference: the run's first frames, or the empty scene's error
+        # at each frame's pose, as pretraining measured it (a copy, when the floor
+        # follows the adaptation)
         self.pretrained = None
         if cfg.adapt_drift_reference == "pretraining":
             if background is None:
