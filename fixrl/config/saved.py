@@ -19,6 +19,10 @@ from fixrl.config.migrate import (
 )
 
 LEARNER_FIELDS = frozenset(f.name for f in dataclasses.fields(LearnerConfig))
+ONLY_WITH = {"adapt_overlap": "adapt_background"}
+"""Options that change nothing while the option they name is off: the fingerprint
+leaves them out then (``adapt_overlap`` defaults to true, where every run before it
+had false, and only adaptive runs have rounds to overlap)."""
 
 
 def fingerprint(cfg: LearnerConfig) -> str:
@@ -29,7 +33,9 @@ def fingerprint(cfg: LearnerConfig) -> str:
     stable = {
         k: v
         for k, v in values.items()
-        if k not in volatile and not (k in ADDED_AFTER_FINGERPRINT and v == BEFORE[k])
+        if k not in volatile
+        and not (k in ADDED_AFTER_FINGERPRINT and v == BEFORE[k])
+        and not (k in ONLY_WITH and not values[ONLY_WITH[k]])
     }
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 
