@@ -20,9 +20,8 @@
 # steps, no change). ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
 # ";" (default: "adaptive", 5 % of each frame trimmed from the loss, and "paused",
 # the same with the learner paused while the drift is above 1.5).
-# docs/results/changing_scene/light ran before the adaptive rounds overlapped
-# (--adapt-overlap, the default since): add "--adapt-overlap false" to OPTS to rerun
-# them exactly.
+# The adaptive arms run their rounds in line (bitwise reproducible); add
+# "--adapt-overlap true" to OPTS for the faster, overlapped ones.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"

@@ -74,8 +74,9 @@ def _claims() -> list[tuple[str, str]]:
     overlap = _json("bench_adaptive_overlap.json")
     out.append(
         (
-            f"(the default) {100 * overlap['adaptive_cost']:.0f} % of the sync loop's "
-            f"time, in line {100 * overlap['adaptive_cost_baseline']:.0f} %",
+            f"(`--adapt-overlap`) {100 * overlap['adaptive_cost']:.0f} % of the sync "
+            f"loop's time, in line (the default) "
+            f"{100 * overlap['adaptive_cost_baseline']:.0f} %",
             "bench_adaptive_overlap.json",
         )
     )

@@ -117,10 +117,10 @@ def test_a_new_option_at_its_default_keeps_old_fingerprints():
     assert fingerprint(LearnerConfig(reward="noisy", seed=3)) == "85c5044ae4e2bbdd"
     on = dataclasses.replace(LearnerConfig(), filter_two_step=True)
     assert fingerprint(on) != fingerprint(LearnerConfig())
-    # adapt_overlap (default true, false before it) counts only in adaptive runs
-    in_line = dataclasses.replace(LearnerConfig(), adapt_overlap=False)
-    assert fingerprint(in_line) == fingerprint(LearnerConfig())
+    # adapt_overlap counts only in adaptive runs
+    overlapped = dataclasses.replace(LearnerConfig(), adapt_overlap=True)
+    assert fingerprint(overlapped) == fingerprint(LearnerConfig())
     adaptive = dataclasses.replace(LearnerConfig(), adapt_background=True)
     assert fingerprint(adaptive) != fingerprint(
-        dataclasses.replace(adaptive, adapt_overlap=False)
+        dataclasses.replace(adaptive, adapt_overlap=True)
     )

@@ -266,12 +266,14 @@ class LearnerConfig:
     detection missed it (0: the detection's disc only)."""
     adapt_memory: PositiveInt = 2000
     """Recent frames per camera the updates draw from."""
-    adapt_overlap: bool = True
+    adapt_overlap: bool = False
     """Run each round of updates on a second thread, on a copy of the autoencoders
-    that the detector takes over at the next round (one round later; as
-    reproducible as in line): a sync run's second core does the updates while the
-    first collects and learns. false: in line, taken at once (the light-change runs
-    of docs/results/changing_scene/light were made so)."""
+    that the detector takes over at the next round (one round later): a sync run's
+    second core does the updates while the first collects and learns. Not bitwise
+    reproducible in a run: the round's convolutions read torch's global oneDNN
+    switch, which the detector's small-batch forward turns off and on
+    (fixrl/models/stacked.py), so their float rounding depends on timing. false (the
+    default): in line, taken at once, bitwise reproducible."""
     adapt_drift_reference: Literal["first_frames", "pretraining"] = "first_frames"
     """What the background drift is measured against: 'first_frames', the run's
     first adapt_every frames; 'pretraining', the empty scene's error at each

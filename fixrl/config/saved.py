@@ -21,8 +21,7 @@ from fixrl.config.migrate import (
 LEARNER_FIELDS = frozenset(f.name for f in dataclasses.fields(LearnerConfig))
 ONLY_WITH = {"adapt_overlap": "adapt_background"}
 """Options that change nothing while the option they name is off: the fingerprint
-leaves them out then (``adapt_overlap`` defaults to true, where every run before it
-had false, and only adaptive runs have rounds to overlap)."""
+leaves them out then (only adaptive runs have rounds to overlap)."""
 
 
 def fingerprint(cfg: LearnerConfig) -> str:

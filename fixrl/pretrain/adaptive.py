@@ -23,8 +23,8 @@ environment", so a plain update would learn the target as background. Here:
   holds the weights, the optimizer, the buffer and its generator, so a checkpointed
   run resumes it exactly. With ``overlap`` the steps run on a second thread, on a
   copy of the autoencoders that the detector's take over at the next round: the
-  detector sees each round's result one round later, the same on any machine, and
-  the training loop does not wait for it.
+  detector sees each round's result one round later, and the training loop does
+  not wait for it.
 - ``FloorFollower``: the background floor (``fixrl.transforms.background``) follows
   the adapted autoencoders. The empty scene cannot be seen again (the object is in
   every frame), so each frame's error outside the blob is folded into the floor view
@@ -181,9 +181,12 @@ class OnlineAdapter:
     ``overlap``: the steps of a round run on a second thread, on ``trained`` (a copy
     of ``autoencoders``), while the caller goes on; the next round first waits for
     them and copies ``trained`` into ``autoencoders`` in place. The detector's
-    models so lag the trained ones by one round, deterministically: the draws are
-    made by the caller, and where the steps run changes no number. Without it the
-    steps run in the call and ``trained`` is ``autoencoders``."""
+    models so lag the trained ones by one round. The draws are made by the caller,
+    so where the steps run changes no number, unless the caller changes torch's
+    global settings while a round runs (the detector's ``StackedAutoencoders``
+    switches oneDNN off for small batches: a round's convolutions then differ in
+    float rounding). Without it the steps run in the call and ``trained`` is
+    ``autoencoders``."""
 
     def __init__(
         self,
