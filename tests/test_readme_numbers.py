@@ -71,6 +71,16 @@ def _claims() -> list[tuple[str, str]]:
     greedy = _json("bench_greedy_eval.json")
     out.append((f"+{100 * greedy['cost']:.1f} % training time", "bench_greedy_eval"))
     out.append((f"{greedy['greedy_s_per_eval']:.1f} s each", "bench_greedy_eval"))
+    normalized = _json("table2_normalize/lever_normalize_s0/evaluation/table.json")
+    default_s0 = _json("table2/filtered_s0/evaluation/table.json")
+    out.append(
+        (
+            f"{normalized['train']['mean']:.2f} / {normalized['test']['mean']:.2f} px "
+            f"against the default's {default_s0['train']['mean']:.2f} /",
+            "table2_normalize seed 0 against table2 filtered_s0",
+        )
+    )
+    out.append((f"{normalized['eval']['mean']:.2f} px on the evaluation-only", "eval"))
     overlap = _json("bench_adaptive_overlap.json")
     out.append(
         (
