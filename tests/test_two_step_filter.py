@@ -117,9 +117,7 @@ def test_a_new_option_at_its_default_keeps_old_fingerprints():
     assert fingerprint(LearnerConfig(reward="noisy", seed=3)) == "85c5044ae4e2bbdd"
     on = dataclasses.replace(LearnerConfig(), filter_two_step=True)
     assert fingerprint(on) != fingerprint(LearnerConfig())
-    # adapt_overlap counts only in adaptive runs
-    overlapped = dataclasses.replace(LearnerConfig(), adapt_overlap=True)
-    assert fingerprint(overlapped) == fingerprint(LearnerConfig())
+    # adapt_overlap at its default (in line, as before it) keeps them too
     adaptive = dataclasses.replace(LearnerConfig(), adapt_background=True)
     assert fingerprint(adaptive) != fingerprint(
         dataclasses.replace(adaptive, adapt_overlap=True)

@@ -19,9 +19,6 @@ from fixrl.config.migrate import (
 )
 
 LEARNER_FIELDS = frozenset(f.name for f in dataclasses.fields(LearnerConfig))
-ONLY_WITH = {"adapt_overlap": "adapt_background"}
-"""Options that change nothing while the option they name is off: the fingerprint
-leaves them out then (only adaptive runs have rounds to overlap)."""
 
 
 def fingerprint(cfg: LearnerConfig) -> str:
@@ -32,9 +29,7 @@ def fingerprint(cfg: LearnerConfig) -> str:
     stable = {
         k: v
         for k, v in values.items()
-        if k not in volatile
-        and not (k in ADDED_AFTER_FINGERPRINT and v == BEFORE[k])
-        and not (k in ONLY_WITH and not values[ONLY_WITH[k]])
+        if k not in volatile and not (k in ADDED_AFTER_FINGERPRINT and v == BEFORE[k])
     }
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()[:16]
 

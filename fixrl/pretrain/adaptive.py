@@ -15,9 +15,9 @@ environment", so a plain update would learn the target as background. Here:
   broke) stays out of the loss too.
 - ``DriftSignal``: the mean reconstruction error outside the blob, smoothed, against
   its level on the pretraining images (the empty scene's error at each frame's own
-  pose, from the background floor's maps) or, without them, on the run's first
-  frames. It rises when the scene changes under the autoencoders and stays near 1
-  while it does not.
+  pose, from the background floor's maps) or on the run's first frames (the
+  default). It rises when the scene changes under the autoencoders; on an unchanged
+  scene it starts above 1 and falls as they adapt (docs/results/changing_scene/).
 - ``OnlineAdapter``: a ring buffer of recent frames with their keep masks, and a few
   Adam steps on the masked loss every ``every`` observed frames; its ``state_dict``
   holds the weights, the optimizer, the buffer and its generator, so a checkpointed
@@ -127,28 +127,27 @@ class DriftSignal:
         the new ratio per camera."""
         kept = keep.to(errors.dtype)
         error_sum, pixels = (errors * kept).sum((-1, -2, -3)), kept.sum((-1, -2, -3))
+        batch = error_sum / pixels.clamp(1.0)
         if expected is not None:  # the pretrained scene's error at these poses
-            batch = error_sum / pixels.clamp(1.0)
-            floor = ((expected * kept).sum((-1, -2, -3)) / pixels.clamp(1.0)).clamp(
-                min=1e-6
-            )
+            floor = (expected * kept).sum((-1, -2, -3)) / pixels.clamp(1.0)
+            floor = floor.clamp(min=1e-6)
             if self.reference is None:
                 self.reference, self.level = floor, batch
-            else:
-                s = self.smoothing
-                self.reference = (1 - s) * self.reference + s * floor
-                self.level = (1 - s) * self.level + s * batch
-            return self.ratio
-        if self.reference is None:
+                return self.ratio
+            self.reference = self._follow(self.reference, floor)
+        elif self.reference is None:
             self._sum = error_sum if self._sum is None else self._sum + error_sum
             self._count = pixels if self._count is None else self._count + pixels
             self._frames += errors.shape[1]
             if self._frames >= self.window:
                 self._set_reference(self._sum / self._count.clamp(1.0))
             return None
-        batch = error_sum / pixels.clamp(1.0)
-        self.level = (1 - self.smoothing) * self.level + self.smoothing * batch
+        self.level = self._follow(self.level, batch)
         return self.ratio
+
+    def _follow(self, average: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+        """One step of the exponential average towards ``value``."""
+        return (1 - self.smoothing) * average + self.smoothing * value
 
     @property
     def ratio(self) -> torch.Tensor | None:
@@ -281,14 +280,8 @@ class OnlineAdapter:
         loss = self.wait()
         if not self.pending:
             return None
-        with torch.no_grad():
-            for ae, trained in zip(self.autoencoders, self.trained, strict=True):
-                for live, new in zip(
-                    ae.state_dict().values(),
-                    trained.state_dict().values(),
-                    strict=True,
-                ):
-                    live.copy_(new)
+        for ae, trained in zip(self.autoencoders, self.trained, strict=True):
+            ae.load_state_dict(trained.state_dict())  # in place: the stack sees it
         self.pending = False
         return loss
 
