@@ -180,12 +180,12 @@ class OnlineAdapter:
     ``overlap``: the steps of a round run on a second thread, on ``trained`` (a copy
     of ``autoencoders``), while the caller goes on; the next round first waits for
     them and copies ``trained`` into ``autoencoders`` in place. The detector's
-    models so lag the trained ones by one round. The draws are made by the caller,
-    so where the steps run changes no number, unless the caller changes torch's
-    global settings while a round runs (the detector's ``StackedAutoencoders``
-    switches oneDNN off for small batches: a round's convolutions then differ in
-    float rounding). Without it the steps run in the call and ``trained`` is
-    ``autoencoders``."""
+    models so lag the trained ones by one round. The draws are made by the caller and
+    the thread takes the caller's intra-op thread count, so on its own a round's
+    numbers are the in-line round's (tested); a caller that changes torch's global
+    settings while a round runs (the detector's ``StackedAutoencoders`` switches
+    oneDNN off for small batches) may change their rounding. Without it the steps run
+    in the call and ``trained`` is ``autoencoders``."""
 
     def __init__(
         self,
@@ -268,8 +268,10 @@ class OnlineAdapter:
             return self._round(draws)
         loss = self.take()
         self._outcome = {}
-        self._thread = threading.Thread(
-            target=self._run, args=(draws,), name="fixrl-adapter"
+        self._thread = threading.Thread(  # with the caller's intra-op threads
+            target=self._run,
+            args=(draws, torch.get_num_threads()),
+            name="fixrl-adapter",
         )
         self._thread.start()
         return loss
@@ -297,8 +299,11 @@ class OnlineAdapter:
             self.pending = True
         return self._outcome.get("loss")
 
-    def _run(self, draws: list) -> None:
+    def _run(self, draws: list, threads: int) -> None:
         try:
+            # a new thread starts with torch's default thread count, not the one
+            # the caller set, and another count rounds the same sums differently
+            torch.set_num_threads(threads)
             self._outcome["loss"] = self._round(draws)
         except BaseException as error:  # re-raised by wait(), in the caller
             self._outcome["error"] = error
