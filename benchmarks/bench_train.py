@@ -32,7 +32,7 @@ Timing starts at the 100th update, after the GP fit (N_gp = learning_starts here
         [--baseline-root /tmp/base] [--out docs/results/bench_train.json]
     python benchmarks/bench_train.py --adaptive --adaptive-only \
         --adapt adapt_every=50 adapt_updates=4 adapt_lr=1e-3 adapt_floor_rate=0.05 \
-        adapt_trim=0.05 --adapt-baseline adapt_overlap=false
+        adapt_trim=0.05 adapt_overlap=true --adapt-baseline adapt_overlap=false
 """
 
 from __future__ import annotations
