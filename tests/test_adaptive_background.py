@@ -216,6 +216,34 @@ def test_the_floor_follows_the_errors_outside_the_blob_at_the_nearest_pose():
         FloorFollower(floor, rate=1.5)
 
 
+def test_a_batch_of_frames_folds_into_the_floor_as_one_frame_after_the_other():
+    """A batch whose frames sit at distinct poses, and one with a pose twice: the
+    floor and the follower's views are those of observing its frames one by one."""
+    generator = torch.Generator().manual_seed(0)
+    errors = torch.rand(4, 4, 4, generator=generator)
+    keep = torch.rand(4, 4, 4, generator=generator) > 0.3
+    tilt = torch.tensor([-0.1, 0.1, 0.1, -0.1])
+    for pans in ([-0.2, 0.0, 0.2, -0.2], [-0.2, 0.0, 0.2, 0.19]):  # (0, 0) twice; not
+        pan = torch.tensor(pans)
+        i, j = _floor().nearest_pose(0, pan, tilt)
+        poses = list(zip(i.tolist(), j.tolist(), strict=True))
+        assert len(set(poses)) == (3 if pans[3] < 0 else 4)
+        batched, single = _floor(), _floor()
+        FloorFollower(batched, rate=0.3).observe(0, pan, tilt, errors, keep)
+        one_by_one = FloorFollower(single, rate=0.3)
+        for n in range(4):
+            one_by_one.observe(
+                0, pan[n : n + 1], tilt[n : n + 1], errors[n : n + 1], keep[n : n + 1]
+            )
+        assert torch.equal(batched.maps_0, single.maps_0)
+        follower = FloorFollower(_floor(), rate=0.3)
+        follower.observe(0, pan, tilt, errors, keep)
+        a, b = follower.state_dict(), one_by_one.state_dict()
+        assert torch.equal(a["poses"], b["poses"]) and torch.equal(
+            a["views"], b["views"]
+        )
+
+
 def test_the_log_measures_the_detector_near_fixation_only():
     """The median detection error and impulse rate over the cameras whose object
     projects within 10 px of the image centre (and in view), and over every camera

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict
 
 from fixrl import keys
@@ -300,6 +301,19 @@ def test_background_floor_lookup_and_removal():
     assert torch.equal(out["r0"], image[0]) and out["e0"][10, 10] == 0.0
     assert out["e0"][31, 21] == pytest.approx(0.6)
     assert torch.equal(out[keys.DETECTION_LEFT], above[keys.DETECTION_LEFT])
+
+
+def test_the_floors_dilation_is_a_3x3_max_pool():
+    """``dilate3`` on uint8 maps: the values of a 3 x 3 max pool of stride 1 on their
+    floats, on any leading shape and at the borders."""
+    from fixrl.transforms.background import dilate3
+
+    generator = torch.Generator().manual_seed(0)
+    for shape in [(50, 50), (5, 50, 50), (2, 3, 7, 9), (1, 1)]:
+        maps = torch.randint(0, 256, shape, dtype=torch.uint8, generator=generator)
+        pooled = F.max_pool2d(maps.float().reshape(-1, 1, *shape[-2:]), 3, 1, 1)
+        assert dilate3(maps).dtype == torch.uint8
+        assert torch.equal(dilate3(maps).float(), pooled.reshape(shape)), shape
 
 
 def test_background_errors_made_and_cached(tiny_cache):

@@ -543,7 +543,10 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
     assert set(steps.reshape(-1).tolist()) == {1.0, 2.0, 3.0}
 
 
-def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_path):
+@pytest.mark.parametrize("overlap", [False, True], ids=["in_line", "overlap"])
+def test_scene_changes_and_the_adaptive_background_across_a_resume(
+    cache, tmp_path, overlap
+):
     """A cluttered run whose light and table change at steps 140 and 245, its
     autoencoders adapting online (each frame's 5 % most anomalous pixels trimmed
     from the loss besides the disc, the learner paused while the drift is above
@@ -552,8 +555,10 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(cache, tmp_pa
     pretrained ones, and a run stopped at its first checkpoint (175) and resumed
     ends with the uninterrupted run's logs, weights and adapted autoencoders; the
     evaluation runs in the last scene; the floor follows the adapted models and
-    resumes with them. The adaptation refuses the async collector."""
+    resumes with them. The adaptation refuses the async collector. The same with
+    the rounds overlapped on a thread (--adapt-overlap)."""
     opts = dict(
+        adapt_overlap=overlap,
         scene=("distractors=2",),
         scene_changes=("140:light_intensity=0.5", "245:table=dark_wood"),
         adapt_background=True,

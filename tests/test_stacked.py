@@ -79,3 +79,25 @@ def test_transform_state_dict_round_trip_keeps_stack_in_sync():
     assert fast(td.clone())[keys.DETECTION_LEFT].tolist() == (
         other(td.clone())[keys.DETECTION_LEFT].tolist()
     )
+
+
+def test_a_detector_that_leaves_global_flags_never_switches_onednn(monkeypatch):
+    """Small batches run with torch's global oneDNN flag switched off (and back);
+    after ``leave_global_flags`` (the overlapped adaptive rounds, whose thread runs
+    convolutions meanwhile) the flag stays as it is during the call too."""
+    import fixrl.models.stacked as stacked_module
+
+    seen, conv2d = [], stacked_module.F.conv2d
+
+    def spy(*args, **kwargs):
+        seen.append(torch.backends.mkldnn.enabled)
+        return conv2d(*args, **kwargs)
+
+    monkeypatch.setattr(stacked_module.F, "conv2d", spy)
+    detector = AnomalyDetection(_pair())
+    images = [torch.rand(1, 1, 50, 50), torch.rand(1, 1, 50, 50)]
+    assert torch.backends.mkldnn.enabled
+    detector.error_maps(images)
+    detector.leave_global_flags()
+    detector.error_maps(images)
+    assert seen == [False, True] and torch.backends.mkldnn.enabled

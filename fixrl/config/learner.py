@@ -269,12 +269,11 @@ class LearnerConfig:
     adapt_overlap: bool = False
     """Run each round of updates on a second thread, on a copy of the autoencoders
     that the detector takes over at the next round (one round later): a sync run's
-    second core does the updates while the first collects and learns. Not bitwise
-    reproducible across a resume yet: the adaptive recipe's resume test, run with it,
-    ends with other floor views (cause not found; one suspect is torch's global
-    oneDNN switch, which the detector's small-batch forward turns off and on from the
-    main thread). false (the default): in line, taken at once, bitwise
-    reproducible."""
+    second core does the updates while the first collects and learns. The detector
+    then leaves torch's global oneDNN flag alone (its small-batch forward would
+    switch it under the round's thread and change that thread's rounding: the
+    resume mismatch of the first version). false (the default): in line, taken at
+    once. Both resume bitwise (tested)."""
     adapt_drift_reference: Literal["first_frames", "pretraining"] = "first_frames"
     """What the background drift is measured against: 'first_frames', the run's
     first adapt_every frames; 'pretraining', the empty scene's error at each

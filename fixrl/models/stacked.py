@@ -56,6 +56,11 @@ class StackedAutoencoders:
         self.config = self.members[0].config
         self.names = [n for n, _ in self.members[0].named_parameters()]
         self.stacked: dict[str, torch.Tensor] = {}
+        # small batches run on PyTorch's native conv by switching torch's global
+        # oneDNN flag around the call; a caller with another thread running convs
+        # (``OnlineAdapter``'s overlapped rounds) sets this False, so that thread's
+        # choice of kernel, and its rounding, does not depend on when this call runs
+        self.switch_onednn = True
         self._link()
 
     def _params(self, member: TiedAutoencoder) -> dict[str, torch.Tensor]:
@@ -96,7 +101,8 @@ class StackedAutoencoders:
         ch = self.config.conv_channels
         # oneDNN's setup costs more than this tiny conv at env batch sizes (measured
         # 130 -> ~60 us); the learner's batch-16 convs keep oneDNN (40 % faster there)
-        with _onednn(batch >= ONEDNN_MIN_BATCH):
+        switch = _onednn(batch >= ONEDNN_MIN_BATCH) if self.switch_onednn else None
+        with switch or contextlib.nullcontext():
             h = F.conv2d(
                 # (B, C * K, S, S): camera c's K planes are conv group c
                 flat.transpose(0, 1).reshape(batch, n_cam * k, s, s),

@@ -181,11 +181,10 @@ class OnlineAdapter:
     of ``autoencoders``), while the caller goes on; the next round first waits for
     them and copies ``trained`` into ``autoencoders`` in place. The detector's
     models so lag the trained ones by one round. The draws are made by the caller and
-    the thread takes the caller's intra-op thread count, so on its own a round's
-    numbers are the in-line round's (tested); a caller that changes torch's global
-    settings while a round runs (the detector's ``StackedAutoencoders`` switches
-    oneDNN off for small batches) may change their rounding. Without it the steps run
-    in the call and ``trained`` is ``autoencoders``."""
+    the thread takes the caller's intra-op thread count, so a round's numbers are the
+    in-line round's (tested), as long as the caller does not change torch's global
+    settings while a round runs (a detector's ``leave_global_flags``). Without it the
+    steps run in the call and ``trained`` is ``autoencoders``."""
 
     def __init__(
         self,
@@ -218,7 +217,9 @@ class OnlineAdapter:
         params = [p for ae in self.trained for p in ae.parameters()]
         for param in params:  # a detector's autoencoders are frozen until now
             param.requires_grad_(True)
-        self.optimizer = torch.optim.Adam(params, lr=lr)
+        # fused: one kernel per parameter for the whole Adam step; the loop of small
+        # ops of the default (single-tensor on CPU) was 37 % of a round
+        self.optimizer = torch.optim.Adam(params, lr=lr, fused=True)
         self.generator = torch.Generator().manual_seed(seed)
         self.frames: list[torch.Tensor | None] = [None] * len(self.autoencoders)
         self.keeps: list[torch.Tensor | None] = [None] * len(self.autoencoders)
@@ -393,16 +394,30 @@ class FloorFollower:
     ) -> None:
         if self.rate == 0.0:
             return
-        maps = self._maps(camera)
         i, j = (x.tolist() for x in self.background.nearest_pose(camera, pan, tilt))
+        poses = list(zip([camera] * len(i), i, j, strict=True))
         target = errors.clamp(max=1.0)
-        for n, key in enumerate(zip([camera] * len(i), i, j, strict=True)):
-            view = self.views.get(key)
-            if view is None:
-                view = maps[key[1], key[2]].float() / 255.0
-            view = torch.where(keep[n], view + self.rate * (target[n] - view), view)
-            self.views[key] = view
-            maps[key[1], key[2]] = _as_uint8(view)
+        if len(set(poses)) < len(poses):  # a pose twice: one frame after the other
+            for n, key in enumerate(poses):
+                self._fold([key], target[n : n + 1], keep[n : n + 1])
+        else:  # the frames' poses differ (the usual case): all at once
+            self._fold(poses, target, keep)
+
+    def _fold(self, poses: list, target: torch.Tensor, keep: torch.Tensor) -> None:
+        """Move the views of distinct ``poses`` towards (N, S, S) ``target``."""
+        maps = self._maps(poses[0][0])
+        views = [self.views.get(key) for key in poses]
+        views = torch.stack(
+            [
+                maps[key[1], key[2]].float() / 255.0 if view is None else view
+                for key, view in zip(poses, views, strict=True)
+            ]
+        )
+        views = torch.where(keep, views + self.rate * (target - views), views)
+        stored = _as_uint8(views)
+        for n, key in enumerate(poses):
+            self.views[key] = views[n]
+            maps[key[1], key[2]] = stored[n]
 
     def state_dict(self) -> dict:
         keys = sorted(self.views)

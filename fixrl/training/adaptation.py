@@ -57,6 +57,8 @@ class BackgroundAdaptation:
         scale = self.size / cfg.image_size  # full-frame px -> the detector's
         self.scale, self.radius = scale, cfg.adapt_mask_px * scale
         self.autoencoders = autoencoders
+        if cfg.adapt_overlap:  # the rounds' thread must not see the flag switch
+            detection.leave_global_flags()
         self.adapter = OnlineAdapter(
             autoencoders,
             lr=cfg.adapt_lr,

@@ -165,6 +165,12 @@ class AnomalyDetection(ObservationTransform):
             StackedAutoencoders(list(self.autoencoders)) if stacked and same else None
         )
 
+    def leave_global_flags(self) -> None:
+        """Never switch torch's global oneDNN flag (``StackedAutoencoders``), for a
+        process whose other threads run convolutions while this detector runs."""
+        if self._stacked is not None:
+            self._stacked.switch_onednn = False
+
     def train(self, mode: bool = True) -> AnomalyDetection:
         # the autoencoders are frozen background models: keep them in eval mode
         super().train(mode)
