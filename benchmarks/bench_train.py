@@ -20,6 +20,10 @@ autoencoders, trained first if none are cached). Loops, side by side, alternatin
   recipe_sync_adaptive - 1, the share of training time the adaptation adds;
   ``recipe_sync_adaptive_baseline`` (with ``--adapt-baseline KEY=VALUE``): the same
   with other adaptive options on top, side by side (``adaptive_cost_baseline``);
+  ``adaptation_share``: per adaptive loop, the median share of its timed wall time
+  spent inside the adaptation's calls, measured within each run and so robust to
+  the machine's speed from run to run (in line: all of its work; overlapped: the
+  caller's part only, not the round's thread nor what that thread slows);
 - ``baseline_async`` / ``baseline_sync`` (with ``--baseline-root DIR``): the recipe
   of another checkout (e.g. ``git worktree add /tmp/base <commit>``), run in a
   subprocess that imports that checkout's ``fixrl``.
@@ -110,9 +114,11 @@ def bench_config(collector: str, steps: int, run_dir: str, **overrides):
 
 def recipe_rate(
     root: str, collector: str, steps: int, overrides: dict | None = None
-) -> tuple[float, float]:
-    """Iterations/s of ``root``'s recipe loop (``train``) from the 100th update, and
-    the mean time of one update (ms) inside it."""
+) -> tuple[float, float, float]:
+    """Iterations/s of ``root``'s recipe loop (``train``) from the 100th update, the
+    mean time of one update (ms) inside it, and the share of that wall time spent in
+    the adaptive background's calls (0 without one; with ``adapt_overlap`` the
+    caller's part only, not the round's thread)."""
     from fixrl.ddpg.agent import Agent
     from fixrl.training.logs import Logs
     from fixrl.training.reward_env import TrainEnvMaker, autoencoders_of, build_env
@@ -143,26 +149,41 @@ def recipe_rate(
         return out
 
     agent.update = timed_update
+    marks["in_adaptation"] = 0.0
+    adaptation = getattr(recipe, "BackgroundAdaptation", None)  # older roots: none
+    if adaptation is not None:
+
+        class TimedAdaptation(adaptation):
+            def __call__(self, batch):
+                begin = time.perf_counter()
+                out = super().__call__(batch)
+                if "start" in marks:  # inside the timed window
+                    marks["in_adaptation"] += time.perf_counter() - begin
+                return out
+
+        recipe.BackgroundAdaptation = TimedAdaptation
     recipe.train(cfg, make_env, agent, logs, run)
     logs.close()
     shutil.rmtree(run, ignore_errors=True)
     timed = agent.n_updates - WARMUP_UPDATES
-    return timed / (marks["end"] - marks["start"]), 1e3 * marks["in_updates"] / timed
+    wall = marks["end"] - marks["start"]
+    share = marks["in_adaptation"] / wall
+    return timed / wall, 1e3 * marks["in_updates"] / timed, share
 
 
 def recipe_rate_in(
     root: str, collector: str, steps: int, overrides: dict | None = None
-) -> tuple[float, float]:
+) -> tuple[float, float, float]:
     """``recipe_rate`` in a fresh process that imports ``root``'s own ``fixrl``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     cmd = [sys.executable, str(Path(__file__).resolve()), CHILD, str(root)]
     cmd += [collector, str(steps)] + ([json.dumps(overrides)] if overrides else [])
     out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
-    rate, update_ms = json.loads(out.stdout.strip().splitlines()[-1])
-    return rate, update_ms
+    rate, update_ms, share = json.loads(out.stdout.strip().splitlines()[-1])
+    return rate, update_ms, share
 
 
-def bare_loop(steps: int) -> tuple[float, float]:
+def bare_loop(steps: int) -> tuple[float, float, float]:
     """The same work as ``recipe_sync`` without TorchRL or tensordict: iterations/s
     and the mean update time (ms)."""
     from fixrl.envs.simulator import StereoHeadSim
@@ -299,7 +320,7 @@ def bare_loop(steps: int) -> tuple[float, float]:
     elapsed = time.perf_counter() - start
     sim.close()
     timed = n_updates - WARMUP_UPDATES
-    return timed / elapsed, 1e3 * in_updates / timed
+    return timed / elapsed, 1e3 * in_updates / timed, 0.0
 
 
 def main() -> None:
@@ -333,11 +354,13 @@ def main() -> None:
         loops = {k: v for k, v in loops.items() if k.startswith("recipe_sync")}
     runs = {name: [] for name in loops}
     update_ms = {name: [] for name in loops}
+    shares = {name: [] for name in loops}
     for _ in range(args.repeats):
         for name, loop in loops.items():
-            rate, ms = loop()
+            rate, ms, share = loop()
             runs[name].append(rate)
             update_ms[name].append(ms)
+            shares[name].append(share)
             print(f"{name} {rate:.1f} it/s, update {ms:.1f} ms", file=sys.stderr)
     med = {k: float(np.median(v)) for k, v in runs.items()}
     out = {f"{k}_iter_per_s": v for k, v in med.items()}
@@ -351,6 +374,13 @@ def main() -> None:
             base_rate = med["recipe_sync_adaptive_baseline"]
             out["adaptive_cost_baseline"] = med["recipe_sync"] / base_rate - 1
             out["adaptive_baseline_options"] = adapt_base
+        # within each run, robust to the machine's speed between runs: the loop's
+        # time in the adaptation's calls (in line: all of it; overlapped: the
+        # caller's part, without the round's thread and what it slows)
+        out["adaptation_share"] = {
+            k: float(np.median(v)) for k, v in shares.items() if "adaptive" in k
+        }
+        out["adaptation_shares"] = {k: v for k, v in shares.items() if "adaptive" in k}
     if args.baseline_root and not args.adaptive_only:
         out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
         out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]
