@@ -90,6 +90,9 @@ def _claims() -> list[tuple[str, str]]:
             "bench_adaptive_overlap.json",
         )
     )
+    share = overlap["adaptation_share"]["recipe_sync_adaptive_baseline"]
+    added = share / (1 - share)  # the loop's time inside the calls, as a cost
+    out.append((f"({100 * added:.0f} % from its time inside the calls)", "share"))
     evaluation = _json("bench_eval.json")["median_seconds"]
     out.append(
         (
