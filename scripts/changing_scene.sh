@@ -20,7 +20,7 @@
 # steps, no change). ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
 # ";" (default: "adaptive", 5 % of each frame trimmed from the loss, and "paused",
 # the same with the learner paused while the drift is above 1.5).
-# The adaptive arms run their rounds in line (bitwise reproducible); add
+# The adaptive arms run their rounds in line (the default); add
 # "--adapt-overlap true" to OPTS for the faster, overlapped ones.
 set -euo pipefail
 cd "$(dirname "$0")/.."
