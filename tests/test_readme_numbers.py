@@ -90,6 +90,23 @@ def _claims() -> list[tuple[str, str]]:
             "bench_adaptive_overlap.json",
         )
     )
+    table = _json("changing_scene/table_detection/study.json")["arms"]
+    late = {arm: table[arm]["windows"] for arm in ("frozen", "adaptive", "repretrain")}
+    near = {a: _late_median(w) for a, w in late.items()}
+    impulses = {
+        a: 100
+        * np.mean([w["detection_near_impulses"] for w in v if w["step"] > 10_000])
+        for a, v in late.items()
+    }
+    out.append(
+        (
+            f"frozen {near['frozen']:.1f} px near fixation, adaptive "
+            f"{near['adaptive']:.2f} px with {impulses['adaptive']:.0f} % impulses, "
+            f"re-pretrained {near['repretrain']:.2f} px with "
+            f"{impulses['repretrain']:.1f} %",
+            "table change detection study",
+        )
+    )
     share = overlap["adaptation_share"]["recipe_sync_adaptive_baseline"]
     added = share / (1 - share)  # the loop's time inside the calls, as a cost
     out.append((f"({100 * added:.0f} % from its time inside the calls)", "share"))
