@@ -14,7 +14,11 @@
 #   3. the report: final e_p against the reference, the detector's recovery, the GP
 #      filter's drop rate.
 # RUNS names the run folders (default runs/changing_scene), OUT the results, TAG
-# the arms' folders (default light). OPTS holds the learner options of every run
+# the arms' folders (default light), REPORT the report's folder (default $OUT/$TAG).
+# The full budget, seed 0 (its adaptive arm ran on 2026-12-20; this adds the frozen one):
+#   RUNS=runs/cs_full REPORT=docs/results/changing_scene/light_full TOTAL=150000 \
+#   CHANGE=50000 EPISODES=2000 NO_CHANGE=0 ADAPTIVE="adaptive=--adapt-trim 0.05" \
+#   OPTS="--greedy-eval-every 5000 --greedy-eval-episodes 20" bash scripts/changing_scene.sh OPTS holds the learner options of every run
 # (default: pi's images standardised, the greedy curve every 2,000 steps on 20
 # episodes). NO_CHANGE=0 compares with Table II's filtered runs instead (150,000
 # steps, no change). ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
@@ -32,6 +36,7 @@ TOTAL="${TOTAL:-24000}"
 CHANGE="${CHANGE:-8000}"
 EPISODES="${EPISODES:-200}"
 TAG="${TAG:-light}"
+REPORT="${REPORT:-$OUT/$TAG}"
 read -r -a OPTS <<< "${OPTS---policy-normalize --greedy-eval-every 2000 --greedy-eval-episodes 20}"
 NO_CHANGE="${NO_CHANGE:-1}"
 TRIM=(--adapt-trim 0.05)
@@ -71,5 +76,5 @@ for arm in "${ADAPTIVE[@]}"; do
     ARMS+=("$name=$RUNS/${TAG}_${name}_s$SEED")
 done
 
-python studies/changing_scene_report.py --out "$OUT/$TAG" --export "$OUT/$TAG/runs" \
+python studies/changing_scene_report.py --out "$REPORT" --export "$REPORT/runs" \
     --runs "${ARMS[@]}" "frozen=$RUNS/${TAG}_frozen_s$SEED" "${REFERENCE[@]}"
