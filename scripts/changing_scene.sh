@@ -18,9 +18,9 @@
 # The full budget, seed 0 (its adaptive arm ran on 2026-12-20; this adds the frozen one):
 #   RUNS=runs/cs_full REPORT=docs/results/changing_scene/light_full TOTAL=150000 \
 #   CHANGE=50000 EPISODES=2000 NO_CHANGE=0 ADAPTIVE="adaptive=--adapt-trim 0.05" \
-#   OPTS="--greedy-eval-every 5000 --greedy-eval-episodes 20" bash scripts/changing_scene.sh OPTS holds the learner options of every run
-# (default: pi's images standardised, the greedy curve every 2,000 steps on 20
-# episodes). NO_CHANGE=0 compares with Table II's filtered runs instead (150,000
+#   OPTS="--greedy-eval-every 5000 --greedy-eval-episodes 20" bash scripts/changing_scene.sh
+# OPTS holds the learner options of every run (default: pi's images standardised,
+# the greedy curve every 2,000 steps on 20 episodes). NO_CHANGE=0 compares with Table II's filtered runs instead (150,000
 # steps, no change). ADAPTIVE lists the adaptive arms as NAME=OPTIONS separated by
 # ";" (default: "adaptive", 5 % of each frame trimmed from the loss, and "paused",
 # the same with the learner paused while the drift is above 1.5).

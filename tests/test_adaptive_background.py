@@ -228,17 +228,14 @@ def test_a_batch_of_frames_folds_into_the_floor_as_one_frame_after_the_other():
         i, j = _floor().nearest_pose(0, pan, tilt)
         poses = list(zip(i.tolist(), j.tolist(), strict=True))
         assert len(set(poses)) == (3 if pans[3] < 0 else 4)
-        batched, single = _floor(), _floor()
-        FloorFollower(batched, rate=0.3).observe(0, pan, tilt, errors, keep)
-        one_by_one = FloorFollower(single, rate=0.3)
+        batched, one_by_one = FloorFollower(_floor(), 0.3), FloorFollower(_floor(), 0.3)
+        batched.observe(0, pan, tilt, errors, keep)
         for n in range(4):
             one_by_one.observe(
                 0, pan[n : n + 1], tilt[n : n + 1], errors[n : n + 1], keep[n : n + 1]
             )
-        assert torch.equal(batched.maps_0, single.maps_0)
-        follower = FloorFollower(_floor(), rate=0.3)
-        follower.observe(0, pan, tilt, errors, keep)
-        a, b = follower.state_dict(), one_by_one.state_dict()
+        assert torch.equal(batched.background.maps_0, one_by_one.background.maps_0)
+        a, b = batched.state_dict(), one_by_one.state_dict()
         assert torch.equal(a["poses"], b["poses"]) and torch.equal(
             a["views"], b["views"]
         )

@@ -91,12 +91,12 @@ def _claims() -> list[tuple[str, str]]:
         )
     )
     table = _json("changing_scene/table_detection/study.json")["arms"]
-    late = {arm: table[arm]["windows"] for arm in ("frozen", "adaptive", "repretrain")}
-    near = {a: _late_median(w) for a, w in late.items()}
+    windows = {a: table[a]["windows"] for a in ("frozen", "adaptive", "repretrain")}
+    near = {a: _late_median(w) for a, w in windows.items()}
     impulses = {
         a: 100
         * np.mean([w["detection_near_impulses"] for w in v if w["step"] > 10_000])
-        for a, v in late.items()
+        for a, v in windows.items()
     }
     out.append(
         (

@@ -101,8 +101,11 @@ class StackedAutoencoders:
         ch = self.config.conv_channels
         # oneDNN's setup costs more than this tiny conv at env batch sizes (measured
         # 130 -> ~60 us); the learner's batch-16 convs keep oneDNN (40 % faster there)
-        switch = _onednn(batch >= ONEDNN_MIN_BATCH) if self.switch_onednn else None
-        with switch or contextlib.nullcontext():
+        with (
+            _onednn(batch >= ONEDNN_MIN_BATCH)
+            if self.switch_onednn
+            else contextlib.nullcontext()
+        ):
             h = F.conv2d(
                 # (B, C * K, S, S): camera c's K planes are conv group c
                 flat.transpose(0, 1).reshape(batch, n_cam * k, s, s),
