@@ -8,6 +8,7 @@ from tensordict import TensorDict
 
 from fixrl import keys
 from fixrl.models import AutoencoderConfig, StackedAutoencoders, TiedAutoencoder
+from fixrl.models.stacked import match_layout
 from fixrl.transforms.anomaly import AnomalyDetection
 
 CFG = AutoencoderConfig(image_size=50, conv_channels=3, hidden=48, code=8)
@@ -101,3 +102,59 @@ def test_a_detector_that_leaves_global_flags_never_switches_onednn(monkeypatch):
     detector.leave_global_flags()
     detector.error_maps(images)
     assert seen == [False, True] and torch.backends.mkldnn.enabled
+
+
+def test_the_fc_weights_are_stacked_in_the_rows_by_outputs_layout():
+    """fc weights as contiguous (C, in, out); the members' (out, in) weights are
+    transposed views of it, and a member still trains through them."""
+    aes = _pair()
+    stacked = StackedAutoencoders(aes)
+    for name in ("fc_in.weight", "tied_weight", "fc_out.weight"):
+        stack = stacked.stacked[name]
+        assert stack.is_contiguous()
+        member = dict(aes[1].named_parameters())[name]
+        assert member.data_ptr() == stack[1].data_ptr()
+        torch.testing.assert_close(member, stack[1].T, rtol=0, atol=0)
+    opt = torch.optim.Adam(aes[0].parameters(), lr=1e-2, fused=True)
+    x = torch.rand(4, 1, 50, 50)
+    before = aes[0](x).detach()
+    for _ in range(3):
+        opt.zero_grad()
+        (aes[0](x) - x).square().mean().backward()
+        opt.step()
+    with torch.no_grad():  # the stack saw the member's steps
+        torch.testing.assert_close(
+            StackedAutoencoders(aes)(torch.stack([x, x]))[0], aes[0](x)
+        )
+        assert not torch.equal(aes[0](x), before)
+
+
+def test_match_layout_makes_a_loaded_adam_state_step_like_the_saved_one():
+    """A state saved for contiguous weights, loaded for the stack's transposed
+    views: without match_layout the fused step reads the moments in another order."""
+    reference = _pair()[0]  # contiguous, as before the stack's layout
+    saved_opt = torch.optim.Adam(reference.parameters(), lr=1e-2, fused=True)
+    x = torch.rand(4, 1, 50, 50)
+
+    def step(model, opt):
+        opt.zero_grad()
+        (model(x) - x).square().mean().backward()
+        opt.step()
+
+    for _ in range(2):
+        step(reference, saved_opt)
+    saved = copy.deepcopy(saved_opt.state_dict())
+    for fix, expect_equal in ((match_layout, True), (lambda opt: None, False)):
+        aes = _pair()
+        StackedAutoencoders(aes)  # aes[0]'s fc weights become transposed views
+        aes[0].load_state_dict(reference.state_dict())
+        opt = torch.optim.Adam(aes[0].parameters(), lr=1e-2, fused=True)
+        opt.load_state_dict(copy.deepcopy(saved))
+        fix(opt)
+        ahead = copy.deepcopy(reference)
+        ahead_opt = torch.optim.Adam(ahead.parameters(), lr=1e-2, fused=True)
+        ahead_opt.load_state_dict(copy.deepcopy(saved))
+        step(ahead, ahead_opt)
+        step(aes[0], opt)
+        same = torch.allclose(aes[0].fc_out.weight, ahead.fc_out.weight, atol=1e-6)
+        assert same is expect_equal

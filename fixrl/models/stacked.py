@@ -11,6 +11,15 @@ No weight is copied per call: the members' parameters are re-pointed at views of
 stacked tensors, so they stay one storage (``load_state_dict`` on a member, which
 copies in place, updates the stack too). If a member's parameters are replaced (e.g.
 ``.to(device)``), the next call notices and re-stacks once.
+
+The fully connected weights are stacked transposed, (C, in, out) and contiguous, and
+each member's (out, in) weight is the transposed view of its slice: MKL's batched
+product of a single row by the transposed view of an (out, in) weight ran about 3x
+slower than by an (in, out) one (fc_out, 256 -> 7500 per camera, 2 cameras, batch 1:
+0.9-1.5 against 0.36-0.43 ms on this project's 2-core machine). A member's own
+``F.linear`` takes the fast path with this layout too. An optimizer's state loaded
+for such a weight must have its layout (``match_layout``): a fused Adam step reads
+a parameter and its moments element by element in memory order.
 """
 
 from __future__ import annotations
@@ -24,6 +33,8 @@ import torch.nn.functional as F
 from fixrl.models.autoencoder import TiedAutoencoder
 
 ONEDNN_MIN_BATCH = 16  # below: PyTorch's native conv (see StackedAutoencoders)
+# stacked as (C, in, out): the weights of the batched products by single rows
+TRANSPOSED = ("fc_in.weight", "tied_weight", "fc_out.weight")
 
 
 @contextlib.contextmanager
@@ -70,10 +81,15 @@ class StackedAutoencoders:
         """Stack the members' weights and point each member's parameters at its view."""
         params = [self._params(m) for m in self.members]
         for name in self.names:
-            stack = torch.stack([p[name].detach() for p in params])
+            if name in TRANSPOSED:  # (C, in, out); each member's view is (out, in)
+                stack = torch.stack([p[name].detach().T for p in params]).contiguous()
+                views = [stack[c].T for c in range(len(params))]
+            else:
+                stack = torch.stack([p[name].detach() for p in params])
+                views = list(stack)
             self.stacked[name] = stack
-            for c, p in enumerate(params):
-                p[name].data = stack[c]
+            for p, view in zip(params, views, strict=True):
+                p[name].data = view
         self._ptrs = self._current_ptrs()
 
     def _current_ptrs(self) -> list[int]:
@@ -118,11 +134,27 @@ class StackedAutoencoders:
         h = F.relu(h).reshape(batch, n_cam, -1).transpose(0, 1)  # (C, B, F)
         h = F.relu(_linear(h, w["fc_in.weight"], w["fc_in.bias"]))
         z = _linear(h, w["tied_weight"], w["code_bias"])
-        h = F.relu(torch.baddbmm(w["hidden_bias"].unsqueeze(1), z, w["tied_weight"]))
+        tied = w["tied_weight"].transpose(1, 2)  # the decoder's (code, hidden) side
+        h = F.relu(torch.baddbmm(w["hidden_bias"].unsqueeze(1), z, tied))
         out = torch.sigmoid(_linear(h, w["fc_out.weight"], w["fc_out.bias"]))
         return out.reshape(n_cam, *lead, k, s, s)
 
 
 def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """Batched ``F.linear``: (C, B, in) x (C, out, in) + (C, out) -> (C, B, out)."""
-    return torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+    """Batched ``F.linear`` on weights stacked transposed: (C, B, in) x (C, in, out)
+    + (C, out) -> (C, B, out)."""
+    return torch.baddbmm(bias.unsqueeze(1), x, weight)
+
+
+def match_layout(optimizer: torch.optim.Optimizer) -> None:
+    """Give each state tensor of ``optimizer`` that has its parameter's shape the
+    parameter's strides too (a state saved for a contiguous weight, loaded for a
+    transposed view of the stack, would otherwise be read in another order)."""
+    for param, state in optimizer.state.items():
+        for key, value in state.items():
+            if (
+                isinstance(value, torch.Tensor)
+                and value.shape == param.shape
+                and value.stride() != param.stride()
+            ):
+                state[key] = torch.empty_like(param, dtype=value.dtype).copy_(value)

@@ -41,6 +41,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from fixrl.models.stacked import match_layout
 from fixrl.transforms.background import BackgroundErrors
 
 
@@ -358,6 +359,7 @@ class OnlineAdapter:
             self.pending = bool(state.get("pending", False))
             self._outcome = {"loss": state.get("pending_loss")}
         self.optimizer.load_state_dict(state["optimizer"])
+        match_layout(self.optimizer)  # a checkpoint saved before the stack's layout
         self.generator.set_state(state["generator"])
         self.frames = [None if f is None else f.clone() for f in state["frames"]]
         self.keeps = [None if k is None else k.clone() for k in state["keeps"]]
