@@ -24,6 +24,13 @@ fixation (``fixrl.training.logs.near_fixation_detection``), the GP filter's drop
 rate and the drift. ``study.json`` holds them and each arm's summary (the level
 before the change, the first window from which the median stays within ``--bound``
 of it, the level at the end); ``detection.png`` draws them with the change marked.
+
+``--impulse-frames N`` looks at the impulses after the change: per episode and
+camera, how many of its frames near fixation were impulses (an episode of which
+90 % or more were is *locked* on something that is not the target), and up to N
+impulse frames drawn in ``impulses_<arm>.png`` (the detector's image, its
+autoencoders' error, the background floor at that pose, the error above the floor;
+red: the detection, green: the truth).
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ from fixrl.config.learner import (
     seed_everything,
     validate,
 )
+from fixrl.constants import DETECTION_IMPULSE_PX, FULL_IMAGE_SIZE, NEAR_FIXATION_PX
 from fixrl.experiments.scene_change import recovery
 from fixrl.options import (
     NON_EMPTY,
@@ -57,10 +65,15 @@ from fixrl.options import (
     PositiveInt,
     Range,
 )
-from fixrl.training.adaptation import BackgroundAdaptation, RepretrainedDetectors
-from fixrl.training.logs import near_fixation_detection
-from fixrl.training.reward_env import build_env, make_gp_filter
+from fixrl.training.adaptation import (
+    IMAGES,
+    BackgroundAdaptation,
+    RepretrainedDetectors,
+)
+from fixrl.training.logs import DETECTION_VIEWS, near_fixation_detection
+from fixrl.training.reward_env import build_env, detection_of, make_gp_filter
 
+RAW_ERROR_KEYS = (keys.RAW_ERROR_MAP_LEFT, keys.RAW_ERROR_MAP_RIGHT)
 Arm = Literal["frozen", "adaptive", "repretrain"]
 ARMS: tuple[Arm, ...] = ("frozen", "adaptive", "repretrain")
 
@@ -105,6 +118,9 @@ class Options:
     learner: tuple[str, ...] = ()
     """Other learner options, as KEY=VALUE words (e.g. detector_input=gray, or
     preset=tiny)."""
+    impulse_frames: NonNegativeInt = 0
+    """Impulse frames near fixation after the change to draw per arm (0: none; the
+    per-episode impulse counts are kept whenever this is above 0)."""
 
 
 def arm_config(args: Options, arm: str) -> LearnerConfig:
@@ -162,6 +178,7 @@ def run_arm(args: Options, arm: str) -> dict:
     gp_filter = make_gp_filter(cfg)
     policy = Controller(env, args.gain, args.noise_rad, cfg.max_step_rad, cfg.seed)
     rows, window, step, drift = [], [], 0, {}
+    episodes, frames_drawn = [], []  # --impulse-frames
     start = time.time()
     bar = tqdm(total=args.steps, desc=arm, dynamic_ncols=True)
     while step < args.steps:
@@ -177,6 +194,16 @@ def run_arm(args: Options, arm: str) -> dict:
             if gp_filter.fit_due:
                 gp_filter.fit()
         n = episode.numel()
+        if args.impulse_frames and step >= args.change_at:
+            background = detection_of(env).background
+            episodes += episode_impulses(
+                episode,
+                step,
+                background,
+                IMAGES[cfg.detector_input],
+                frames_drawn,
+                args.impulse_frames,
+            )
         window += batches
         step += n
         bar.update(n)
@@ -191,7 +218,126 @@ def run_arm(args: Options, arm: str) -> dict:
         adaptation.close()
     env.close()
     seconds = time.time() - start
-    return {"config": dataclasses.asdict(cfg), "seconds": seconds, "windows": rows}
+    out = {"config": dataclasses.asdict(cfg), "seconds": seconds, "windows": rows}
+    if args.impulse_frames:
+        out["episodes"] = episodes
+        draw_impulse_frames(frames_drawn, args.out / f"impulses_{arm}.png")
+    return out
+
+
+def episode_impulses(episode, step, background, image_keys, drawn, limit) -> list[dict]:
+    """Per camera, the episode's frames near fixation and its impulses among them;
+    appends up to ``limit`` impulse frames in all to ``drawn`` (two per episode and
+    camera at most, so that they come from several episodes)."""
+    nxt = episode.get("next")
+    centre = FULL_IMAGE_SIZE / 2.0
+    rows = []
+    for c, (detection_key, projection_key, in_view_key) in enumerate(DETECTION_VIEWS):
+        projection = nxt.get(projection_key).reshape(-1, 2).float()
+        detection = nxt.get(detection_key).reshape(-1, 2).float()
+        error = (detection - projection).norm(dim=-1)
+        seen = nxt.get(in_view_key).reshape(-1).bool()
+        near = seen & ((projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX)
+        impulse = near & (error > DETECTION_IMPULSE_PX)
+        rows.append(
+            {
+                "step": step,
+                "camera": c,
+                "near": int(near.sum()),
+                "impulses": int(impulse.sum()),
+            }
+        )
+        for t in impulse.nonzero().flatten().tolist()[:2]:
+            if len(drawn) >= limit:
+                break
+            q = nxt.get(keys.JOINTS).reshape(-1, 3)[t]
+            floor = background.floor(c, q[c : c + 1], q[2:3])[0] if background else None
+            drawn.append(
+                {
+                    "image": nxt.get(image_keys[c]).reshape(
+                        -1, *nxt.get(image_keys[c]).shape[-3:]
+                    )[t],
+                    "error": nxt.get(RAW_ERROR_KEYS[c]).reshape(
+                        -1, *nxt.get(RAW_ERROR_KEYS[c]).shape[-2:]
+                    )[t],
+                    "floor": floor,
+                    "detection": detection[t].tolist(),
+                    "truth": projection[t].tolist(),
+                    "step": step + t,
+                    "camera": c,
+                }
+            )
+    return rows
+
+
+def locked_share(episodes: list[dict], lock: float = 0.9) -> dict:
+    """The share of near-fixation frames that were impulses, and of episodes
+    (per camera, with frames near fixation) whose frames near fixation were
+    ``lock`` or more impulses."""
+    near = [e for e in episodes if e["near"]]
+    if not near:
+        return {}
+    frames = sum(e["near"] for e in near)
+    return {
+        "impulses": sum(e["impulses"] for e in near) / frames,
+        "locked_episodes": sum(e["impulses"] >= lock * e["near"] for e in near)
+        / len(near),
+        "episodes": len(near),
+    }
+
+
+def draw_impulse_frames(drawn: list[dict], path: Path) -> None:
+    """One row per impulse frame: image, error, floor, error above the floor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not drawn:
+        return
+    titles = ("detector image", "autoencoder error", "floor", "error above floor")
+    fig, axes = plt.subplots(
+        len(drawn), 4, figsize=(8, 2.1 * len(drawn)), squeeze=False
+    )
+    for row, frame in zip(axes, drawn, strict=True):
+        error = frame["error"].float()
+        floor = frame["floor"]
+        above = (error - floor.float()).clamp(min=0) if floor is not None else error
+        image = frame["image"].float()
+        image = image / 255.0 if image.max() > 1.0 else image
+        panels = (image.permute(1, 2, 0).squeeze(-1), error, floor, above)
+        size = error.shape[-1]
+        for ax, panel, title in zip(row, panels, titles, strict=True):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if panel is None:
+                continue
+            ax.imshow(
+                panel.numpy(),
+                cmap=None if panel.ndim == 3 else "gray",
+                vmin=0,
+                vmax=float(error.max()) if panel.ndim == 2 else 1,
+            )
+            for (u, v), colour in (
+                (frame["detection"], "red"),
+                (frame["truth"], "lime"),
+            ):
+                scale = size / FULL_IMAGE_SIZE
+                ax.add_patch(
+                    plt.Circle(
+                        (u * scale - 0.5, v * scale - 0.5),
+                        1.5,
+                        fill=False,
+                        color=colour,
+                        lw=1,
+                    )
+                )
+            if frame is drawn[0]:
+                ax.set_title(title, fontsize=8)
+        row[0].set_ylabel(f"step {frame['step']}\ncam {frame['camera']}", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def window_row(frames: TensorDictBase, step: int, gp_filter, drift: dict) -> dict:
@@ -214,6 +360,23 @@ def summarise(windows: list[dict], change_at: int, bound: float) -> dict:
     return {
         **recovery(points, change_at, bound),
         "dropped_after": float(np.mean(dropped)) if dropped else None,
+    }
+
+
+def summarise_impulses(episodes: list[dict], change_at: int) -> dict:
+    """``locked_share`` over the first and the second half of the steps after the
+    change."""
+    if not episodes:
+        return {}
+    end = max(e["step"] for e in episodes)
+    middle = change_at + (end - change_at) / 2
+    return {
+        "impulses_after_first_half": locked_share(
+            [e for e in episodes if e["step"] < middle]
+        ),
+        "impulses_after_second_half": locked_share(
+            [e for e in episodes if e["step"] >= middle]
+        ),
     }
 
 
@@ -266,6 +429,9 @@ def main(argv: list[str] | None = None) -> dict:
         results[arm] = run_arm(args, arm)
         results[arm]["summary"] = summarise(
             results[arm]["windows"], args.change_at, args.bound
+        )
+        results[arm]["summary"].update(
+            summarise_impulses(results[arm].get("episodes", []), args.change_at)
         )
         print(arm, json.dumps(results[arm]["summary"]))
         study = {"options": dataclasses.asdict(args), "arms": results}
