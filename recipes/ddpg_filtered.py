@@ -144,7 +144,9 @@ def train(
         return True
     collector, env = make_collector(cfg, make_env, agent, state)
     # beyond the paper: the env's autoencoders adapt to the scene (sync only)
-    adaptation = BackgroundAdaptation(cfg, env) if cfg.adapt_background else None
+    adaptation = (
+        BackgroundAdaptation(cfg, env, gp_filter) if cfg.adapt_background else None
+    )
     if adaptation is not None and state.adaptation is not None:
         adaptation.load_state_dict(state.adaptation)
     # or the upper bound: the detector pretrained on each new empty scene (sync only)

@@ -173,9 +173,11 @@ def run_arm(args: Options, arm: str) -> dict:
     torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
     env = build_env(cfg, object_set="train", seed=cfg.seed, training=True)
-    adaptation = BackgroundAdaptation(cfg, env) if arm == "adaptive" else None
-    repretrained = RepretrainedDetectors(cfg, env) if arm == "repretrain" else None
     gp_filter = make_gp_filter(cfg)
+    adaptation = (
+        BackgroundAdaptation(cfg, env, gp_filter) if arm == "adaptive" else None
+    )
+    repretrained = RepretrainedDetectors(cfg, env) if arm == "repretrain" else None
     policy = Controller(env, args.gain, args.noise_rad, cfg.max_step_rad, cfg.seed)
     rows, window, step, drift = [], [], 0, {}
     episodes, frames_drawn = [], []  # --impulse-frames

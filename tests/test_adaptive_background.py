@@ -14,6 +14,7 @@ from fixrl.models.stacked import StackedAutoencoders
 from fixrl.pretrain.adaptive import (
     DriftSignal,
     FloorFollower,
+    HeldCentres,
     OnlineAdapter,
     blob_keep,
     masked_reconstruction_loss,
@@ -358,3 +359,34 @@ def test_the_drift_against_the_pretrained_scene_ignores_where_the_policy_looks()
         again.update(poses[0], keep, poses[0]),
         pretrained.update(poses[0], keep, poses[0]),
     )
+
+
+def test_the_disc_holds_through_a_jump_until_the_detection_returns_or_the_end():
+    """One camera: the detection at (50, 50) jumps to (150, 150) at t = 2 (a jump
+    against the move), stays there, returns at t = 5; later a second jump is held
+    to the episode's end, and the next episode starts free."""
+    hold = HeldCentres(cameras=1, release_px=10.0)
+    target, other = torch.tensor([50.0, 50.0]), torch.tensor([150.0, 150.0])
+    after = torch.stack([target, target, other, other, other, target + 3, target])
+    before = torch.cat([target[None], after[:-1]])
+    jumps = torch.tensor([False, False, True, False, False, True, False])
+    done = torch.zeros(7, dtype=torch.bool)
+    out = hold.centres(before[None], after[None], jumps[None], done)[0]
+    for t in range(7):  # held at the target from the jump until it is back
+        assert torch.equal(out[t], target if t in (2, 3, 4) else after[t]), t
+    assert hold.held_frames == 3
+    # a jump away at t = 1 of the next batch, then the episode ends at t = 2
+    after = torch.stack([target, other, other, other])
+    before = torch.cat([target[None], after[:-1]])
+    jumps = torch.tensor([False, True, False, False])
+    done = torch.tensor([False, False, True, False])
+    saved = copy.deepcopy(hold.state_dict())
+    out = hold.centres(before[None], after[None], jumps[None], done)[0]
+    assert torch.equal(out[1], target) and torch.equal(out[2], target)
+    assert torch.equal(out[3], other)  # a new episode: no hold without a jump
+    resumed = HeldCentres(cameras=1, release_px=10.0)
+    resumed.load_state_dict(saved)
+    again = resumed.centres(before[None], after[None], jumps[None], done)[0]
+    assert torch.equal(again, out) and resumed.held_frames == hold.held_frames
+    with pytest.raises(ValueError, match="release_px > 0"):
+        HeldCentres(cameras=1, release_px=0.0)

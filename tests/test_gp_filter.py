@@ -194,3 +194,18 @@ def test_in_transformed_env_over_stereo_fixation():
         assert bool(env.transform[-1].fitted)
     finally:
         env.close()
+
+
+def test_jumps_are_the_per_camera_test_and_none_before_the_fit(fitted_run):
+    """jumps(): False everywhere before the fit; after it, per camera, the
+    transitions outside th of f, without counting or recording them."""
+    filt, x, y, _, _ = fitted_run
+    td = as_transitions(x, y)["next"]
+    seen = int(filt.n_seen)
+    jumps = filt.jumps(td)
+    assert jumps.shape == (x.shape[0], filt.n_cameras) and int(filt.n_seen) == seen
+    step = x[:, None].float().expand(-1, filt.n_cameras)
+    assert torch.equal(jumps, ~filt.within(y.float(), step))
+    assert jumps.any() and not jumps.all()
+    fresh = GPOutlierFilter(n_gp=N_GP)
+    assert not fresh.jumps(td).any()

@@ -31,6 +31,7 @@ BAD = {
     "adapt_trim": 1.0,
     "adapt_pause_drift": -1.0,
     "adapt_overlap": "yes",
+    "adapt_hold": "yes",
     "adapt_drift_reference": "yesterday",
     "adapt_floor_rate": 1.5,
     "repretrain_on_change": "yes",
@@ -170,6 +171,9 @@ def test_options_that_need_another_option_name_it():
     with pytest.raises(ValueError, match="needs --adapt-background and a ratio above"):
         validate(dataclasses.replace(sync, adapt_pause_drift=0.9))
     validate(dataclasses.replace(sync, adapt_pause_drift=1.5))
+    with pytest.raises(ValueError, match="add --adapt-background"):
+        validate(dataclasses.replace(base, adapt_hold=True))
+    validate(dataclasses.replace(sync, adapt_hold=True))
     floorless = dataclasses.replace(sync, detector_floor=False)
     with pytest.raises(ValueError, match="--adapt-drift-reference first_frames"):
         validate(dataclasses.replace(floorless, adapt_drift_reference="pretraining"))

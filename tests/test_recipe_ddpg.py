@@ -565,6 +565,7 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(
         adapt_floor_rate=0.05,
         adapt_trim=0.05,
         adapt_pause_drift=1.05,
+        adapt_hold=True,
         adapt_every=35,
         adapt_updates=2,
         adapt_batch=8,
@@ -574,7 +575,7 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(
     )
     whole, split = _whole_and_resumed(tmp_path, opts)
     scalars = ("scene_version", "greedy_fixation_error_px")
-    scalars += ("background_drift_left", "adapt_loss", "paused_steps")
+    scalars += ("background_drift_left", "adapt_loss", "paused_steps", "held_frames")
     logs = ["fixation_error.csv", *(f"metrics/scalars/{m}.csv" for m in scalars)]
     for name in logs:
         assert (split / name).read_text() == (whole / name).read_text(), name

@@ -264,6 +264,12 @@ class LearnerConfig:
     """Share of each frame's pixels with the largest error above the background
     floor also left out of the loss (``trim_keep``): the target where the
     detection missed it (0: the detection's disc only)."""
+    adapt_hold: bool = False
+    """Through a detection's jump that the move does not explain (the GP filter's
+    test per camera), keep the disc where the detection was before it, until the
+    detection comes back within filter_threshold_px or the episode ends: what it
+    jumped to (a distractor moved since pretraining) is learned as background
+    instead of masked in every frame it wins (beyond the paper)."""
     adapt_memory: PositiveInt = 2000
     """Recent frames per camera the updates draw from."""
     adapt_overlap: bool = False
@@ -386,6 +392,11 @@ def validate(cfg: LearnerConfig) -> None:
             f"autoencoders (got collector={cfg.collector!r}, reward={cfg.reward!r}, "
             f"detection={cfg.detection!r}): the updates change the env's own "
             "autoencoders, in this process"
+        )
+    if cfg.adapt_hold and not cfg.adapt_background:
+        raise ValueError(
+            "adapt_hold=True holds the adaptive background's disc through jumps: "
+            "add --adapt-background, or leave --adapt-hold off"
         )
     if (
         cfg.adapt_background

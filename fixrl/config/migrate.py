@@ -59,6 +59,7 @@ BEFORE: dict[str, object] = {
     "adapt_mask_px": 20.0,
     "adapt_memory": 2000,
     "adapt_trim": 0.0,  # the detection's disc only
+    "adapt_hold": False,  # the disc at every detection
     "adapt_pause_drift": 0.0,  # the learner never paused
     "adapt_overlap": False,  # the updates ran in line
     "adapt_drift_reference": "first_frames",
@@ -75,6 +76,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
     | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
     | {"adapt_trim", "adapt_pause_drift", "adapt_overlap", "adapt_drift_reference"}
+    | {"adapt_hold"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

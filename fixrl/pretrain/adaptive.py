@@ -10,6 +10,9 @@ environment", so a plain update would learn the target as background. Here:
   (``masked_reconstruction_loss``), so the target is never learned; what persists
   across episodes (the light, a moved distractor) is in every frame's kept pixels
   and is learned.
+- ``HeldCentres`` (optional): through a detection's jump, the disc stays where the
+  target was, so that what the detection jumped to (a distractor the autoencoders
+  do not know) is learned instead of masked for good.
 - ``trim_keep`` (optional): also leaves out each frame's most anomalous pixels, so
   that a target the detection missed (a policy that lost it, a detector the change
   broke) stays out of the loss too.
@@ -80,6 +83,70 @@ def masked_reconstruction_loss(
     squared = (image - reconstruction).square().sum(-3)
     kept = keep.to(squared.dtype)
     return (squared * kept).sum() / kept.sum().clamp(min=1.0)
+
+
+class HeldCentres:
+    """Where the disc goes through a detection's jump (``adapt_hold``).
+
+    A detection that jumps further than the move explains (the GP filter's test of
+    Algorithm 1 fails for that camera) has most likely left the target for
+    something the autoencoders have not learned, e.g. a distractor moved since
+    pretraining; while it stays there, masking the disc around it keeps that thing
+    out of the loss for good, and the detector stays locked on it. Here, per
+    camera, the disc stays at the detection before the jump (where the target was)
+    until the detection comes back within ``release_px`` of it or the episode
+    ends; what the detection jumped to stays in the loss and is learned. An
+    episode whose detection was wrong from its first frame has no jump, and
+    nothing changes for it."""
+
+    def __init__(self, cameras: int, release_px: float):
+        if not release_px > 0:
+            raise ValueError(f"HeldCentres needs release_px > 0, got {release_px}")
+        self.release_px = release_px
+        self.held = torch.full((cameras, 2), float("nan"))
+        self.last_done = True  # the first transition starts an episode
+        self.held_frames = 0  # frames whose disc was held, for the logs
+
+    def centres(
+        self,
+        before: torch.Tensor,
+        after: torch.Tensor,
+        jumps: torch.Tensor,
+        done: torch.Tensor,
+    ) -> torch.Tensor:
+        """(cameras, N, 2) detections before and after N transitions in time order,
+        (cameras, N) jumps, (N,) episode ends -> (cameras, N, 2) the discs' centres
+        for the frames after."""
+        out = after.clone()
+        for t in range(after.shape[1]):
+            if self.last_done:
+                self.held.fill_(float("nan"))
+            self.last_done = bool(done[t])
+            for c in range(after.shape[0]):
+                held = self.held[c]
+                if torch.isnan(held).any():
+                    if jumps[c, t]:
+                        self.held[c] = before[c, t]
+                        out[c, t] = before[c, t]
+                        self.held_frames += 1
+                elif (after[c, t] - held).norm() < self.release_px:
+                    self.held[c] = float("nan")
+                else:
+                    out[c, t] = held
+                    self.held_frames += 1
+        return out
+
+    def state_dict(self) -> dict:
+        return {
+            "held": self.held.clone(),
+            "last_done": self.last_done,
+            "held_frames": self.held_frames,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.held = state["held"].clone()
+        self.last_done = bool(state["last_done"])
+        self.held_frames = int(state["held_frames"])
 
 
 class DriftSignal:

@@ -13,7 +13,9 @@ autoencoders take them one round later). The background floor, when the detector
 has one, follows the adapted autoencoders (``FloorFollower``, at
 ``adapt_floor_rate``; 0 keeps the pretrained one). With ``adapt_pause_drift``,
 ``paused`` says when the drift is too high for the detections to be trusted: the
-learner then stores and learns nothing.
+learner then stores and learns nothing. With ``adapt_hold``, a detection that jumps
+against the move (the GP filter's test per camera) leaves the disc where it was
+(``HeldCentres``), so that what it jumped to is learned rather than masked.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from fixrl.config.learner import LearnerConfig
 from fixrl.pretrain.adaptive import (
     DriftSignal,
     FloorFollower,
+    HeldCentres,
     OnlineAdapter,
     blob_keep,
     trim_keep,
@@ -47,7 +50,7 @@ CAMS = ("left", "right")
 class BackgroundAdaptation:
     """Drift measurement and online updates of a training env's autoencoders."""
 
-    def __init__(self, cfg: LearnerConfig, env: TransformedEnv):
+    def __init__(self, cfg: LearnerConfig, env: TransformedEnv, gp_filter=None):
         detection = detection_of(env)
         if detection is None:
             raise ValueError("adapt_background: the training env has no detector")
@@ -73,6 +76,14 @@ class BackgroundAdaptation:
         background = detection.background
         self.background, self.trim = background, cfg.adapt_trim
         self.pause_above = cfg.adapt_pause_drift
+        self.gp_filter, self.hold = gp_filter, None
+        if cfg.adapt_hold:
+            if gp_filter is None:
+                raise ValueError(
+                    "adapt_hold reads the GP filter's test per camera: pass the "
+                    "run's filter (the weak reward's)"
+                )
+            self.hold = HeldCentres(len(CAMS), release_px=cfg.filter_threshold_px)
         self.paused_steps = 0  # env steps whose transitions were not learned from
         self.floor = (
             FloorFollower(background, rate=cfg.adapt_floor_rate)
@@ -95,14 +106,19 @@ class BackgroundAdaptation:
     def __call__(self, batch: TensorDictBase) -> dict[str, float]:
         """Measure and store one batch of frames; update when due. The metrics."""
         nxt = batch.get("next")
+        centres = torch.stack([nxt.get(k).reshape(-1, 2) for k in DETECTIONS])
+        if self.hold is not None:  # through a jump, the disc stays on the target
+            before = torch.stack([batch.get(k).reshape(-1, 2) for k in DETECTIONS])
+            jumps = self.gp_filter.jumps(nxt).T
+            done = nxt.get("done").reshape(-1)
+            centres = self.hold.centres(before, centres, jumps, done)
         images, keeps, errors = [], [], []
-        for image_key, detection_key, raw_key in zip(
-            self.images, DETECTIONS, RAW_ERRORS, strict=True
+        for c, (image_key, raw_key) in enumerate(
+            zip(self.images, RAW_ERRORS, strict=True)
         ):
             image = nxt.get(image_key)
             images.append(image.reshape(-1, *image.shape[-3:]))
-            centres = nxt.get(detection_key).reshape(-1, 2) * self.scale
-            keeps.append(blob_keep(self.size, centres, self.radius))
+            keeps.append(blob_keep(self.size, centres[c] * self.scale, self.radius))
             # the autoencoders' own error, before the floor: the detector's pass
             errors.append(nxt.get(raw_key).reshape(-1, self.size, self.size))
         errors = torch.stack(errors)
@@ -132,6 +148,8 @@ class BackgroundAdaptation:
             self.paused_steps += batch.numel()
         if self.pause_above:
             metrics["paused_steps"] = float(self.paused_steps)
+        if self.hold is not None:
+            metrics["held_frames"] = float(self.hold.held_frames)
         self.adapter.observe(images, keeps)
         loss = self.adapter.step()
         if loss is not None:
@@ -159,6 +177,8 @@ class BackgroundAdaptation:
         }
         if self.floor is not None:
             state["floor"] = self.floor.state_dict()
+        if self.hold is not None:
+            state["hold"] = self.hold.state_dict()
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -167,6 +187,8 @@ class BackgroundAdaptation:
         self.paused_steps = int(state.get("paused_steps", 0))  # older checkpoints
         if self.floor is not None:
             self.floor.load_state_dict(state["floor"])
+        if self.hold is not None:
+            self.hold.load_state_dict(state["hold"])
 
 
 class RepretrainedDetectors:

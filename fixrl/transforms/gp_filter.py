@@ -174,6 +174,19 @@ class GPOutlierFilter(Transform):
         """cond's test per camera, (m, n_cameras): within th of f (NaN: not)."""
         return self.residual(change, joint_step) < self.threshold_px
 
+    def jumps(self, next_tensordict: TensorDictBase) -> torch.Tensor:
+        """Per camera, the transitions whose Delta Det contradicts the move (cond's
+        test failed), (m, n_cameras) bool over the flat batch; none before the fit.
+        Reads the keys ``_filter`` reads, records and counts nothing (an adaptive
+        background's ``adapt_hold`` asks it)."""
+        change = next_tensordict.get(self.detection_change_key)
+        change = change.reshape(-1, self.n_cameras).float()
+        if not bool(self.fitted):
+            return torch.zeros(change.shape, dtype=torch.bool)
+        step = next_tensordict.get(self.joint_step_key)
+        step = step.reshape(change.shape[0], -1).float().expand(-1, self.n_cameras)
+        return ~self.within(change, step)
+
     def precision_recall(self) -> tuple[float, float]:
         """Of the judged transitions: the share of flagged ones that were impulses,
         and of impulses that were flagged (NaN when there are none)."""
