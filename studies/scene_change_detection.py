@@ -28,7 +28,8 @@ of it, the level at the end); ``detection.png`` draws them with the change marke
 ``--impulse-frames N`` looks at the impulses after the change: per episode and
 camera, how many of its frames near fixation were impulses (an episode of which
 90 % or more were is *locked* on something that is not the target), and up to N
-impulse frames drawn in ``impulses_<arm>.png`` (the detector's image, its
+impulse frames of the second half of the steps after the change (the lasting
+ones) drawn in ``impulses_<arm>.png`` (the detector's image, its
 autoencoders' error, the background floor at that pose, the error above the floor;
 red: the detection, green: the truth).
 """
@@ -119,8 +120,9 @@ class Options:
     """Other learner options, as KEY=VALUE words (e.g. detector_input=gray, or
     preset=tiny)."""
     impulse_frames: NonNegativeInt = 0
-    """Impulse frames near fixation after the change to draw per arm (0: none; the
-    per-episode impulse counts are kept whenever this is above 0)."""
+    """Impulse frames near fixation to draw per arm, from the second half of the
+    steps after the change (0: none; the per-episode impulse counts after the
+    change are kept whenever this is above 0)."""
 
 
 def arm_config(args: Options, arm: str) -> LearnerConfig:
@@ -181,6 +183,7 @@ def run_arm(args: Options, arm: str) -> dict:
     policy = Controller(env, args.gain, args.noise_rad, cfg.max_step_rad, cfg.seed)
     rows, window, step, drift = [], [], 0, {}
     episodes, frames_drawn = [], []  # --impulse-frames
+    draw_from = args.change_at + (args.steps - args.change_at) // 2  # lasting ones
     start = time.time()
     bar = tqdm(total=args.steps, desc=arm, dynamic_ncols=True)
     while step < args.steps:
@@ -204,7 +207,7 @@ def run_arm(args: Options, arm: str) -> dict:
                 background,
                 IMAGES[cfg.detector_input],
                 frames_drawn,
-                args.impulse_frames,
+                args.impulse_frames if step >= draw_from else 0,
             )
         window += batches
         step += n
