@@ -128,7 +128,10 @@ class Options:
 def arm_config(args: Options, arm: str) -> LearnerConfig:
     """The learner config of one arm: the default weak reward (or ``--learner``'s),
     sync, with the change."""
-    argv = []
+    # the arm's own settings first, so that an option that needs them (e.g.
+    # adapt_hold, which needs the adaptive background) validates
+    argv = ["--collector", "sync"]
+    argv += ["--adapt-background", "true"] if arm == "adaptive" else []
     for word in args.learner:
         key, sep, value = word.partition("=")
         if not sep:
