@@ -176,6 +176,26 @@ def _claims() -> list[tuple[str, str]]:
                 f"light-change report: {arm} against no change",
             )
         )
+    full = _json("changing_scene/light_full/report.json")["arms"]
+    adaptive, frozen = full["adaptive"], full["frozen"]
+    ratio = adaptive["ratio_to_reference"]
+    out += [
+        (
+            "the adaptive run ends at {:.2f} / {:.2f} px, {:.2f}× / {:.2f}×".format(
+                adaptive["final"]["train"]["mean"],
+                adaptive["final"]["test"]["mean"],
+                ratio["train"],
+                ratio["test"],
+            ),
+            "light change at the full budget: adaptive",
+        ),
+        (
+            "the frozen one at {:.2f} / {:.2f} px".format(
+                frozen["final"]["train"]["mean"], frozen["final"]["test"]["mean"]
+            ),
+            "light change at the full budget: frozen",
+        ),
+    ]
     run = RESULTS / "precision" / "greedy_baseline_s0"
     with open(run / "metrics" / "scalars" / "greedy_fixation_error_px.csv") as f:
         greedy_curve = {int(s): float(v) for s, v in csv.reader(f)}
