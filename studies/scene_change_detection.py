@@ -56,7 +56,7 @@ from fixrl.config.learner import (
     seed_everything,
     validate,
 )
-from fixrl.constants import DETECTION_IMPULSE_PX, FULL_IMAGE_SIZE, NEAR_FIXATION_PX
+from fixrl.constants import DETECTION_IMPULSE_PX, FULL_IMAGE_SIZE
 from fixrl.experiments.scene_change import recovery
 from fixrl.options import (
     NON_EMPTY,
@@ -71,7 +71,11 @@ from fixrl.training.adaptation import (
     BackgroundAdaptation,
     RepretrainedDetectors,
 )
-from fixrl.training.logs import DETECTION_VIEWS, near_fixation_detection
+from fixrl.training.logs import (
+    DETECTION_VIEWS,
+    detection_errors,
+    near_fixation_detection,
+)
 from fixrl.training.reward_env import build_env, detection_of, make_gp_filter
 
 RAW_ERROR_KEYS = (keys.RAW_ERROR_MAP_LEFT, keys.RAW_ERROR_MAP_RIGHT)
@@ -238,15 +242,12 @@ def episode_impulses(episode, step, background, image_keys, drawn, limit) -> lis
     appends up to ``limit`` impulse frames in all to ``drawn`` (two per episode and
     camera at most, so that they come from several episodes)."""
     nxt = episode.get("next")
-    centre = FULL_IMAGE_SIZE / 2.0
     rows = []
-    for c, (detection_key, projection_key, in_view_key) in enumerate(DETECTION_VIEWS):
-        projection = nxt.get(projection_key).reshape(-1, 2).float()
-        detection = nxt.get(detection_key).reshape(-1, 2).float()
-        error = (detection - projection).norm(dim=-1)
-        seen = nxt.get(in_view_key).reshape(-1).bool()
-        near = seen & ((projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX)
+    for c, (detection_key, projection_key, _) in enumerate(DETECTION_VIEWS):
+        error, _, near = detection_errors(nxt, c)
         impulse = near & (error > DETECTION_IMPULSE_PX)
+        detection = nxt.get(detection_key).reshape(-1, 2).float()
+        projection = nxt.get(projection_key).reshape(-1, 2).float()
         rows.append(
             {
                 "step": step,

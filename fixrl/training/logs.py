@@ -35,6 +35,21 @@ DETECTION_VIEWS = (
 )
 
 
+def detection_errors(
+    nxt: TensorDictBase, camera: int, frame_size: int = FULL_IMAGE_SIZE
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Camera ``camera``'s detection against the truth over the flat batch: its error
+    (px), whether its object is in view, and whether it is near fixation (in view,
+    its projection within ``NEAR_FIXATION_PX`` of the centre); (N,) each."""
+    detection_key, projection_key, in_view_key = DETECTION_VIEWS[camera]
+    projection = nxt.get(projection_key).reshape(-1, 2).float()
+    error = (nxt.get(detection_key).reshape(-1, 2) - projection).norm(dim=-1)
+    seen = nxt.get(in_view_key).reshape(-1).bool()
+    centre = frame_size / 2.0
+    near = seen & ((projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX)
+    return error, seen, near
+
+
 def near_fixation_detection(
     nxt: TensorDictBase, frame_size: int = FULL_IMAGE_SIZE
 ) -> dict[str, float]:
@@ -47,13 +62,9 @@ def near_fixation_detection(
     without detections."""
     if keys.DETECTION_LEFT not in nxt.keys():
         return {}
-    centre = frame_size / 2.0
     near_errors, seen_errors = [], []
-    for detection_key, projection_key, in_view_key in DETECTION_VIEWS:
-        projection = nxt.get(projection_key).reshape(-1, 2).float()
-        error = (nxt.get(detection_key).reshape(-1, 2) - projection).norm(dim=-1)
-        seen = nxt.get(in_view_key).reshape(-1).bool()
-        near = seen & ((projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX)
+    for camera in range(len(DETECTION_VIEWS)):
+        error, seen, near = detection_errors(nxt, camera, frame_size)
         near_errors.append(error[near])
         seen_errors.append(error[seen])
     out = {}
