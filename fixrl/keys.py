@@ -38,6 +38,10 @@ COLOR_RIGHT = "color_right"
 # [0, 1] at the policy's own size, apart from the detector's COLOR_*
 POLICY_COLOR_LEFT = "policy_color_left"
 POLICY_COLOR_RIGHT = "policy_color_right"
+# beyond the paper, pi's foveated input (--policy-input fovea): float (2, S, S) gray in
+# [0, 1], channel 0 the whole frame and channel 1 its central square (FoveatedGray)
+POLICY_FOVEA_LEFT = "policy_fovea_left"
+POLICY_FOVEA_RIGHT = "policy_fovea_right"
 DETECTION_LEFT = "detection_left"  # P_O^c, eq. 6, (u, v) in the full-frame pixels
 DETECTION_RIGHT = "detection_right"
 # |I - I_hat| of the autoencoder (Fig. 4), float (H, W) on the gray map; optional,

@@ -72,6 +72,7 @@ BAD = {
     "policy_input": "hsv",
     "policy_color_augment": "yes",
     "policy_normalize": 1,
+    "policy_fovea_px": 4,
     "eval_episodes": 0,
     "eval_sets": (),
     "video_episodes": -1,
@@ -165,6 +166,11 @@ def test_options_that_need_another_option_name_it():
     with pytest.raises(ValueError, match="needs the colour detector"):
         validate(dataclasses.replace(base, policy_image_size=64, detector_input="gray"))
     validate(dataclasses.replace(base, policy_input="rgb", policy_color_augment=True))
+    with pytest.raises(ValueError, match="needs --policy-input fovea"):
+        validate(dataclasses.replace(base, policy_fovea_px=24))
+    with pytest.raises(ValueError, match="exceeds the camera image"):
+        validate(dataclasses.replace(base, policy_input="fovea", policy_fovea_px=100))
+    validate(dataclasses.replace(base, policy_input="fovea", policy_fovea_px=24))
     with pytest.raises(ValueError, match="needs --adapt-background and a ratio above"):
         validate(dataclasses.replace(base, adapt_pause_drift=2.0))
     sync = dataclasses.replace(base, collector="sync", adapt_background=True)

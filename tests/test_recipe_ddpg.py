@@ -388,6 +388,32 @@ def test_a_colour_policy_input_of_another_size_trains_resumes_and_evaluates(
     assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
 
 
+def test_a_foveated_policy_input_trains_exports_and_evaluates(cache, tmp_path):
+    """--policy-input fovea: pi and Q read per camera the whole frame and its
+    central square (2 channels), stored as uint8; the policy file records the
+    fovea, and an evaluation of it builds the same network."""
+    policy = tmp_path / "pi.pt"
+    opts = dict(
+        policy_input="fovea",
+        policy_fovea_px=24,
+        eval_episodes=1,
+        video_episodes=0,
+        greedy_eval_every=0,
+    )
+    run = tmp_path / "fovea"
+    ddpg_filtered.main(tiny(run, export_policy=str(policy), **opts))
+    stored = _stored(run, tiny(run, **opts))
+    images = stored.get(keys.POLICY_FOVEA_LEFT)
+    assert images.dtype == torch.uint8 and images.shape[-3:] == (2, 50, 50)
+    assert keys.GRAY_LEFT not in stored.keys()
+    settings = policy_settings_of(policy)
+    assert settings["policy_input"] == "fovea" and settings["policy_fovea_px"] == 24
+    argv = ["--preset", "tiny", "--eval-only", "--checkpoint", str(policy)]
+    argv += ["--run-dir", str(tmp_path / "eval"), "--eval-episodes", "1"]
+    argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]
+    assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
+
+
 def test_the_delayed_actor_steps_every_d_updates(transitions):
     """TD3's delayed actor (--actor-update-every 2): Q steps on every update, pi on
     every second one (the first included)."""

@@ -1,5 +1,7 @@
 """The transform contract: TransformedEnv + check_env_specs, Compose, replay buffers."""
 
+import cv2
+import numpy as np
 import pytest
 import torch
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -13,8 +15,10 @@ from fixrl.transforms import (
     AnomalyDetection,
     DownsampleGray,
     FixationReward,
+    FoveatedGray,
     VergencePenalty,
 )
+from fixrl.transforms.grayscale import to_fovea, to_gray
 
 SIZE, GRAY = 64, 16
 
@@ -43,7 +47,9 @@ def _env(base, *transforms):
     return TransformedEnv(base, Compose(*transforms))
 
 
-@pytest.mark.parametrize("case", ["gray", "gray+detect", "supervised", "vergence"])
+@pytest.mark.parametrize(
+    "case", ["gray", "gray+detect", "supervised", "vergence", "fovea"]
+)
 def test_each_transform_passes_check_env_specs(base_env, case):
     """Each transform alone (with what it needs) keeps the env's specs consistent."""
     gray, detect, _, _ = _stack()
@@ -52,6 +58,7 @@ def test_each_transform_passes_check_env_specs(base_env, case):
         "gray+detect": [gray, detect],
         "supervised": [FixationReward.supervised()],
         "vergence": [VergencePenalty()],
+        "fovea": [FoveatedGray(size=GRAY, fovea=GRAY)],
     }[case]
     env = _env(base_env, *transforms)
     check_env_specs(env, seed=0)
@@ -61,8 +68,39 @@ def test_each_transform_passes_check_env_specs(base_env, case):
         "gray+detect": keys.DETECTION_RIGHT,
         "supervised": keys.REWARD_LEFT,
         "vergence": keys.REWARD_VERGENCE,
+        "fovea": keys.POLICY_FOVEA_LEFT,
     }[case]
     assert expected in out
+    if case == "fovea":
+        assert env.observation_spec[expected].shape[-3:] == (2, GRAY, GRAY)
+
+
+def test_the_fovea_shows_the_frame_centre_at_its_own_scale():
+    """FoveatedGray's channel 0 is the whole gray frame (DownsampleGray's image);
+    channel 1 is its central square: one camera pixel there is one fovea pixel at
+    fovea = size, where the whole frame's image blurs it into a quarter. A fovea
+    larger than the frame is refused."""
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)
+    out = to_fovea(frame, size=GRAY, fovea=GRAY)
+    assert out.shape == (2, GRAY, GRAY) and out.dtype == np.uint8
+    np.testing.assert_array_equal(out[0], to_gray(frame, GRAY))
+    centre = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)
+    top = (SIZE - GRAY) // 2
+    np.testing.assert_array_equal(out[1], centre[top : top + GRAY, top : top + GRAY])
+    # a bright dot one camera pixel right of the centre, on black
+    dot = np.zeros((SIZE, SIZE, 3), np.uint8)
+    dot[SIZE // 2, SIZE // 2 + 1] = 255
+    moved = to_fovea(dot, size=GRAY, fovea=GRAY)
+    assert moved[1].max() == 255 and moved[0].max() < 255 // 2
+    grown = to_fovea(frame, size=GRAY, fovea=GRAY // 2)  # resized up to size
+    assert grown.shape == (2, GRAY, GRAY)
+    with pytest.raises(ValueError, match="fovea must be in"):
+        to_fovea(frame, size=GRAY, fovea=SIZE + 1)
+    pixels = torch.from_numpy(np.stack([frame, dot]))
+    images = FoveatedGray(size=GRAY, fovea=GRAY)._apply_transform(pixels)
+    assert images.shape == (2, 2, GRAY, GRAY) and images.dtype == torch.float32
+    torch.testing.assert_close(images[0].mul(255).round().byte().numpy(), out)
 
 
 def test_full_stack_specs_reset_and_terms_add_up(base_env):

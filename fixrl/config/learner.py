@@ -143,10 +143,17 @@ class LearnerConfig:
     """Steps an impulse holds its wrong position (1: isolated impulses)."""
     image_size: Annotated[int, Range(16)] = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
-    policy_input: Literal["gray", "rgb"] = "gray"
-    """What pi and Q read: 'gray' (two gray images, the paper's SII-C1a) or 'rgb'
-    (beyond the paper: two colour images, which show objects whose luminance
-    matches the table's)."""
+    policy_input: Literal["gray", "rgb", "fovea"] = "gray"
+    """What pi and Q read: 'gray' (two gray images, the paper's SII-C1a), or beyond
+    the paper 'rgb' (two colour images, which show objects whose luminance matches
+    the table's) or 'fovea' (per camera two gray channels, the whole frame and its
+    central --policy-fovea-px square at the same size: a finer view where
+    fixation is judged; ``fixrl.transforms.FoveatedGray``)."""
+    policy_fovea_px: Annotated[int, Range(8, FULL_IMAGE_SIZE)] = GRAY_SIZE
+    """Beyond the paper, with --policy-input fovea: side in camera pixels of the
+    central square of each frame that pi and Q also read, resized to
+    --policy-image-size (50: the centre at the camera's full resolution, 4x finer
+    than the 50 x 50 whole frame)."""
     policy_color_augment: bool = False
     """Beyond the paper, with --policy-input rgb: each sampled transition's colour
     channels permuted at random, the same for both cameras and s, s' (the target
@@ -448,6 +455,17 @@ def validate(cfg: LearnerConfig) -> None:
             f"policy_color_augment={cfg.policy_color_augment} needs --policy-input "
             f"rgb (got policy_input={cfg.policy_input!r}): it permutes the colour "
             "channels of pi's images (--policy-color-augment)"
+        )
+    if cfg.policy_fovea_px != GRAY_SIZE and cfg.policy_input != "fovea":
+        raise ValueError(
+            f"policy_fovea_px={cfg.policy_fovea_px} needs --policy-input fovea (got "
+            f"policy_input={cfg.policy_input!r}): it sizes the fovea pi reads"
+        )
+    if cfg.policy_input == "fovea" and cfg.policy_fovea_px > cfg.image_size:
+        raise ValueError(
+            f"policy_fovea_px={cfg.policy_fovea_px} exceeds the camera image "
+            f"(image_size={cfg.image_size}): the fovea is a square of the frame "
+            "(--policy-fovea-px)"
         )
     resized = cfg.policy_image_size != GRAY_SIZE and cfg.policy_input == "gray"
     if resized and reward_spec_needs_gray(cfg):

@@ -48,6 +48,7 @@ BEFORE: dict[str, object] = {
     "policy_input": "gray",
     "policy_color_augment": False,
     "policy_normalize": False,  # raw intensities
+    "policy_fovea_px": 50,  # no fovea was read; the option's default
     "export_policy": "",
     "scene": [],  # the paper's scene, which never changed
     "scene_changes": [],
@@ -76,7 +77,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
     | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
     | {"adapt_trim", "adapt_pause_drift", "adapt_overlap", "adapt_drift_reference"}
-    | {"adapt_hold"}
+    | {"adapt_hold", "policy_fovea_px"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

@@ -21,7 +21,7 @@ from fixrl import keys
 from fixrl.config.learner import LearnerConfig
 from fixrl.ddpg.augment import permute_colour_channels
 from fixrl.ddpg.loss import TrunkSharingDDPGLoss
-from fixrl.ddpg.replay import IMAGE_KEYS
+from fixrl.ddpg.replay import IMAGE_KEYS, POLICY_CHANNELS
 from fixrl.ddpg.target_update import HardUpdateEvery
 from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
 
@@ -31,7 +31,8 @@ OBS_KEYS = (keys.GRAY_LEFT, keys.GRAY_RIGHT, keys.JOINTS)
 
 def obs_keys(cfg: LearnerConfig) -> tuple[str, str, str]:
     """What pi and Q read under ``cfg.policy_input``: ``OBS_KEYS`` (gray, the
-    paper's) or, beyond the paper, the two colour images and the joints."""
+    paper's) or, beyond the paper, the two colour or foveated images and the
+    joints."""
     return (*IMAGE_KEYS[cfg.policy_input], keys.JOINTS)
 
 
@@ -43,7 +44,7 @@ class Agent:
         device = torch.device(cfg.device)
         net = NetConfig(
             image_size=cfg.policy_image_size,
-            in_channels=2 if cfg.policy_input == "gray" else 6,
+            in_channels=2 * POLICY_CHANNELS[cfg.policy_input],  # both cameras
             batch_norm=cfg.batch_norm,
             trunk=cfg.trunk,
             normalize=cfg.policy_normalize,

@@ -24,8 +24,12 @@ BATCH_SIZE = 16  # N_b, Table I
 IMAGE_KEYS = {
     "gray": (keys.GRAY_LEFT, keys.GRAY_RIGHT),
     "rgb": (keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT),
+    "fovea": (keys.POLICY_FOVEA_LEFT, keys.POLICY_FOVEA_RIGHT),
 }
-"""pi's images per ``--policy-input``: gray (the paper's) or colour (beyond it)."""
+"""pi's images per ``--policy-input``: gray (the paper's), or beyond it colour, or
+gray with a fovea (the whole frame and its centre, two channels per camera)."""
+POLICY_CHANNELS = {"gray": 1, "rgb": 3, "fovea": 2}
+"""Channels of each camera's image in pi's input, per ``--policy-input``."""
 
 
 def stored_keys(policy_input: str = "gray") -> tuple:
@@ -160,7 +164,7 @@ class QuantizeGray(Transform):
 
     A float32 50x50 stereo pair is 20 kB; as uint8 it is 5 kB, which lets the
     paper-size buffer (and its checkpoints) fit in memory and on disk. ``policy_input``
-    names the images: 'gray' (the paper's) or 'rgb' (``IMAGE_KEYS``).
+    names the images: 'gray' (the paper's), 'rgb' or 'fovea' (``IMAGE_KEYS``).
     """
 
     def __init__(self, policy_input: str = "gray"):
@@ -190,7 +194,7 @@ def check_quantized_storage(buffer, path) -> None:
     unscaled. Raises ValueError naming the checkpoint and what to do.
     """
     storage = getattr(buffer.storage, "_storage", None)
-    images = (keys.GRAY_LEFT, keys.POLICY_COLOR_LEFT)
+    images = (keys.GRAY_LEFT, keys.POLICY_COLOR_LEFT, keys.POLICY_FOVEA_LEFT)
     stored = [] if storage is None else [k for k in images if k in storage.keys()]
     if not stored:
         return  # an empty buffer: nothing stored yet

@@ -132,6 +132,7 @@ LEVER_CASES = {
         "true",
     ),
     "lever_normalize": ("--reward", "filtered", "--policy-normalize", "true"),
+    "lever_fovea": ("--reward", "filtered", "--policy-input", "fovea"),
     "lever_td3": (
         "--reward",
         "filtered",
@@ -149,7 +150,8 @@ changed, for screening on a reduced budget (``--preset levers``): pi's learning 
 trunk, N_b = 64, 3-step returns, two updates per env step, 100 x 100 policy
 images, colour policy images (also with their channels permuted at random per
 transition), both learning rates decayed to a tenth over the
-run, pi's and Q's images standardised one by one, TD3's three changes
+run, pi's and Q's images standardised one by one, a 50 px fovea beside each
+camera's whole frame, TD3's three changes
 (twin heads, target noise 0.01 rad: half the exploration noise, a delayed actor
 d = 2)."""
 LEVER_SCREEN = ("filtered", *LEVER_CASES)

@@ -43,19 +43,21 @@ POLICY_OPTIONS = (
     "policy_input",
     "policy_image_size",
     "policy_normalize",
+    "policy_fovea_px",
     "max_step_rad",
     "batch_norm",
     "trunk",
     "shared_trunk",
 )
 """Learner options that shape pi's network or its input: the camera image side, the
-images pi reads, their side and whether they are standardised, the action bound,
-BatchNorm's placement, the trunk and whether pi reads Q's trunk."""
+images pi reads, their side, whether they are standardised, the fovea's side, the
+action bound, BatchNorm's placement, the trunk and whether pi reads Q's trunk."""
 LATER_POLICY_OPTIONS = {
     "trunk": "conv",
     "policy_image_size": 50,
     "policy_input": "gray",
     "policy_normalize": False,
+    "policy_fovea_px": 50,
 }
 """Options added after policies were first recorded, with the value those had."""
 

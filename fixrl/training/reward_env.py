@@ -27,7 +27,12 @@ from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_a
 from fixrl.envs import StereoFixationEnv
 from fixrl.envs.scene_variation import SceneConfig, scene_sequence
 from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
-from fixrl.transforms import AnomalyDetection, DownsampleColor, DownsampleGray
+from fixrl.transforms import (
+    AnomalyDetection,
+    DownsampleColor,
+    DownsampleGray,
+    FoveatedGray,
+)
 from fixrl.transforms.gp_filter import GPOutlierFilter
 from fixrl.transforms.pipeline import (
     RewardSpec,
@@ -71,17 +76,11 @@ def build_env(
         scene=start if training else scene_at(start, changes, scene_step),
         scene_changes=changes if training else (),
     )
-    # pi's input: the paper's 50 x 50 gray images, or beyond it another size, or
-    # colour images (the detector, if gray, then makes its own gray images)
+    # pi's input: the paper's 50 x 50 gray images, or beyond it another size,
+    # colour images or foveated gray ones (the detector, if gray, then makes its own
+    # gray images)
     gray = cfg.policy_input == "gray"
-    policy_images = (
-        DownsampleGray(size=cfg.policy_image_size)
-        if gray
-        else DownsampleColor(
-            size=cfg.policy_image_size,
-            out_keys=(keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT),
-        )
-    )
+    policy_images = policy_transform(cfg)
     transforms: list[Transform] = [InitTracker(), policy_images]
     spec = reward_spec(cfg)
     if detect is None:
@@ -109,6 +108,18 @@ def build_env(
     elif detect:  # the detections alone, for the evaluation video
         transforms += spec.detector(aes, background=floor, gray_present=gray)
     return TransformedEnv(base, Compose(*transforms))
+
+
+def policy_transform(cfg: LearnerConfig) -> Transform:
+    """The transform that makes pi's images under ``cfg.policy_input``."""
+    size = cfg.policy_image_size
+    if cfg.policy_input == "gray":
+        return DownsampleGray(size=size)
+    if cfg.policy_input == "fovea":
+        return FoveatedGray(size=size, fovea=cfg.policy_fovea_px)
+    return DownsampleColor(
+        size=size, out_keys=(keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT)
+    )
 
 
 def reward_spec(cfg: LearnerConfig) -> RewardSpec:

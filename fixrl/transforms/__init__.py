@@ -3,7 +3,7 @@
 from fixrl.transforms.anomaly import AnomalyDetection
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.gp_filter import GPOutlierFilter
-from fixrl.transforms.grayscale import DownsampleColor, DownsampleGray
+from fixrl.transforms.grayscale import DownsampleColor, DownsampleGray, FoveatedGray
 from fixrl.transforms.reward import FixationReward, VergencePenalty
 from fixrl.transforms.reward_median import RewardMedianFilter
 
@@ -13,6 +13,7 @@ __all__ = [
     "DownsampleColor",
     "DownsampleGray",
     "FixationReward",
+    "FoveatedGray",
     "GPOutlierFilter",
     "RewardMedianFilter",
     "VergencePenalty",

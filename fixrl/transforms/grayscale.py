@@ -1,7 +1,9 @@
 """``DownsampleGray``: camera RGB 200 x 200 -> gray 50 x 50 in [0, 1] (Fig. 4, step 1).
 
 ``DownsampleColor`` (beyond the paper) keeps the three colour channels at 50 x 50: the
-input of the colour anomaly detector (``--detector-input rgb``).
+input of the colour anomaly detector (``--detector-input rgb``). ``FoveatedGray``
+(beyond the paper) gives pi the gray frame and its centre at a finer scale
+(``--policy-input fovea``).
 
 The same conversion (``to_gray``) builds the autoencoders' pretraining databases
 (SII-C1a, ``fixrl.pretrain.data``), so the autoencoder sees at run time exactly the
@@ -81,6 +83,7 @@ class _Downsample(ObservationTransform):
     and on the ``"next"`` entry."""
 
     mode = "gray"
+    channels = CHANNELS["gray"]
     default_out_keys = (keys.GRAY_LEFT, keys.GRAY_RIGHT)
 
     def __init__(
@@ -112,7 +115,7 @@ class _Downsample(ObservationTransform):
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             spec = observation_spec[in_key]
-            shape = (*spec.shape[:-3], CHANNELS[self.mode], self.size, self.size)
+            shape = (*spec.shape[:-3], self.channels, self.size, self.size)
             observation_spec[out_key] = Bounded(
                 0.0, 1.0, shape, dtype=torch.float32, device=spec.device
             )
@@ -138,4 +141,65 @@ class DownsampleColor(_Downsample):
     ``DownsampleGray``."""
 
     mode = "rgb"
+    channels = CHANNELS["rgb"]
     default_out_keys = (keys.COLOR_LEFT, keys.COLOR_RIGHT)
+
+
+def to_fovea(image: np.ndarray, size: int = GRAY_SIZE, fovea: int = GRAY_SIZE):
+    """uint8 (H, W, 3) RGB -> uint8 (2, size, size): the gray frame resized
+    (``to_gray``) and its central ``fovea`` x ``fovea`` square at the same size
+    (area interpolation when it shrinks, bilinear when it grows, none when the
+    sizes match)."""
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    h, w = gray.shape
+    if not 1 <= fovea <= min(h, w):
+        raise ValueError(f"fovea must be in [1, {min(h, w)}] px, got {fovea}")
+    top, left = (h - fovea) // 2, (w - fovea) // 2
+    centre = gray[top : top + fovea, left : left + fovea]
+    if fovea != size:
+        grow = cv2.INTER_LINEAR if fovea < size else cv2.INTER_AREA
+        centre = cv2.resize(centre, (size, size), interpolation=grow)
+    whole = cv2.resize(gray, (size, size), interpolation=cv2.INTER_AREA)
+    return np.stack([whole, centre])
+
+
+class FoveatedGray(_Downsample):
+    """Per camera, RGB pixels -> float32 (..., 2, size, size) gray in [0, 1] for pi
+    and Q (beyond the paper, ``--policy-input fovea``), under
+    ``(POLICY_FOVEA_LEFT, POLICY_FOVEA_RIGHT)`` by default: channel 0 the whole
+    frame (``DownsampleGray``'s image), channel 1 its central ``fovea`` square at
+    the same size (``to_fovea``).
+
+    Fixation is judged at the image centre, where the whole frame's 50 x 50 image
+    has one pixel per 4 x 4 camera pixels; a 50 px fovea shows that centre at the
+    camera's own resolution. The centre is the optical axis, the same for every
+    object and scene: no calibration, nothing learned.
+
+    Keyword Args:
+        fovea: side of the central square, camera pixels (50).
+        in_keys, out_keys, size: as ``DownsampleGray``.
+    """
+
+    mode = "gray"
+    channels = 2
+    default_out_keys = (keys.POLICY_FOVEA_LEFT, keys.POLICY_FOVEA_RIGHT)
+
+    def __init__(self, *, fovea: int = GRAY_SIZE, **kwargs):
+        super().__init__(**kwargs)
+        if fovea < 1:
+            raise ValueError(f"fovea must be >= 1 px, got {fovea}")
+        self.fovea = int(fovea)
+
+    def _apply_transform(self, pixels: torch.Tensor) -> torch.Tensor:
+        if pixels.dtype != torch.uint8 or pixels.shape[-1] != 3:
+            raise ValueError(
+                f"expected uint8 (..., H, W, 3) pixels, got {pixels.dtype} "
+                f"{tuple(pixels.shape)}"
+            )
+        array = pixels.detach().cpu().numpy()
+        flat = array.reshape(-1, *array.shape[-3:])
+        out = np.empty((len(flat), 2, self.size, self.size), dtype=np.uint8)
+        for i, image in enumerate(flat):
+            out[i] = to_fovea(image, self.size, self.fovea)
+        out = out.reshape(*array.shape[:-3], *out.shape[1:])
+        return torch.from_numpy(out).to(pixels.device, torch.float32).div_(255.0)
