@@ -91,6 +91,38 @@ def test_save_keeps_the_previous_checkpoint(tmp_path):
     assert not ckpt.with_name("checkpoint.tmp").exists()
 
 
+def test_a_full_disk_stops_the_checkpoint_clearly(tmp_path, monkeypatch):
+    """A disk without room for another checkpoint of the last one's size is refused
+    before anything is written; a disk that fills up while writing (ENOSPC) removes
+    the partial folder. Both name the space and --resume; the latest checkpoint
+    stays loadable."""
+    import errno
+    import shutil
+    from collections import namedtuple
+
+    from fixrl.training import checkpoint
+
+    ckpt = tmp_path / "checkpoint"
+    save_checkpoint(ckpt, {"step": 1}, _buffer(1), "fp", 1)
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda _: usage(10, 10, 0))
+    with pytest.raises(CheckpointError, match="not enough disk space.*--resume"):
+        save_checkpoint(ckpt, {"step": 2}, _buffer(2), "fp", 2)
+    assert not ckpt.with_name("checkpoint.tmp").exists()
+    monkeypatch.undo()
+
+    def full(*args, **kwargs):
+        (tmp_path / "checkpoint.tmp" / "partial").write_bytes(b"x" * 1000)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(checkpoint.torch, "save", full)
+    with pytest.raises(CheckpointError, match="disk filled up.*step 2.*--resume"):
+        save_checkpoint(ckpt, {"step": 2}, _buffer(2), "fp", 2)
+    assert not ckpt.with_name("checkpoint.tmp").exists()
+    monkeypatch.undo()
+    assert load_checkpoint(ckpt, None, "fp")["step"] == 1
+
+
 def test_corrupt_latest_checkpoint_falls_back_to_the_previous(tmp_path):
     """A latest state.pt with flipped bytes fails its checksum: resume warns, loads the
     previous checkpoint (buffer too), and sets the corrupt one aside."""

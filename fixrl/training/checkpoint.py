@@ -5,7 +5,8 @@ RNG states, counters), ``buffer/`` (``ReplayBuffer.dumps``) and, written last,
 ``manifest.json`` with a CRC-32 of every file. ``save_checkpoint`` writes a fresh
 folder, reads it back (checksums, ``torch.load``), and only then turns the latest
 checkpoint into the previous one (``<name>.prev``) and the new folder into the latest:
-a kill at any moment leaves at least one complete checkpoint. ``resume_checkpoint``
+a kill at any moment leaves at least one complete checkpoint, and a full disk stops
+the run with a clear error before or while writing, never with a broken latest one. ``resume_checkpoint``
 falls back to the previous checkpoint, with a warning, when the latest is missing or
 fails its checksums.
 
@@ -19,6 +20,7 @@ command that converts a trusted one once (``fixrl.training.convert_checkpoint``)
 
 from __future__ import annotations
 
+import errno
 import io
 import json
 import pickle
@@ -163,16 +165,63 @@ def checksums(folder: Path) -> dict[str, int]:
     return sums
 
 
+def folder_bytes(folder: Path) -> int:
+    """Bytes of the files under ``folder`` (0 if it does not exist)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+
+
+def _gb(n: int) -> str:
+    return f"{n / 1e9:.2f} GB"
+
+
+def check_free_space(path: Path) -> None:
+    """Refuse to start a checkpoint that cannot fit: the new one needs about the
+    latest one's size (it grows with the buffer; 10 % margin) beside the latest and
+    the previous ones. Nothing is checked before the first checkpoint."""
+    path = Path(path)
+    needed = int(1.1 * folder_bytes(path))
+    if not needed:
+        return
+    free = shutil.disk_usage(path.parent).free
+    if free < needed:
+        raise CheckpointError(
+            f"not enough disk space for the next checkpoint in {path.parent}: it "
+            f"needs about {_gb(needed)} (the last one's size), {_gb(free)} are "
+            f"free. The last checkpoint {path} is intact: free some space (or move "
+            "the run folder to a larger disk) and continue with --resume"
+        )
+
+
 def save_checkpoint(
     path: Path, state: dict, buffer, fingerprint: str, step: int, **info
 ) -> None:
-    """Write, verify, then install ``path``; the one it replaces becomes ``.prev``."""
+    """Write, verify, then install ``path``; the one it replaces becomes ``.prev``.
+
+    A disk that fills up meanwhile (or is too full to begin: ``check_free_space``)
+    raises ``CheckpointError``; the partly written folder is removed first, so the
+    run's logs can still record why it stopped, and the latest checkpoint stays."""
     path = Path(path)
     tmp, prev = path.with_name(path.name + ".tmp"), previous_path(path)
     shutil.rmtree(tmp, ignore_errors=True)
+    check_free_space(path)
     tmp.mkdir(parents=True)
-    torch.save(state, tmp / STATE)
-    buffer.dumps(tmp / "buffer")
+    try:
+        torch.save(state, tmp / STATE)
+        buffer.dumps(tmp / "buffer")
+    except OSError as err:
+        written = folder_bytes(tmp)
+        shutil.rmtree(tmp, ignore_errors=True)
+        if err.errno != errno.ENOSPC:
+            raise
+        raise CheckpointError(
+            f"the disk filled up while writing the checkpoint of step {step} at "
+            f"{tmp} ({_gb(written)} written, removed again): free some space (or "
+            "move the run folder to a larger disk) and continue with --resume; "
+            f"the last checkpoint {path} is intact"
+        ) from err
     # read back what was written: the checksums, and a state that loads
     files = checksums(tmp)
     if load_state(tmp / STATE).get("step", step) != step:
