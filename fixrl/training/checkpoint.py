@@ -6,9 +6,9 @@ RNG states, counters), ``buffer/`` (``ReplayBuffer.dumps``) and, written last,
 folder, reads it back (checksums, ``torch.load``), and only then turns the latest
 checkpoint into the previous one (``<name>.prev``) and the new folder into the latest:
 a kill at any moment leaves at least one complete checkpoint, and a full disk stops
-the run with a clear error before or while writing, never with a broken latest one. ``resume_checkpoint``
-falls back to the previous checkpoint, with a warning, when the latest is missing or
-fails its checksums.
+the run with a clear error before or while writing, never with a broken latest one.
+``resume_checkpoint`` falls back to the previous checkpoint, with a warning, when the
+latest is missing or fails its checksums.
 
 Loading runs no code from the files (a checkpoint may come from someone else):
 ``state.pt`` holds only tensors and plain Python values and is read with
