@@ -303,6 +303,30 @@ def test_background_floor_lookup_and_removal():
     assert torch.equal(out[keys.DETECTION_LEFT], above[keys.DETECTION_LEFT])
 
 
+def test_every_cameras_floor_in_one_lookup():
+    """``floors`` gives each camera's ``floor`` (its own pan grid, the shared tilt)
+    at once, the same values on any batch shape and at the grids' ends; an
+    in-place update of one camera's maps (the adaptive floor's) reaches it."""
+    from fixrl.transforms.background import BackgroundErrors
+
+    generator = torch.Generator().manual_seed(0)
+    maps = [
+        torch.randint(0, 256, (4, 6, 20, 20), dtype=torch.uint8, generator=generator)
+        for _ in range(2)
+    ]
+    pans = [np.linspace(-0.5, 0.5, 4), np.linspace(-0.3, 0.6, 4)]
+    bg = BackgroundErrors(maps, pans, np.linspace(0.4, 1.2, 6))
+    q = torch.rand(7, 3, generator=generator) * 1.6 - torch.tensor([0.8, 0.8, -0.2])
+    q[0] = torch.tensor([-0.5, 0.6, 1.2])  # on the grids' ends
+    for joints in (q, q[1], q.reshape(7, 1, 3)):
+        each = torch.stack(
+            [bg.floor(c, joints[..., c], joints[..., 2]) for c in (0, 1)]
+        )
+        assert torch.equal(bg.floors(joints), each)
+    bg.maps_1.zero_()
+    assert bg.floors(q)[1].sum() == 0 and bg.floors(q)[0].sum() > 0
+
+
 def test_the_floors_dilation_is_a_3x3_max_pool():
     """``dilate3`` on uint8 maps: the values of a 3 x 3 max pool of stride 1 on their
     floats, on any leading shape and at the borders."""

@@ -275,8 +275,13 @@ class AnomalyDetection(ObservationTransform):
             raise KeyError(
                 f"{self.joints_key!r} not found: the background floor needs the joints"
             )
-        floors = [self.background.floor(c, q[..., c], q[..., 2]) for c in cameras]
-        return (error - torch.stack(floors)).clamp_(min=0.0)
+        if cameras == list(range(self.background.n_cameras)):
+            floors = self.background.floors(q)  # every camera in one lookup
+        else:
+            floors = torch.stack(
+                [self.background.floor(c, q[..., c], q[..., 2]) for c in cameras]
+            )
+        return (error - floors).clamp_(min=0.0)
 
     def _check_channels(self, key, image: torch.Tensor) -> None:
         if self.channels is not None and image.shape[-3] != self.channels:

@@ -55,6 +55,52 @@ class BackgroundErrors(nn.Module):
             "tilt", torch.as_tensor(tilt, dtype=torch.float32), persistent=False
         )
         self.n_cameras = len(maps)
+        self._stack = None  # every camera's maps in one tensor (``floors``)
+        self._stack_ptrs: list[int] = []
+
+    def _stacked_maps(self) -> torch.Tensor | None:
+        """(C, n_pan, n_tilt, S, S): the cameras' maps as one tensor, whose slices
+        the ``maps_<c>`` buffers then are (so an in-place update of one, as the
+        adaptive floor makes, is seen by both); None when the cameras' grids differ
+        in size. Re-stacked if a buffer was replaced (e.g. moved to a device)."""
+        maps = [getattr(self, f"maps_{c}") for c in range(self.n_cameras)]
+        stack = self._stack
+        if stack is not None and all(
+            m.data_ptr() == ptr for m, ptr in zip(maps, self._stack_ptrs, strict=True)
+        ):
+            return stack
+        if len({(m.shape, m.device) for m in maps}) != 1:
+            return None
+        stack = torch.stack(maps)
+        for c in range(self.n_cameras):
+            setattr(self, f"maps_{c}", stack[c])
+        pans = [getattr(self, f"pan_{c}") for c in range(self.n_cameras)]
+        # the grids' first points and steps, as _grid_position computes them
+        self._pan_start = torch.stack([p[0] for p in pans])
+        self._pan_step = torch.stack(
+            [(p[-1] - p[0]) / max(len(p) - 1, 1) for p in pans]
+        )
+        self._stack, self._stack_ptrs = stack, [m.data_ptr() for m in stack]
+        self._cameras = torch.arange(self.n_cameras, device=stack.device)
+        return stack
+
+    def floors(self, joints: torch.Tensor) -> torch.Tensor:
+        """(..., 3) joints q -> (C, ..., S, S): every camera's ``floor`` (camera c
+        at its pan q[c] and the tilt q[2]) in one batched lookup, the same values."""
+        stack = self._stacked_maps()
+        n = self.n_cameras
+        if stack is None or joints.shape[-1] != n + 1:
+            return torch.stack(
+                [self.floor(c, joints[..., c], joints[..., -1]) for c in range(n)]
+            )
+        n_pan = stack.shape[1]
+        pan = (joints[..., :n].float() - self._pan_start) / self._pan_step
+        i0 = pan.clamp_(0, n_pan - 1).floor_().long()  # (..., C)
+        i = torch.stack([i0, (i0 + 1).clamp_(max=n_pan - 1)])  # (2, ..., C)
+        j = torch.stack(_neighbours(self.tilt, joints[..., n:]))  # (2, ..., 1)
+        views = stack[self._cameras, i[:, None], j[None]]  # (2, 2, ..., C, S, S)
+        floor = dilate3(views.flatten(0, 1).amax(0)).float().div_(255.0)
+        return floor.movedim(-3, 0)
 
     @classmethod
     def load(cls, folder: str | Path) -> BackgroundErrors:
