@@ -2,7 +2,7 @@
 per camera, both cameras in one ``StackedAutoencoders`` call).
 
     python benchmarks/bench_autoencoder.py [--repeats 21] [--steps 500] [--threads 1]
-        [--detector-input rgb] [--out FILE.json]
+        [--detector-input rgb] [--hidden 256] [--out FILE.json]
 
 Times, alternating within one process: the whole stacked forward; the same forward
 stopped before the decoder's output layer (``fc_out``, hidden -> C x S x S); and
@@ -11,8 +11,8 @@ the CPU's caches. The forward's ``fc_out`` share is the difference of the first 
 Prints one JSON line with each median (ms), the fully connected weights' bytes per
 step and the rate at which the forward reads them (GB/s): a layer that reads
 more bytes than the caches keep between steps is bound by memory bandwidth, not by
-arithmetic. Randomly initialised autoencoders of the default size (the cost does not
-depend on the weights).
+arithmetic. Randomly initialised autoencoders of the default size, or of another
+``--hidden`` width (the cost does not depend on the weights).
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import torch.nn.functional as F
 
 from fixrl.cli import parse
 from fixrl.models import TiedAutoencoder
+from fixrl.models.autoencoder import AutoencoderConfig
 from fixrl.models.stacked import StackedAutoencoders
 from fixrl.options import PositiveInt
 from fixrl.transforms.grayscale import CHANNELS, DetectorInput
@@ -45,6 +46,8 @@ class Options:
     """torch threads."""
     detector_input: DetectorInput = "rgb"
     """The autoencoders' input: 'gray' or 'rgb'."""
+    hidden: PositiveInt = AutoencoderConfig().hidden
+    """Width of the autoencoders' hidden layers (``AutoencoderConfig.hidden``)."""
     out: str = ""
     """Also write the JSON line to this file ('': none)."""
 
@@ -73,7 +76,9 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     torch.backends.mkldnn.enabled = False  # as the stacked forward does at batch 1
     channels = CHANNELS[a.detector_input]
-    stack = StackedAutoencoders([TiedAutoencoder(channels=channels) for _ in range(2)])
+    stack = StackedAutoencoders(
+        [TiedAutoencoder(channels=channels, hidden=a.hidden) for _ in range(2)]
+    )
     s = stack.config.image_size
     x = torch.rand(2, 1, channels, s, s, generator=torch.Generator().manual_seed(0))
     hidden = _hidden(stack, x[:, 0])
@@ -104,6 +109,7 @@ def main() -> None:
         {
             "bench": "stacked_autoencoder_forward",
             "detector_input": a.detector_input,
+            "hidden": a.hidden,
             "ms": {k: round(v, 4) for k, v in ms.items()},
             "fc_out_in_forward_ms": round(in_situ, 4),
             "fc_weight_mb_per_step": round(fc_bytes / 1e6, 2),
