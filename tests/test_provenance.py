@@ -9,9 +9,13 @@ from fixrl.training import provenance
 from fixrl.training.provenance import git_state, read_provenance, record_start
 
 
-def test_each_start_appends_an_entry_with_the_checkout_and_versions(tmp_path):
+def test_each_start_appends_an_entry_with_the_checkout_and_versions(
+    tmp_path, monkeypatch
+):
     """Two starts give two entries; the commit is this checkout's HEAD, the versions
-    and the core count are this process's, the command line is the one given."""
+    and the core count are this process's, the command line is the one given, and
+    the cache the autoencoders come from is ``$FIXRL_CACHE``."""
+    monkeypatch.setenv("FIXRL_CACHE", str(tmp_path / "cache"))
     head = subprocess.run(
         ["git", "rev-parse", "HEAD"],
         cwd=os.path.dirname(provenance.__file__),
@@ -28,6 +32,7 @@ def test_each_start_appends_an_entry_with_the_checkout_and_versions(tmp_path):
     assert entry["cpu_count"] == os.cpu_count()
     assert entries[0]["command"].endswith("recipes/ddpg_filtered.py --seed 1")
     assert provenance.summary(entries).startswith((head or "no git")[:10])
+    assert entry["fixrl_cache"] == str((tmp_path / "cache").resolve())
 
 
 def test_outside_a_checkout_commit_and_tree_state_are_unknown(tmp_path):

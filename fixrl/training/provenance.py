@@ -1,4 +1,5 @@
-"""Where a run came from: the commit, the package versions, the command, the machine.
+"""Where a run came from: the commit, the package versions, the command, the machine,
+the cache its autoencoders come from.
 
 ``record_start`` appends one entry to the run folder's ``provenance.json`` each time a
 process starts on it (a fresh run, then each ``--resume``), so a run resumed from
@@ -18,6 +19,7 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from fixrl.pretrain.data import cache_dir
 from fixrl.training.run_folder import PROVENANCE
 
 PACKAGES = ("fixrl", "torch", "torchrl", "tensordict", "mujoco", "gpytorch", "numpy")
@@ -80,6 +82,9 @@ def provenance(argv: list[str] | None = None) -> dict:
         "cpu_count": os.cpu_count(),
         "cpu": cpu_model(),
         "platform": platform.platform(),
+        # where the run's autoencoders and floors are read from (and pretrained
+        # into): another cache, e.g. of autoencoders of another width, shows here
+        "fixrl_cache": str(cache_dir().resolve()),
     }
 
 
