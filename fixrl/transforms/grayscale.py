@@ -59,15 +59,21 @@ def to_small(image: np.ndarray, size: int = GRAY_SIZE, mode: str = "gray"):
     return np.ascontiguousarray(small.transpose(2, 0, 1))
 
 
+def per_image(images: np.ndarray, one, channels: int, size: int) -> np.ndarray:
+    """uint8 (..., H, W, 3) -> uint8 (..., channels, size, size), ``one(image)`` on
+    each image (OpenCV has no batched resize)."""
+    flat = images.reshape(-1, *images.shape[-3:])
+    out = np.empty((flat.shape[0], channels, size, size), dtype=np.uint8)
+    for i, image in enumerate(flat):
+        out[i] = one(image)
+    return out.reshape(*images.shape[:-3], *out.shape[1:])
+
+
 def to_small_batch(
     images: np.ndarray, size: int = GRAY_SIZE, mode: str = "gray"
 ) -> np.ndarray:
     """uint8 (..., H, W, 3) -> uint8 (..., C, size, size), one ``to_small`` each."""
-    flat = images.reshape(-1, *images.shape[-3:])
-    out = np.empty((flat.shape[0], CHANNELS[mode], size, size), dtype=np.uint8)
-    for i, image in enumerate(flat):  # OpenCV has no batched resize
-        out[i] = to_small(image, size, mode)
-    return out.reshape(*images.shape[:-3], *out.shape[1:])
+    return per_image(images, lambda i: to_small(i, size, mode), CHANNELS[mode], size)
 
 
 def to_gray_batch(images: np.ndarray, size: int = GRAY_SIZE) -> np.ndarray:
@@ -109,8 +115,12 @@ class _Downsample(ObservationTransform):
                 f"expected uint8 (..., H, W, 3) pixels, got {pixels.dtype} "
                 f"{tuple(pixels.shape)}"
             )
-        small = to_small_batch(pixels.detach().cpu().numpy(), self.size, self.mode)
+        small = self._small(pixels.detach().cpu().numpy())
         return torch.from_numpy(small).to(pixels.device, torch.float32).div_(255.0)
+
+    def _small(self, images: np.ndarray) -> np.ndarray:
+        """uint8 (..., H, W, 3) -> uint8 (..., channels, size, size)."""
+        return to_small_batch(images, self.size, self.mode)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
@@ -180,7 +190,6 @@ class FoveatedGray(_Downsample):
         in_keys, out_keys, size: as ``DownsampleGray``.
     """
 
-    mode = "gray"
     channels = 2
     default_out_keys = (keys.POLICY_FOVEA_LEFT, keys.POLICY_FOVEA_RIGHT)
 
@@ -190,16 +199,6 @@ class FoveatedGray(_Downsample):
             raise ValueError(f"fovea must be >= 1 px, got {fovea}")
         self.fovea = int(fovea)
 
-    def _apply_transform(self, pixels: torch.Tensor) -> torch.Tensor:
-        if pixels.dtype != torch.uint8 or pixels.shape[-1] != 3:
-            raise ValueError(
-                f"expected uint8 (..., H, W, 3) pixels, got {pixels.dtype} "
-                f"{tuple(pixels.shape)}"
-            )
-        array = pixels.detach().cpu().numpy()
-        flat = array.reshape(-1, *array.shape[-3:])
-        out = np.empty((len(flat), 2, self.size, self.size), dtype=np.uint8)
-        for i, image in enumerate(flat):
-            out[i] = to_fovea(image, self.size, self.fovea)
-        out = out.reshape(*array.shape[:-3], *out.shape[1:])
-        return torch.from_numpy(out).to(pixels.device, torch.float32).div_(255.0)
+    def _small(self, images: np.ndarray) -> np.ndarray:
+        one = lambda image: to_fovea(image, self.size, self.fovea)  # noqa: E731
+        return per_image(images, one, self.channels, self.size)
