@@ -110,6 +110,8 @@ class StereoFixationTask(gymnasium.Env):
         object_set: ``"train"``, ``"test"``, ``"all"`` or a path to a JSON set file.
         reward: ``"supervised"`` (default), ``"weak"`` or ``"none"``.
         vergence_penalty: add the vergence term (SIII-C) to the fixation reward.
+        reward_exponent: beyond the paper, p of each camera's r = 1 - 2 (d /
+            d_max)^p (1: eqs. 7 / 9; below 1, steeper near fixation).
         max_steps, image_size, max_step_rad, action_scale: as
             ``GymStereoFixationEnv`` (actions in [-1, 1] by default; the TorchRL env
             behind it steps in radians).
@@ -151,6 +153,7 @@ class StereoFixationTask(gymnasium.Env):
         *,
         reward: str = "supervised",
         vergence_penalty: bool = True,
+        reward_exponent: float = 1.0,
         max_steps: int = EPISODE_STEPS,
         image_size: int = FULL_IMAGE_SIZE,
         max_step_rad: float = MAX_STEP_RAD,
@@ -194,6 +197,7 @@ class StereoFixationTask(gymnasium.Env):
             ("impulse_rate", impulse_rate, Annotated[float, Range(0, 1, False, True)]),
             ("impulse_run_length", impulse_run_length, PositiveInt),
             ("reward_median_window", reward_median_window, NonNegativeInt),
+            ("reward_exponent", reward_exponent, Annotated[float, Range(0, 1, True)]),
         ):
             check_value(name, value, hint)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -235,6 +239,7 @@ class StereoFixationTask(gymnasium.Env):
             impulse_run_length=impulse_run_length,
             median_window=reward_median_window,
             vergence_penalty=vergence_penalty,
+            reward_exponent=reward_exponent,
             filter_per_camera=filter_per_camera,
             filter_two_step=filter_two_step,
         )

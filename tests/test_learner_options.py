@@ -64,6 +64,7 @@ BAD = {
     "filter_per_camera": 1,
     "filter_two_step": "false",
     "vergence_penalty": None,
+    "reward_exponent": 1.5,
     "detection": "oracle",
     "impulse_rate": 1.0,
     "impulse_run_length": 0,

@@ -43,6 +43,27 @@ def test_reward_clamped_beyond_d_max_and_nan_scores_minus_one():
     assert fixation_reward(far, CENTRE, D_MAX).squeeze(-1).tolist() == [-1.0, -1.0]
 
 
+def test_a_reward_exponent_sharpens_the_reward_near_fixation():
+    """r = 1 - 2 (d / d_max)^p: the ends of eq. 7 kept, 2 px from the centre worth
+    2 sqrt(2 / d_max) = 0.238 at p = 1/2 against 2 * 2 / d_max = 0.028 at p = 1,
+    which is eq. 7 to the bit; the weak and the supervised terms both take it; p
+    outside (0, 1] is refused by the learner, <= 0 by the transform."""
+    d = torch.tensor([[0.0, 0.0], [2.0, 0.0], [D_MAX, 0.0], [300.0, 0.0]])
+    sharp = fixation_reward(CENTRE + d, CENTRE, D_MAX, exponent=0.5).squeeze(-1)
+    expected = [1.0, 1 - 2 * math.sqrt(2 / D_MAX), -1.0, -1.0]
+    assert sharp.tolist() == pytest.approx(expected, abs=1e-6)
+    assert 1 - sharp[1] == pytest.approx(0.2379, abs=1e-4)
+    paper = fixation_reward(CENTRE + d, CENTRE, D_MAX)
+    assert torch.equal(fixation_reward(CENTRE + d, CENTRE, D_MAX, 1.0), paper)
+    assert 1 - paper[1].item() == pytest.approx(4 / D_MAX, abs=1e-6)
+    td = _step_td([102.0, 100.0], [100.0, 97.0])
+    for term in (FixationReward(exponent=0.5), FixationReward.supervised(exponent=0.5)):
+        left = term._call(td.clone())[keys.REWARD_LEFT]
+        assert left.item() == pytest.approx(expected[1], abs=1e-6)
+    with pytest.raises(ValueError, match="exponent must be > 0, got 0"):
+        FixationReward(exponent=0.0)
+
+
 def test_terms_add_up_to_total():
     """reward = reward_left + reward_right + reward_vergence when composed."""
     fr, vp = FixationReward(), VergencePenalty()

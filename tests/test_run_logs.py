@@ -123,6 +123,23 @@ def test_a_full_disk_stops_the_checkpoint_clearly(tmp_path, monkeypatch):
     assert load_checkpoint(ckpt, None, "fp")["step"] == 1
 
 
+def test_a_deleted_buffer_leaves_the_state_loadable(tmp_path):
+    """A finished run's replay buffer deleted to free disk: its state (what an
+    evaluation or a study reads) still loads and is still checked; resuming
+    training from it, which needs the buffer, is refused."""
+    import shutil
+
+    ckpt = tmp_path / "checkpoint"
+    save_checkpoint(ckpt, {"step": 3}, _buffer(3), "fp", 3)
+    shutil.rmtree(ckpt / "buffer")
+    assert load_checkpoint(ckpt, None, "fp")["step"] == 3
+    with pytest.raises(CheckpointError, match="missing or changed.*buffer/"):
+        load_checkpoint(ckpt, _buffer(0), "fp")
+    (ckpt / "state.pt").write_bytes(b"damaged")
+    with pytest.raises(CheckpointError, match="corrupt.*state.pt"):
+        load_checkpoint(ckpt, None, "fp")
+
+
 def test_corrupt_latest_checkpoint_falls_back_to_the_previous(tmp_path):
     """A latest state.pt with flipped bytes fails its checksum: resume warns, loads the
     previous checkpoint (buffer too), and sets the corrupt one aside."""

@@ -132,6 +132,12 @@ class LearnerConfig:
     paper's one-transition test."""
     vergence_penalty: bool = True
     """Add the vergence penalty term (SIII-C, first trick)."""
+    reward_exponent: Annotated[float, Range(0, 1, low_open=True)] = 1.0
+    """Beyond the paper: each camera's reward r = 1 - 2 (d / d_max)^p (eqs. 7 and 9
+    with the distance d to the image centre raised to p); 1: the paper's affine
+    reward. Below 1 the reward is steeper near fixation, where the affine one
+    separates a 2 px error from the exact fixation by 0.03 per camera, less than the
+    critic resolves (docs/results/precision/q_landscape/)."""
     detection: Literal["autoencoder", "exact"] = "autoencoder"
     """Beyond the paper, for the controlled impulse study: the weak reward's P_O from
     the 'autoencoder' detector (SII-C1, --detector-input) or 'exact' (the true

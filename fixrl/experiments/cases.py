@@ -133,6 +133,7 @@ LEVER_CASES = {
     ),
     "lever_normalize": ("--reward", "filtered", "--policy-normalize", "true"),
     "lever_fovea": ("--reward", "filtered", "--policy-input", "fovea"),
+    "lever_sqrt_reward": ("--reward", "filtered", "--reward-exponent", "0.5"),
     "lever_td3": (
         "--reward",
         "filtered",

@@ -150,12 +150,13 @@ def previous_path(path: Path) -> Path:
     return Path(path).with_name(Path(path).name + ".prev")
 
 
-def checksums(folder: Path) -> dict[str, int]:
-    """CRC-32 of every file under ``folder`` but the manifest, by relative path."""
+def checksums(folder: Path, skip: str | None = None) -> dict[str, int]:
+    """CRC-32 of every file under ``folder`` but the manifest (and those whose
+    relative path starts with ``skip``), by relative path."""
     sums = {}
     for file in sorted(p for p in Path(folder).rglob("*") if p.is_file()):
         rel = file.relative_to(folder).as_posix()
-        if rel == MANIFEST:
+        if rel == MANIFEST or (skip is not None and rel.startswith(skip)):
             continue
         crc = 0
         with open(file, "rb") as f:
@@ -258,13 +259,20 @@ def read_manifest(path: Path, fingerprint: str | None = None) -> dict:
     return manifest
 
 
-def verify_checkpoint(path: Path, fingerprint: str | None = None) -> dict:
+def verify_checkpoint(
+    path: Path, fingerprint: str | None = None, *, buffer: bool = True
+) -> dict:
     """The manifest, once every file matches its checksum (manifests written before
-    checksums existed are taken as they are)."""
+    checksums existed are taken as they are). ``buffer=False`` leaves the replay
+    buffer's files out: what a caller that reads only the state (an evaluation, a
+    study) needs, also after a finished run's buffer was deleted to free disk."""
     manifest = read_manifest(path, fingerprint)
     expected = manifest.get("files")
     if expected is not None:
-        found = checksums(path)
+        skip = None if buffer else "buffer/"
+        found = checksums(path, skip)
+        if skip is not None:
+            expected = {f: v for f, v in expected.items() if not f.startswith(skip)}
         bad = sorted(
             f for f in expected.keys() | found.keys() if expected.get(f) != found.get(f)
         )
@@ -280,7 +288,7 @@ def load_checkpoint(path: Path, buffer, fingerprint: str | None = None) -> dict:
     """Load ``state.pt`` (and the buffer, if given) of a verified checkpoint, running
     no code from either (``UnsafeCheckpoint`` otherwise)."""
     path = Path(path)
-    verify_checkpoint(path, fingerprint)
+    verify_checkpoint(path, fingerprint, buffer=buffer is not None)
     try:
         state = load_state(path / STATE)
     except UnsafeCheckpoint:

@@ -135,6 +135,7 @@ def reward_spec(cfg: LearnerConfig) -> RewardSpec:
         impulse_run_length=cfg.impulse_run_length,
         median_window=cfg.reward_median_window,
         vergence_penalty=cfg.vergence_penalty,
+        reward_exponent=cfg.reward_exponent,
         filter_per_camera=cfg.filter_per_camera,
         filter_two_step=cfg.filter_two_step,
         raw_error_maps=cfg.adapt_background,  # the adaptation reads them

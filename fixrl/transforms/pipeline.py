@@ -48,6 +48,8 @@ class RewardSpec:
     median_window: int = 0
     """Median of each camera's reward over the last k steps (0: off)."""
     vergence_penalty: bool = True
+    reward_exponent: float = 1.0
+    """p of eqs. 7 / 9 as r = 1 - 2 (d / d_max)^p (beyond the paper; 1: eq. 7)."""
     filter_per_camera: bool = True
     """``DetectionChange`` per camera on its own joints (False: the paper's ||Dq||)."""
     filter_two_step: bool = False
@@ -152,9 +154,9 @@ def reward_transforms(
                     seed=seed,
                 )
             )
-        transforms.append(FixationReward())
+        transforms.append(FixationReward(exponent=spec.reward_exponent))
     else:
-        transforms.append(FixationReward.supervised())
+        transforms.append(FixationReward.supervised(exponent=spec.reward_exponent))
     if spec.median_window:  # beyond the paper (after ref. [11])
         transforms.append(RewardMedianFilter(window=spec.median_window))
     if spec.vergence_penalty:

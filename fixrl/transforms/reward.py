@@ -22,15 +22,24 @@ from fixrl.constants import FULL_IMAGE_SIZE
 
 
 def fixation_reward(
-    position: torch.Tensor, centre: torch.Tensor, d_max: float
+    position: torch.Tensor, centre: torch.Tensor, d_max: float, exponent: float = 1.0
 ) -> torch.Tensor:
     """r^c = 2((d_max - ||P_O - P_I||) / d_max - 1/2), clamped to [-1, 1] (eq. 7 / 9).
 
     (..., 2) positions -> (..., 1) rewards; a NaN position (object behind the camera or
-    absent) scores -1.
+    absent) scores -1. Beyond the paper, ``exponent`` p < 1 sharpens the reward near
+    fixation, r^c = 1 - 2 (d / d_max)^p: the same range, the same -1 at d_max, and a
+    slope that grows without bound as d -> 0 (p = 1: eq. 7 itself, computed as the
+    paper writes it).
     """
+    if not exponent > 0:
+        raise ValueError(f"reward exponent must be > 0, got {exponent}")
     d = torch.linalg.vector_norm(position - centre, dim=-1, keepdim=True)
-    r = (2 * ((d_max - d) / d_max - 0.5)).clamp(-1.0, 1.0)
+    if exponent == 1.0:
+        r = 2 * ((d_max - d) / d_max - 0.5)
+    else:
+        r = 1 - 2 * (d / d_max).pow(exponent)
+    r = r.clamp(-1.0, 1.0)
     return torch.where(torch.isnan(r), torch.full_like(r, -1.0), r)
 
 
@@ -97,6 +106,8 @@ class FixationReward(_RewardTerm):
         frame_size: side of the square frame (200); P_I is its centre.
         d_max: distance scoring -1; default the largest distance from P_I to a point
             of the image, the half diagonal frame_size / sqrt(2) = 141.42 px.
+        exponent: beyond the paper, p of r = 1 - 2 (d / d_max)^p (``fixation_reward``);
+            1: eq. 7.
     """
 
     _accumulate = False  # the first reward term: it sets the total
@@ -109,6 +120,7 @@ class FixationReward(_RewardTerm):
         reward_key=keys.REWARD,
         frame_size: int = FULL_IMAGE_SIZE,
         d_max: float | None = None,
+        exponent: float = 1.0,
     ):
         if len(in_keys) != len(out_keys):
             raise ValueError(
@@ -117,8 +129,10 @@ class FixationReward(_RewardTerm):
         d_max = frame_size / math.sqrt(2) if d_max is None else float(d_max)
         if not d_max > 0:
             raise ValueError(f"d_max must be > 0 px, got {d_max}")
+        if not exponent > 0:
+            raise ValueError(f"reward exponent must be > 0, got {exponent}")
         super().__init__(in_keys, out_keys, reward_key)
-        self.d_max = d_max
+        self.d_max, self.exponent = d_max, float(exponent)
         self.register_buffer("centre", torch.full((2,), frame_size / 2.0))
 
     @classmethod
@@ -133,6 +147,7 @@ class FixationReward(_RewardTerm):
                 tensordict.get(k).to(torch.float32),
                 self.centre.to(tensordict.device or "cpu"),
                 self.d_max,
+                self.exponent,
             )
             for k in self.in_keys
         ]
