@@ -12,8 +12,9 @@ Needs the pretrained autoencoders of each input (``python -m fixrl.pretrain`` an
 ``python -m fixrl.pretrain --detector-input rgb``). Every variant sees the same
 renders. Three sets of camera views:
 
-- near fixation: per object of the training and test sets, ``--placements`` random
-  placements with q = oracle + U(-0.05, 0.05) rad per joint, both cameras;
+- near fixation: per object of the training and test sets (or of ``--object-set``),
+  ``--placements`` random placements with q = oracle + U(-0.05, 0.05) rad per joint,
+  both cameras;
 - exploration: ``--episodes`` episodes of N_eps uniformly random steps from s_0 (the
   states a learner starts from), objects drawn at random;
 - empty table: ``--empty-views`` random joint configurations without an object.
@@ -148,17 +149,16 @@ def errors(data: dict, name: str) -> np.ndarray:
     return np.where(data["in_view"], err, np.nan)
 
 
-def summarise(near, explore, empty, names, objects, n_train) -> dict:
+def summarise(near, explore, empty, names, objects, groups) -> dict:
+    """``groups``: name -> (first, end) object indices, e.g. the training and the
+    test set."""
     out = {"impulse_threshold_px": IMPULSE_PX, "variants": {}}
     for name in names:
         v = {"near": {}, "explore": {}}
         for split, data in (("near", near), ("explore", explore)):
             err = errors(data, name)
             v[split]["all"] = error_stats(err[np.isfinite(err)])
-            for sets, lo, hi in (
-                ("train", 0, n_train),
-                ("test", n_train, len(objects)),
-            ):
+            for sets, (lo, hi) in groups.items():
                 mask = (data["object"] >= lo) & (data["object"] < hi)
                 e = err[mask]
                 v[split][sets] = error_stats(e[np.isfinite(e)])
@@ -297,6 +297,10 @@ class Options(SceneConfig):
     """Random views of the empty table."""
     seed: NonNegativeInt = 0
     """Seed of the placements, views and moves."""
+    object_set: str = "all"
+    """The objects placed: 'all' (the training and the test set, reported
+    apart), or one set: 'train', 'test', 'eval' (evaluation only) or an object-set
+    JSON file (``fixrl.envs.objects``)."""
     cache: str | None = None
     """fixrl cache with the autoencoders (None: $FIXRL_CACHE or ~/.cache/fixrl)."""
     out: str = "docs/results/detection"
@@ -309,15 +313,19 @@ def main() -> None:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     scene = SceneConfig(**{name: getattr(a, name) for name in SCENE_FIELDS})
-    sim = StereoHeadSim("all", scene=scene)
+    sim = StereoHeadSim(a.object_set, scene=scene)
     detectors = make_detectors(sim.scene_hash(), a.inputs, a.centers, a.floors, a.cache)
     rng = np.random.default_rng(a.seed)
     near = near_fixation(sim, detectors, a.placements, rng)
     explore, seconds = exploration(sim, detectors, a.episodes, rng)
     empty = empty_views(detectors, a.empty_views, rng, scene)
     objects = [o.name for o in sim.objects]
-    n_train = len(StereoHeadSim("train").objects)
-    summary = summarise(near, explore, empty, list(detectors), objects, n_train)
+    if a.object_set == "all":
+        n_train = len(StereoHeadSim("train").objects)
+        groups = {"train": (0, n_train), "test": (n_train, len(objects))}
+    else:
+        groups = {Path(a.object_set).stem: (0, len(objects))}
+    summary = summarise(near, explore, empty, list(detectors), objects, groups)
     n_states = len(explore["object"])
     for name, s in seconds.items():  # both cameras' detection per state
         summary["variants"][name]["detect_ms_per_step"] = 1e3 * s / n_states
