@@ -12,8 +12,12 @@ last state s (joints q) the study compares, for one more step:
   around its best point).
 
 For each action, e_p after it is computed from the geometry (the joints set to
-q + a, the object projected; no rendering), as is the reward it would earn (eqs.
-7-8 on the exact projections: 2 / d_max per px and camera). Along the line from
+q + a, the object projected), as is the reward it would earn (eqs. 7-8 on the
+exact projections, with the run's ``reward_exponent``). With the run's detector
+(its pretrained autoencoders; not for a run that adapted them), the view after the
+action is also rendered and detected, and the weak reward the learner would have
+been given for it is recorded: a critic that agrees with the detected reward and
+not with the exact one learned the detector's bias, not too little. Along the line from
 a_pi through a_star, Q's best point t* (0: a_pi, 1: a_star) says whom the critic
 agrees with. If e_p(a_Q) is about e_p(a_pi), the critic cannot tell better from
 worse near fixation and the actor follows it; if e_p(a_Q) is far below, the critic
@@ -35,6 +39,7 @@ from typing import Annotated
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from fixrl import keys
@@ -43,8 +48,11 @@ from fixrl.config.saved import load_learner_config
 from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.evaluation.episodes import episode_seeds
 from fixrl.options import NON_EMPTY, PositiveFloat, Range
+from fixrl.pretrain import load_detector
 from fixrl.training.policy_file import agent_for
 from fixrl.training.reward_env import build_env
+from fixrl.transforms import DownsampleColor, DownsampleGray
+from fixrl.transforms.reward import fixation_reward
 
 D_MAX = FULL_IMAGE_SIZE / math.sqrt(2)  # eq. 7's d_max, the half diagonal
 LINE = np.linspace(-1.0, 2.0, 61)  # a_pi + t (a_star - a_pi)
@@ -61,8 +69,9 @@ def grid_actions(centre: np.ndarray, width: float, points: int) -> np.ndarray:
 class Landscape:
     """Q(s, .) and the geometric e_p of one more step, at one state."""
 
-    def __init__(self, critic, obs: dict, sim, bound: float):
+    def __init__(self, critic, obs: dict, sim, bound: float, detector=None):
         self.critic, self.sim, self.bound = critic, sim, bound
+        self.detector = detector
         self.q = np.asarray(sim.joints, dtype=float).copy()
         with torch.no_grad():
             left, right, joints = obs.values()
@@ -80,15 +89,35 @@ class Landscape:
             )
         return value.reshape(-1).numpy()
 
-    def errors(self, action: np.ndarray) -> tuple[float, list[float]]:
-        """e_p (eq. 11) and the per-camera distances after one step of ``action``;
-        the joints are put back after."""
+    def errors(self, action: np.ndarray) -> tuple[float, list[float], list | None]:
+        """e_p (eq. 11), the per-camera distances of the projection to the centre
+        and (with a detector) of the detection, after one step of ``action``; the
+        joints are put back after."""
         self.sim.apply_action(action)
         uv_l, uv_r, _ = self.sim.projections_px()
+        detected = None if self.detector is None else self._detect()
         self.sim.set_joints(self.q)
         centre = FULL_IMAGE_SIZE / 2.0
         d = [float(np.linalg.norm(uv - centre)) for uv in (uv_l, uv_r)]
-        return float(np.mean(d)), d
+        if detected is not None:
+            detected = [float(np.linalg.norm(uv - centre)) for uv in detected]
+        return float(np.mean(d)), d, detected
+
+    def _detect(self) -> list[np.ndarray]:
+        """The detector's (u, v) per camera on the view at the current joints."""
+        left, right = self.sim.render()
+        td = TensorDict(
+            {
+                keys.PIXELS_LEFT: torch.from_numpy(left),
+                keys.PIXELS_RIGHT: torch.from_numpy(right),
+                keys.JOINTS: torch.as_tensor(self.sim.joints, dtype=torch.float32),
+            },
+            [],
+        )
+        for small in (DownsampleGray(), DownsampleColor()):
+            td = small(td)
+        td = self.detector(td)
+        return [td[k].numpy() for k in (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)]
 
     def best(self, centre: np.ndarray, width: float, points: int) -> np.ndarray:
         """argmax Q on a coarse grid around ``centre``, then on a grid as fine again
@@ -99,18 +128,20 @@ class Landscape:
         return fine[self.values(fine).argmax()]
 
 
-def reward_of(distances: list[float]) -> float:
-    """Eqs. 7-8 on exact distances: sum over cameras of 2((d_max - d) / d_max - 1/2)."""
-    terms = (np.clip(2 * ((D_MAX - d) / D_MAX - 0.5), -1, 1) for d in distances)
-    return float(sum(terms))
+def reward_of(distances: list[float], exponent: float = 1.0) -> float:
+    """Eqs. 7-8 summed over the cameras, from each camera's distance to the centre
+    (``fixation_reward``, with the run's exponent)."""
+    offsets = torch.tensor([[d, 0.0] for d in distances], dtype=torch.float64)
+    zero = torch.zeros(2, dtype=torch.float64)
+    return float(fixation_reward(offsets, zero, D_MAX, exponent).sum())
 
 
-def state_row(agent, cfg, td, sim, width: float, points: int) -> dict:
+def state_row(agent, cfg, td, sim, width: float, points: int, detector=None) -> dict:
     """The comparison at one state (the last of an episode)."""
     obs = {k: td.get(k) for k in agent.obs_keys}
     with torch.no_grad():
         a_pi = agent.actor_net(*obs.values()).reshape(-1).double().numpy()
-    land = Landscape(agent.critic_net, obs, sim, cfg.max_step_rad)
+    land = Landscape(agent.critic_net, obs, sim, cfg.max_step_rad, detector)
     if not np.allclose(land.q, td.get(keys.JOINTS).double().numpy(), atol=1e-5):
         raise RuntimeError("the simulator is not at the rollout's last state")
     a_star = np.clip(sim.oracle_joints() - land.q, -land.bound, land.bound)
@@ -121,9 +152,11 @@ def state_row(agent, cfg, td, sim, width: float, points: int) -> dict:
     row = {"e_p_now": float(sim.fixation_error_px())}
     values = land.values(np.stack(list(actions.values())))
     for (name, action), value in zip(actions.items(), values, strict=True):
-        e_p, d = land.errors(action)
+        e_p, d, detected = land.errors(action)
         row[f"e_p_{name}"] = e_p
-        row[f"reward_{name}"] = reward_of(d)
+        row[f"reward_{name}"] = reward_of(d, cfg.reward_exponent)
+        if detected is not None:
+            row[f"detected_reward_{name}"] = reward_of(detected, cfg.reward_exponent)
         row[f"q_{name}"] = float(value)
     row["t_best_on_line"] = float(LINE[q_line.argmax()])
     row["q_range_on_line"] = float(q_line.max() - q_line.min())
@@ -131,21 +164,43 @@ def state_row(agent, cfg, td, sim, width: float, points: int) -> dict:
     return row
 
 
+def run_detector(cfg, sim):
+    """The run's detector on the evaluation scene, from its pretrained
+    autoencoders; (None, why) where those are not what the run's reward used."""
+    if cfg.reward == "supervised" or cfg.detection != "autoencoder":
+        return None, "the run's reward reads no detector"
+    if cfg.adapt_background:
+        return None, "the run adapted its autoencoders; the pretrained ones differ"
+    if cfg.scene_changes:
+        return None, "the scene changed during the run"
+    try:
+        detector = load_detector(
+            sim.scene_hash(),
+            detector_input=cfg.detector_input,
+            center=cfg.detector_center,
+            floor=cfg.detector_floor,
+        )
+    except FileNotFoundError as missing:
+        return None, str(missing).splitlines()[0]
+    return detector, None
+
+
 @torch.no_grad()
 def rows_of(cfg, agent, object_set: str, n: int, width: float, points: int):
     env = build_env(cfg, object_set=object_set, seed=0, training=False)
     sim = env.base_env.sim
+    detector, why = run_detector(cfg, sim)
     out = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for seed in episode_seeds(cfg.seed + 40_000, n):
             env.set_seed(int(seed), static_seed=True)
             rollout = env.rollout(cfg.episode_steps, agent.actor)
             last = rollout[-1].get("next")
-            row = state_row(agent, cfg, last, sim, width, points)
+            row = state_row(agent, cfg, last, sim, width, points, detector)
             row["object"] = sim.objects[sim.object_index].name
             out.append(row)
     env.close()
-    return out
+    return out, why
 
 
 def summary(rows: list[dict]) -> dict:
@@ -171,6 +226,15 @@ def summary(rows: list[dict]) -> dict:
     out["median_q_gain_star_over_pi"] = round(
         float(np.median([r["q_star"] - r["q_pi"] for r in rows])), 4
     )
+    if "detected_reward_pi" in rows[0]:
+        gains = [r["detected_reward_star"] - r["detected_reward_pi"] for r in rows]
+        out["detected_reward_star_above_pi"] = float(np.mean(np.array(gains) > 0))
+        out["median_detected_reward_gain_star_over_pi"] = round(
+            float(np.median(gains)), 4
+        )
+        # does Q order pi's action and its own argmax as the detected reward does?
+        above = [r["detected_reward_q_max"] > r["detected_reward_pi"] for r in rows]
+        out["detected_reward_q_max_above_pi"] = float(np.mean(above))
     return out
 
 
@@ -213,8 +277,10 @@ def main() -> None:
         "sets": {},
     }
     for object_set in a.sets:
-        rows = rows_of(cfg, agent, object_set, a.episodes, a.width, a.grid)
+        rows, why = rows_of(cfg, agent, object_set, a.episodes, a.width, a.grid)
         result["sets"][object_set] = {**summary(rows), "rows": rows}
+        if why is not None:
+            result["sets"][object_set]["detected_skipped"] = why
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps({s: v["median"] for s, v in result["sets"].items()}))

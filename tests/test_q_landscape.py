@@ -67,9 +67,32 @@ def test_one_more_step_is_measured_and_undone():
     q = np.asarray(sim.joints).copy()
     obs = {"l": torch.zeros(1, 4, 4), "r": torch.zeros(1, 4, 4), "q": torch.zeros(3)}
     land = mod.Landscape(PeakedCritic([0.0, 0.0, 0.0]), obs, sim, bound=0.1)
-    e_now, _ = land.errors(np.zeros(3))
+    e_now, _, none = land.errors(np.zeros(3))
+    assert none is None  # no detector: nothing rendered
     assert e_now == pytest.approx(sim.fixation_error_px()) and e_now > 2
-    e_star, d_star = land.errors(sim.oracle_joints() - q)
+    e_star, d_star, _ = land.errors(sim.oracle_joints() - q)
     assert e_star < 0.05 and mod.reward_of(d_star) == pytest.approx(2.0, abs=1e-3)
     assert np.array_equal(np.asarray(sim.joints), q)
     assert mod.reward_of([mod.D_MAX / 2, 0.0]) == pytest.approx(1.0)
+    # the run's exponent: 2 px from the centre in one camera at p = 1/2
+    sharp = 1 + 1 - 2 * (2 / mod.D_MAX) ** 0.5
+    assert mod.reward_of([2.0, 0.0], 0.5) == pytest.approx(sharp, abs=1e-9)
+
+
+def test_with_a_detector_the_view_after_the_step_is_rendered_and_detected():
+    """A colour detector (tiny, untrained autoencoders) gives a distance per camera
+    inside the frame's half diagonal; the joints are put back."""
+    from fixrl.models import AutoencoderConfig, TiedAutoencoder
+    from fixrl.transforms import AnomalyDetection
+
+    mod = _module()
+    sim = _sim()
+    q = np.asarray(sim.joints).copy()
+    cfg = AutoencoderConfig(50, conv_channels=2, hidden=8, code=4, channels=3)
+    torch.manual_seed(0)
+    detector = AnomalyDetection([TiedAutoencoder(cfg), TiedAutoencoder(cfg)])
+    obs = {"l": torch.zeros(1, 4, 4), "r": torch.zeros(1, 4, 4), "q": torch.zeros(3)}
+    land = mod.Landscape(PeakedCritic([0.0] * 3), obs, sim, 0.1, detector)
+    _, _, detected = land.errors(np.array([0.01, 0.0, -0.01]))
+    assert len(detected) == 2 and all(0 <= d <= mod.D_MAX for d in detected)
+    assert np.array_equal(np.asarray(sim.joints), q)
