@@ -144,6 +144,20 @@ LEVER_CASES = {
         "--actor-update-every",
         "2",
     ),
+    # the steeper reward with TD3's changes: the critic still misranks the last
+    # pixels under the steeper reward alone (docs/results/precision/)
+    "lever_sqrt_td3": (
+        "--reward",
+        "filtered",
+        "--reward-exponent",
+        "0.5",
+        "--twin-critics",
+        "true",
+        "--target-noise",
+        "0.01",
+        "--actor-update-every",
+        "2",
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
@@ -152,9 +166,9 @@ trunk, N_b = 64, 3-step returns, two updates per env step, 100 x 100 policy
 images, colour policy images (also with their channels permuted at random per
 transition), both learning rates decayed to a tenth over the
 run, pi's and Q's images standardised one by one, a 50 px fovea beside each
-camera's whole frame, TD3's three changes
-(twin heads, target noise 0.01 rad: half the exploration noise, a delayed actor
-d = 2)."""
+camera's whole frame, each camera's reward 1 - 2 (d / d_max)^0.5 (steeper near
+fixation), TD3's three changes (twin heads, target noise 0.01 rad: half the
+exploration noise, a delayed actor d = 2), and the last two together."""
 LEVER_SCREEN = ("filtered", *LEVER_CASES)
 """The cases of ``--preset levers``: the default beside each lever."""
 
