@@ -39,17 +39,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
-from tensordict import TensorDict
 from tqdm.auto import tqdm
 
-from fixrl import keys
 from fixrl.cli import parse
 from fixrl.envs import StereoHeadSim
 from fixrl.envs.scene_variation import SCENE_FIELDS, SceneConfig
 from fixrl.experiments.detection_stats import IMPULSE_PX, error_stats
 from fixrl.options import NON_EMPTY, NonNegativeInt, PositiveInt
 from fixrl.pretrain import load_detector
-from fixrl.transforms import AnomalyDetection, DownsampleColor, DownsampleGray
+from fixrl.transforms import AnomalyDetection
+from fixrl.transforms.grayscale import small_views
 
 NEAR_RAD = 0.05  # near fixation: oracle joints +- this, per joint
 CAMS = ("left", "right")
@@ -79,22 +78,11 @@ class Recorder:
 
     def __init__(self, sim: StereoHeadSim, detectors: dict[str, AnomalyDetection]):
         self.sim, self.detectors = sim, detectors
-        self.pre = [DownsampleGray(), DownsampleColor()]
         self.rows: list[dict] = []
         self.seconds = {name: 0.0 for name in detectors}
 
     def record(self, **extra) -> None:
-        left, right = self.sim.render()
-        td = TensorDict(
-            {
-                keys.PIXELS_LEFT: torch.from_numpy(left),
-                keys.PIXELS_RIGHT: torch.from_numpy(right),
-                keys.JOINTS: torch.as_tensor(self.sim.joints, dtype=torch.float32),
-            },
-            [],
-        )
-        for t in self.pre:
-            td = t(td)
+        td = small_views(*self.sim.render(), self.sim.joints)
         uv_l, uv_r, seen = self.sim.projections_px()
         row = {"projection": np.stack([uv_l, uv_r]), "in_view": seen, **extra}
         for name, det in self.detectors.items():

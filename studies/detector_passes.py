@@ -10,7 +10,7 @@ encodes the image so inpainted; the last pass's error against the original image
 located as usual (the default detector's KDE seed and blob centre).
 ``maps.png`` shows, for each object's first placement, the left camera's frame and
 its error map above the floor after each variant (white: the largest error of that
-map), with the object's true position (green) and the detection (red).
+map), with crosses at the object's true position (green) and the detection (red).
 
     python studies/detector_passes.py --object-set eval \
         --variants 1:0 2:0.1 2:0.2 3:0.1 --out docs/results/detection/passes
@@ -31,17 +31,17 @@ from typing import Annotated
 import cv2
 import numpy as np
 import torch
-from tensordict import TensorDict
 from tqdm import tqdm
 
 from fixrl import keys
 from fixrl.cli import parse
 from fixrl.constants import DETECTION_IMPULSE_PX
 from fixrl.envs import StereoHeadSim
+from fixrl.evaluation.video import GREEN, RED, draw_cross
 from fixrl.options import NON_EMPTY, NonNegativeInt, PositiveInt
 from fixrl.pretrain import load_detector
-from fixrl.transforms import DownsampleColor, DownsampleGray
 from fixrl.transforms.anomaly import AnomalyDetection, channel_error
+from fixrl.transforms.grayscale import small_views
 
 NEAR_RAD = 0.05  # the detection study's near-fixation spread per joint
 
@@ -86,22 +86,15 @@ def error_after_passes(
     raise AssertionError("unreachable")
 
 
-def _mark(image: np.ndarray, truth, found) -> None:
-    """The true position (green circle) and the detection (red cross), full-frame
-    px, on a frame-sized BGR image, in place."""
-    cv2.circle(image, (int(truth[0]), int(truth[1])), 5, (0, 255, 0), 1)
-    if found is not None:
-        cross = (int(found[0]), int(found[1]))
-        cv2.drawMarker(image, cross, (0, 0, 255), cv2.MARKER_CROSS, 12, 2)
-
-
 def _panel(error: torch.Tensor, truth, found, size: int) -> np.ndarray:
-    """An (S, S) error map as a frame-sized gray BGR image, marked."""
+    """An (S, S) error map as a frame-sized gray RGB image, with the true position
+    (green) and the detection (red), full-frame px."""
     e = error.numpy()
     e = (255 * e / max(float(e.max()), 1e-9)).astype(np.uint8)
     e = cv2.resize(e, (size, size), interpolation=cv2.INTER_NEAREST)
-    panel = cv2.cvtColor(e, cv2.COLOR_GRAY2BGR)
-    _mark(panel, truth, found)
+    panel = cv2.cvtColor(e, cv2.COLOR_GRAY2RGB)
+    draw_cross(panel, truth, GREEN)
+    draw_cross(panel, found, RED)
     return panel
 
 
@@ -129,7 +122,6 @@ def main() -> None:
     det = load_detector(
         sim.scene_hash(), detector_input="rgb", center="blob", floor=True
     )
-    small = (DownsampleGray(), DownsampleColor())
     rng = np.random.default_rng(a.seed)
     errors = {o.name: {v: [] for v in a.variants} for o in sim.objects}
     rows = []  # the figure: one row per object, its first placement
@@ -138,20 +130,11 @@ def main() -> None:
             sim.place_object(rng, k)
             sim.set_joints(sim.oracle_joints() + rng.uniform(-NEAR_RAD, NEAR_RAD, 3))
             left, right = sim.render()
-            td = TensorDict(
-                {
-                    keys.PIXELS_LEFT: torch.from_numpy(left),
-                    keys.PIXELS_RIGHT: torch.from_numpy(right),
-                    keys.JOINTS: torch.as_tensor(sim.joints, dtype=torch.float32),
-                },
-                [],
-            )
-            for t in small:
-                td = t(td)
+            td = small_views(left, right, sim.joints)
             images = torch.stack([td[keys.COLOR_LEFT], td[keys.COLOR_RIGHT]])
             uv_l, uv_r, seen = sim.projections_px()
             truth = np.stack([uv_l, uv_r])
-            row = [cv2.cvtColor(left, cv2.COLOR_RGB2BGR)]
+            row = [left.copy()]
             for name, (passes, f) in zip(a.variants, variants, strict=True):
                 error = error_after_passes(det, images, td[keys.JOINTS], passes, f)
                 found = det.locate(error).numpy()
@@ -161,7 +144,7 @@ def main() -> None:
                         float(np.linalg.norm(found[c] - truth[c]))
                     )
             if n == 0:
-                _mark(row[0], truth[0], None)
+                draw_cross(row[0], truth[0], GREEN)
                 rows.append(np.concatenate(row, axis=1))
     table = {
         obj: {
@@ -193,7 +176,8 @@ def main() -> None:
         ]
         lines.append(f"| {obj} | " + " | ".join(cells) + " |")
     (a.out / "table.md").write_text("\n".join(lines) + "\n")
-    cv2.imwrite(str(a.out / "maps.png"), np.concatenate(rows, axis=0))
+    figure = np.concatenate(rows, axis=0)
+    cv2.imwrite(str(a.out / "maps.png"), cv2.cvtColor(figure, cv2.COLOR_RGB2BGR))
     print("\n".join(lines))
     sim.close()
 

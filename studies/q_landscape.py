@@ -39,7 +39,6 @@ from typing import Annotated
 
 import numpy as np
 import torch
-from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from fixrl import keys
@@ -51,7 +50,7 @@ from fixrl.options import NON_EMPTY, PositiveFloat, Range
 from fixrl.pretrain import load_detector
 from fixrl.training.policy_file import agent_for
 from fixrl.training.reward_env import build_env
-from fixrl.transforms import DownsampleColor, DownsampleGray
+from fixrl.transforms.grayscale import small_views
 from fixrl.transforms.reward import fixation_reward
 
 D_MAX = FULL_IMAGE_SIZE / math.sqrt(2)  # eq. 7's d_max, the half diagonal
@@ -105,18 +104,7 @@ class Landscape:
 
     def _detect(self) -> list[np.ndarray]:
         """The detector's (u, v) per camera on the view at the current joints."""
-        left, right = self.sim.render()
-        td = TensorDict(
-            {
-                keys.PIXELS_LEFT: torch.from_numpy(left),
-                keys.PIXELS_RIGHT: torch.from_numpy(right),
-                keys.JOINTS: torch.as_tensor(self.sim.joints, dtype=torch.float32),
-            },
-            [],
-        )
-        for small in (DownsampleGray(), DownsampleColor()):
-            td = small(td)
-        td = self.detector(td)
+        td = self.detector(small_views(*self.sim.render(), self.sim.joints))
         return [td[k].numpy() for k in (keys.DETECTION_LEFT, keys.DETECTION_RIGHT)]
 
     def best(self, centre: np.ndarray, width: float, points: int) -> np.ndarray:

@@ -106,6 +106,10 @@ def impulse_cases() -> dict[str, tuple[str, ...]]:
     }
 
 
+# TD3's three changes (twin heads, target-policy smoothing, a delayed actor)
+TD3 = ("--twin-critics", "true", "--target-noise", "0.01", "--actor-update-every", "2")
+# each camera's reward 1 - 2 (d / d_max)^0.5: steeper near fixation
+SQRT_REWARD = ("--reward-exponent", "0.5")
 LEVER_CASES = {
     "lever_actor_lr": ("--reward", "filtered", "--actor-lr", "1e-3"),
     "lever_noise_decay": (
@@ -133,31 +137,11 @@ LEVER_CASES = {
     ),
     "lever_normalize": ("--reward", "filtered", "--policy-normalize", "true"),
     "lever_fovea": ("--reward", "filtered", "--policy-input", "fovea"),
-    "lever_sqrt_reward": ("--reward", "filtered", "--reward-exponent", "0.5"),
-    "lever_td3": (
-        "--reward",
-        "filtered",
-        "--twin-critics",
-        "true",
-        "--target-noise",
-        "0.01",
-        "--actor-update-every",
-        "2",
-    ),
+    "lever_sqrt_reward": ("--reward", "filtered", *SQRT_REWARD),
+    "lever_td3": ("--reward", "filtered", *TD3),
     # the steeper reward with TD3's changes: the critic still misranks the last
     # pixels under the steeper reward alone (docs/results/precision/)
-    "lever_sqrt_td3": (
-        "--reward",
-        "filtered",
-        "--reward-exponent",
-        "0.5",
-        "--twin-critics",
-        "true",
-        "--target-noise",
-        "0.01",
-        "--actor-update-every",
-        "2",
-    ),
+    "lever_sqrt_td3": ("--reward", "filtered", *SQRT_REWARD, *TD3),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate

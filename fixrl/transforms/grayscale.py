@@ -18,6 +18,7 @@ from typing import Literal, get_args
 import cv2
 import numpy as np
 import torch
+from tensordict import TensorDict
 from torchrl.data import Bounded, Composite
 
 from fixrl import keys
@@ -202,3 +203,25 @@ class FoveatedGray(_Downsample):
     def _small(self, images: np.ndarray) -> np.ndarray:
         one = lambda image: to_fovea(image, self.size, self.fovea)  # noqa: E731
         return per_image(images, one, self.channels, self.size)
+
+
+_SMALL = (DownsampleGray(), DownsampleColor())
+
+
+def small_views(
+    left: np.ndarray, right: np.ndarray, joints: np.ndarray | torch.Tensor
+) -> TensorDict:
+    """One rendered stereo view (two H x W x 3 uint8 frames) and its joints as the
+    detector reads them: the frames, the joints and both 50 x 50 small images (gray
+    and colour), for a detector of either input outside an env (studies)."""
+    td = TensorDict(
+        {
+            keys.PIXELS_LEFT: torch.from_numpy(left),
+            keys.PIXELS_RIGHT: torch.from_numpy(right),
+            keys.JOINTS: torch.as_tensor(joints, dtype=torch.float32),
+        },
+        [],
+    )
+    for small in _SMALL:
+        td = small(td)
+    return td
