@@ -3,6 +3,7 @@
     pip install -e ".[sb3]"
     python examples/sb3_supervised.py           # SAC, 48 px, 10,000 steps, ~15 min
     python examples/sb3_supervised.py --algo td3 --steps 12000
+    python examples/sb3_supervised.py --fixrl s0=runs/sup_s0/checkpoint  # beside fixrl
 
 Trains through ``gymnasium.make("fixrl/StereoFixation-v0", reward="supervised")``
 only (what a new SB3 user writes: SB3's defaults but gamma, the batch and the buffer
@@ -10,6 +11,13 @@ size), then runs Algorithm 2's greedy episodes on the training and the test obje
 and compares the final e_p (eq. 11) with a do-nothing policy (zero action: the head
 stays at s_0) and a uniformly random one, on the same seeded placements. Writes one
 JSON (default ``docs/results/sb3/<algo>_supervised.json``); docs/gymnasium.md.
+
+``--fixrl NAME=CHECKPOINT``: fixrl policies (a run's checkpoint folder or a policy
+file) run Algorithm 2 on the same placements, in fixrl's own env of their run
+(``build_env``: the run's image size and policy input). Seeding that env with the
+seed gymnasium's ``reset(seed=...)`` gets gives it the same object, placement and
+sensor noise; the report checks it (``placements_match``: the do-nothing policy's
+errors are equal in both envs).
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ import torch
 import fixrl.envs  # noqa: F401  (registers fixrl/StereoFixation-v0)
 from fixrl.cli import parse
 from fixrl.envs import GYM_ID
-from fixrl.evaluation.episodes import fixation_stats
+from fixrl.evaluation.episodes import fixation_stats, run_test_episodes
 from fixrl.options import (
     NonNegativeFloat,
     NonNegativeInt,
@@ -71,6 +79,10 @@ class Options:
     """torch threads."""
     out: str = ""
     """The JSON report ('': docs/results/sb3/<algo>_supervised.json)."""
+    fixrl: tuple[str, ...] = ()
+    """NAME=CHECKPOINT words: fixrl policies evaluated on the same placements."""
+    skip_sb3: bool = False
+    """Evaluate only the --fixrl policies and the baselines (no SB3 training)."""
 
 
 def final_errors(env, act, n_episodes: int, seed: int) -> np.ndarray:
@@ -84,6 +96,52 @@ def final_errors(env, act, n_episodes: int, seed: int) -> np.ndarray:
             done = terminated or truncated
         errors[i] = info["fixation_error_px"]
     return errors
+
+
+class FixrlPolicy:
+    """A fixrl checkpoint or policy file, run greedy in the env of its own run."""
+
+    def __init__(self, word: str):
+        from fixrl.config.saved import load_learner_config
+        from fixrl.training.policy_file import agent_for
+
+        name, sep, path = word.partition("=")
+        if not sep or not name or not Path(path).exists():
+            raise SystemExit(
+                f"--fixrl {word!r} must be NAME=CHECKPOINT, an existing run's "
+                "checkpoint folder or policy file"
+            )
+        self.name, self.path = name, Path(path)
+        config = self.path.parent / "config.json"
+        self.cfg = load_learner_config(config) if config.exists() else None
+        self.agent = agent_for(self.path, self.cfg)
+        self.cfg = self.agent.cfg
+
+    def errors(self, object_set: str, seeds: list[int], act=None) -> np.ndarray:
+        """Algorithm 2's e_p on the episodes of ``seeds``; ``act`` (a module)
+        replaces the policy, e.g. a zero action for the placement check."""
+        from fixrl.training.reward_env import build_env
+
+        env = build_env(self.cfg, object_set=object_set, seed=0, training=False)
+        policy = act if act is not None else self.agent.actor
+        out = run_test_episodes(
+            env, policy, len(seeds), self.cfg.episode_steps, progress=False, seeds=seeds
+        )
+        env.close()
+        return out
+
+
+def zero_policy():
+    """A TensorDict module acting 0 rad on every joint (doing nothing)."""
+    from tensordict.nn import TensorDictModule
+
+    from fixrl import keys
+
+    class Zero(torch.nn.Module):
+        def forward(self, joints):
+            return torch.zeros(*joints.shape[:-1], 3)
+
+    return TensorDictModule(Zero(), in_keys=[keys.JOINTS], out_keys=[keys.ACTION])
 
 
 def make_model(algo: str, env, args):
@@ -118,20 +176,23 @@ def main(argv: list[str] | None = None) -> dict:
     args = parse(Options, argv, description=__doc__)
     torch.set_num_threads(args.threads)
     out = Path(args.out or f"docs/results/sb3/{args.algo}_supervised.json")
+    fixrl_policies = [FixrlPolicy(word) for word in args.fixrl]
 
-    # the only fixrl line an SB3 user needs
-    env = gymnasium.make(GYM_ID, reward="supervised", image_size=args.image_size)
-    model = make_model(args.algo, env, args)
-    start = time.time()
-    model.learn(total_timesteps=args.steps)
-    train_s = time.time() - start
-    env.close()
+    train_s = None
+    if not args.skip_sb3:
+        # the only fixrl line an SB3 user needs
+        env = gymnasium.make(GYM_ID, reward="supervised", image_size=args.image_size)
+        model = make_model(args.algo, env, args)
+        start = time.time()
+        model.learn(total_timesteps=args.steps)
+        train_s = time.time() - start
+        env.close()
 
     def greedy(obs):
         return model.predict(obs, deterministic=True)[0]
 
     zero = np.zeros(3, dtype=np.float32)
-    results = {}
+    results, match = {}, {}
     for i, object_set in enumerate(("train", "test")):
         env = gymnasium.make(
             GYM_ID, object_set=object_set, reward="none", image_size=args.image_size
@@ -139,22 +200,35 @@ def main(argv: list[str] | None = None) -> dict:
         rng = np.random.default_rng(args.seed)
         seed = 100_000 * (i + 1)  # the same placements for every policy
         policies = {
-            args.algo: greedy,
             "do_nothing": lambda obs: zero,
             "random": lambda obs, rng=rng: rng.uniform(-0.1, 0.1, 3).astype(np.float32),
         }
-        results[object_set] = {
-            name: fixation_stats(final_errors(env, act, args.eval_episodes, seed))
+        if not args.skip_sb3:
+            policies = {args.algo: greedy, **policies}
+        errors = {
+            name: final_errors(env, act, args.eval_episodes, seed)
             for name, act in policies.items()
         }
         env.close()
+        seeds = list(range(seed, seed + args.eval_episodes))
+        for policy in fixrl_policies:
+            still = policy.errors(object_set, seeds, zero_policy())
+            match[f"{policy.name}/{object_set}"] = bool(
+                np.allclose(still, errors["do_nothing"], atol=1e-3)
+            )
+            errors[f"fixrl_{policy.name}"] = policy.errors(object_set, seeds)
+        results[object_set] = {name: fixation_stats(e) for name, e in errors.items()}
     report = {
         "command": "python examples/sb3_supervised.py "
         + " ".join(argv or sys.argv[1:]),
         "algo": args.algo,
-        "sb3": importlib.metadata.version("stable-baselines3"),
+        "sb3": None
+        if args.skip_sb3
+        else importlib.metadata.version("stable-baselines3"),
         "env": {"id": GYM_ID, "reward": "supervised", "image_size": args.image_size},
-        "budget": {
+        "budget": None
+        if args.skip_sb3
+        else {
             "env_steps": args.steps,
             "updates": args.steps - args.learning_starts,
             "learning_starts": args.learning_starts,
@@ -164,12 +238,26 @@ def main(argv: list[str] | None = None) -> dict:
             "noise_std": args.noise_std if args.algo == "td3" else None,
             "share_features_extractor": args.share_features,
         },
-        "train_seconds": round(train_s, 1),
-        "steps_per_s": round(args.steps / train_s, 2),
+        "train_seconds": None if train_s is None else round(train_s, 1),
+        "steps_per_s": None if train_s is None else round(args.steps / train_s, 2),
+        "fixrl": {
+            p.name: {
+                "checkpoint": str(p.path),
+                "reward": p.cfg.reward,
+                "total_steps": p.cfg.total_steps,
+                "seed": p.cfg.seed,
+            }
+            for p in fixrl_policies
+        },
+        "placements_match": match,
         "eval_episodes_per_set": args.eval_episodes,
         "final_e_p_px": results,
         "lower_than_do_nothing": {
-            s: results[s][args.algo]["mean"] < results[s]["do_nothing"]["mean"]
+            s: {
+                name: stats["mean"] < results[s]["do_nothing"]["mean"]
+                for name, stats in results[s].items()
+                if name not in ("do_nothing", "random")
+            }
             for s in results
         },
         "machine": f"{os.cpu_count()} CPU cores (shared), torch {torch.__version__}, "

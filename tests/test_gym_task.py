@@ -12,6 +12,7 @@ from torchrl.envs.utils import step_mdp
 from fixrl import keys
 from fixrl.config.learner import learner_config
 from fixrl.envs import GYM_ID, StereoFixationEnv
+from fixrl.envs.scene_variation import SceneConfig
 from fixrl.gym_task import INFO_KEYS, StereoFixationTask
 from fixrl.pretrain import load_autoencoders, load_background
 from fixrl.training.reward_env import build_env
@@ -118,6 +119,35 @@ def test_none_reward_is_the_bare_world():
     env.close()
     assert reward == 0.0 and "reward_left" not in info
     assert info["fixation_error_px"] > 0
+
+
+def test_a_reset_seed_gives_the_learners_env_the_same_episode():
+    """gymnasium's reset(seed=s) and the TorchRL env's set_seed(s) draw the same
+    object, placement and sensor noise: what examples/sb3_supervised.py relies on to
+    run SB3 and fixrl policies on the same placements."""
+    scene = SceneConfig(noise_std=2.0)
+    task = StereoFixationTask(
+        "test", reward="none", image_size=SIZE, max_steps=2, scene=scene
+    )
+    env = StereoFixationEnv(object_set="test", image_size=SIZE, scene=scene)
+    try:
+        firsts = []
+        for seed in (3, 100_001):
+            obs, info = task.reset(seed=seed)
+            env.set_seed(seed, static_seed=True)
+            td = env.reset()
+            sim = task.torchrl_env.base_env.sim
+            assert env.sim.object_index == sim.object_index
+            assert float(td.get(keys.FIXATION_ERROR_PX)) == pytest.approx(
+                info["fixation_error_px"], abs=1e-4
+            )
+            left = td.get(keys.PIXELS_LEFT).numpy()
+            np.testing.assert_array_equal(left, obs[keys.PIXELS_LEFT])
+            firsts.append(info["fixation_error_px"])
+        assert firsts[0] != firsts[1]
+    finally:
+        task.close()
+        env.close()
 
 
 @pytest.fixture(scope="module")
