@@ -16,7 +16,13 @@ steps are read from the first changed run's ``scene_changes``. Per arm:
   its level before, peak and recovery within ``--bound``
   (``fixrl.experiments.scene_change.recovery``);
 - the GP filter's drop rate before and after the change (from the cumulative
-  ``transitions_filtered_out``).
+  ``transitions_filtered_out``);
+- for every arm, changed or not, the detection median near fixation over the last
+  ``--late-fraction`` of training, and the final e_p per object beside the
+  reference's mean for that object.
+
+Runs without a change (e.g. a cluttered table against the paper's) are compared the
+same way, with ``--within`` as their target.
 
 Writes ``report.json``, ``report.md`` and ``changing_scene.png`` (the greedy and
 the smoothed training e_p, the detection median and the drop rate against the
@@ -36,14 +42,14 @@ from fixrl.cli import parse, usage_error
 from fixrl.config.scene_options import parse_scene_changes
 from fixrl.experiments.report import export_run
 from fixrl.experiments.scene_change import recovery, rolling_median
-from fixrl.options import NON_EMPTY, PositiveFloat, PositiveInt
+from fixrl.options import NON_EMPTY, PositiveFloat, PositiveInt, Range
 from fixrl.training.learning_curve import (
     episode_final_errors,
     exponential_smoothing,
     read_scalar_csv,
 )
 from fixrl.training.logs import GREEDY_KEY
-from fixrl.training.run_folder import TABLE, RunFolder
+from fixrl.training.run_folder import PER_OBJECT, TABLE, RunFolder
 
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 
@@ -66,6 +72,8 @@ class Options:
     its recovery is read (``fixrl.experiments.scene_change.rolling_median``)."""
     within: PositiveFloat = 0.2
     """The target: final e_p within this fraction of the reference's."""
+    late_fraction: Annotated[float, Range(0, 1, low_open=True)] = 1 / 3
+    """The detection median "late" is read over this last fraction of training."""
     export: Path | None = None
     """Copy each run's logs and evaluation here first (``export_run``: no
     checkpoint), and report from the copies (e.g. docs/results/.../runs); a run
@@ -116,6 +124,32 @@ def drop_rate(run: RunFolder, lo: int, hi: int) -> float | None:
     return float((d[-1] - d[0]) / (s[-1] - s[0]))
 
 
+def late_detection(run: RunFolder, cfg: dict, fraction: float) -> float | None:
+    """The median of the logged near-fixation detection error over the last
+    ``fraction`` of the run's steps (None where nothing was logged there)."""
+    steps, medians = read_scalar_csv(run.scalar("detection_near_px"))
+    late = medians[steps >= (1 - fraction) * cfg["total_steps"]]
+    late = late[np.isfinite(late)]
+    return float(np.median(late)) if len(late) else None
+
+
+def object_ratios(arms: dict, references: list[str]) -> dict:
+    """Per set and object: each arm's final mean e_p over the references' mean."""
+    out: dict = {}
+    for arm, entry in arms.items():
+        for s, objects in entry.get("per_object", {}).items():
+            for name, value in objects.items():
+                levels = [
+                    arms[r]["per_object"][s][name]
+                    for r in references
+                    if name in arms[r].get("per_object", {}).get(s, {})
+                ]
+                if levels:
+                    ratio = value / float(np.mean(levels))
+                    out.setdefault(arm, {}).setdefault(s, {})[name] = ratio
+    return out
+
+
 def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
     changes = change_steps(runs)
     first = changes[0] if changes else None
@@ -137,7 +171,14 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
             "adapt_background": cfg.get("adapt_background", False),
             "repretrain_on_change": cfg.get("repretrain_on_change", False),
             "final": {s: {"mean": v["mean"], "n": v["n"]} for s, v in table.items()},
+            "detection_late_px": late_detection(run, cfg, args.late_fraction),
         }
+        per_object = run.evaluation / PER_OBJECT
+        if per_object.exists():
+            entry["per_object"] = {
+                s: {name: v["mean"] for name, v in objects.items()}
+                for s, objects in json.loads(per_object.read_text()).items()
+            }
         if first is not None:
             steps, medians = read_scalar_csv(run.scalar("detection_near_px"))
             points = list(zip(steps.tolist(), medians.tolist(), strict=True))
@@ -148,11 +189,12 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
                 "after": drop_rate(run, first, cfg["total_steps"]),
             }
         out["arms"][arm] = entry
-    references = [
-        a
-        for name, a in out["arms"].items()
+    names = [
+        name
+        for name in out["arms"]
         if name == args.reference or name.startswith(args.reference + "_")
     ]
+    references = [out["arms"][name] for name in names]
     if references:
         sets = set.intersection(*(set(a["final"]) for a in references))
         level = {
@@ -168,6 +210,7 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
             entry["within_target"] = all(
                 r <= 1 + args.within for r in entry["ratio_to_reference"].values()
             )
+        out["object_ratio_to_reference"] = object_ratios(out["arms"], names)
     return out
 
 
@@ -176,15 +219,22 @@ def markdown(report: dict, args: Options) -> str:
     sets = [s for s in ("train", "test") if s in found] + sorted(
         found - {"train", "test"}
     )
+    if report["change_steps"]:
+        head = (
+            f"Scene changes at steps {report['change_steps']}; the evaluation runs "
+            "in the last scene."
+        )
+    else:
+        head = "No run changes its scene; each is evaluated in its own scene."
     lines = [
-        f"Scene changes at steps {report['change_steps']}; the evaluation runs in "
-        "the last scene. One run per arm (see `report.json` for the seeds).",
+        head + " One run per arm (see `report.json` for the seeds).",
         "",
         "| arm | steps | "
         + " | ".join(f"final e_p {s} (px)" for s in sets)
         + f" | ratio to {args.reference} | detection before / peak / end (px) "
-        "| steps to recover | dropped per step before / after |",
-        "|---" * (6 + len(sets)) + "|",
+        "| steps to recover | dropped per step before / after "
+        f"| detection, last {args.late_fraction:.0%} of steps (px) |",
+        "|---" * (7 + len(sets)) + "|",
     ]
     reference = report.get("reference")
     if reference is not None:
@@ -212,8 +262,31 @@ def markdown(report: dict, args: Options) -> str:
             + f" | {fmt(d.get('median_before_px'))} / {fmt(d.get('peak_after_px'))}"
             f" / {fmt(d.get('median_end_px'))} | {fmt(d.get('steps_to_recover'), 'd')}"
             f" | {fmt(dropped.get('before'), '.3f')} / "
-            f"{fmt(dropped.get('after'), '.3f')} |"
+            f"{fmt(dropped.get('after'), '.3f')} | {fmt(a['detection_late_px'])} |"
         )
+    ratios = report.get("object_ratio_to_reference", {})
+    worst = [
+        (arm, s, max(objects.items(), key=lambda kv: kv[1]))
+        for arm, by_set in ratios.items()
+        if arm in report["arms"] and not arm.startswith(args.reference)
+        for s, objects in by_set.items()
+    ]
+    if worst:
+        lines += [
+            "",
+            f"Per object (`report.json`, `object_ratio_to_reference`): the final mean "
+            f"e_p over {args.reference}'s mean for that object; the worst per arm and "
+            "set:",
+            "",
+            "| arm | set | worst object | ratio | objects above the target |",
+            "|---|---|---|---|---|",
+        ]
+        for arm, s, (name, ratio) in worst:
+            above = sum(r > 1 + args.within for r in ratios[arm][s].values())
+            lines.append(
+                f"| {arm} | {s} | {name} | {ratio:.2f} | {above} of "
+                f"{len(ratios[arm][s])} |"
+            )
     return "\n".join(lines) + "\n"
 
 

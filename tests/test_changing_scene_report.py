@@ -34,6 +34,12 @@ def _run(root: Path, arm: str, final: float, jump: float, back_at: int) -> str:
     table = {s: {"mean": final, "median": final, "std": 0.0, "n": 10} for s in
              ("train", "test")}  # fmt: skip
     (run.evaluation / "table.json").write_text(json.dumps(table))
+    objects = {s: {"box": final, "ball": 2 * final} for s in ("train", "test")}
+    (run.evaluation / "per_object.json").write_text(
+        json.dumps(
+            {s: {k: {"mean": v} for k, v in o.items()} for s, o in objects.items()}
+        )
+    )
     run.scalars.mkdir(parents=True)
     steps = range(100, STEPS + 1, 100)
     near = [(s, jump if CHANGE < s < back_at else 1.0) for s in steps]
@@ -67,6 +73,11 @@ def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
     assert arms["frozen"]["ratio_to_reference"] == {"train": 1.5, "test": 1.5}
     assert not arms["frozen"]["within_target"] and arms["adaptive"]["within_target"]
     assert arms["adaptive"]["detection"]["median_before_px"] == 1.0
+    # the last third of the steps: 1400-2000, where the adaptive arm is back at 1 px
+    assert arms["adaptive"]["detection_late_px"] == 1.0
+    assert arms["frozen"]["detection_late_px"] == 8.0
+    objects = report["object_ratio_to_reference"]["frozen"]["test"]
+    assert objects == {"box": 1.5, "ball": 1.5}
     assert arms["adaptive"]["detection"]["steps_to_recover"] == 400
     assert arms["frozen"]["detection"]["recovered_at_step"] is None
     dropped = arms["frozen"]["dropped_per_step"]
@@ -80,6 +91,28 @@ def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
     )
     with pytest.raises(SystemExit):
         report_module.main(["--runs", f"x={tmp_path / 'missing'}", "--out", str(out)])
+
+
+def test_runs_without_a_change_are_compared_per_object(tmp_path):
+    """A cluttered table against the paper's: no change steps, the ratios and the
+    per-object worst against --within."""
+    report_module = _module()
+    root = tmp_path / "runs"
+    runs = [_run(root, "no_change", 2.0, 1.0, 0)]
+    (root / "clutter").mkdir(parents=True)
+    clutter = _run(root / "clutter", "no_change", 2.8, 1.0, 0)  # no change: a twin
+    runs.append("clutter=" + clutter.partition("=")[2])
+    out = tmp_path / "report"
+    argv = ["--runs", *runs, "--out", str(out), "--within", "0.3"]
+    report = report_module.main(argv + ["--smooth-steps", "100"])
+    assert report["change_steps"] == []
+    assert report["arms"]["clutter"]["ratio_to_reference"]["train"] == pytest.approx(
+        1.4
+    )
+    assert not report["arms"]["clutter"]["within_target"]
+    text = (out / "report.md").read_text()
+    assert text.startswith("No run changes its scene")
+    assert "| clutter | train | box | 1.40 | 2 of 2 |" in text
 
 
 def test_the_rolling_median_spans_the_given_steps():
