@@ -273,6 +273,8 @@ def make_collector(
     frames = dict(
         frames_per_batch=cfg.frames_per_batch,
         total_frames=cfg.total_steps - state.step,
+        # beyond the paper: uniform actions first (the steps left of them on resume)
+        init_random_frames=max(0, cfg.random_steps - state.step),
     )
     if cfg.collector == "sync":
         # replay the episodes after the checkpoint, in the scenes they had

@@ -55,6 +55,7 @@ BAD = {
     "actor_optimizer": "rmsprop",
     "buffer_size": 0,
     "learning_starts": -1,
+    "random_steps": 3,  # not a multiple of frames_per_batch (5)
     "frames_per_batch": 0,
     "n_gp": 0,
     "detector_input": "hsv",

@@ -24,7 +24,7 @@ from fixrl.ddpg.replay import STORED_KEYS, make_filtered_buffer
 from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.adaptation import RepretrainedDetectors
 from fixrl.training.checkpoint import read_manifest
-from fixrl.training.policy_file import load_policy, policy_settings_of
+from fixrl.training.policy_file import agent_for, load_policy, policy_settings_of
 from fixrl.training.provenance import read_provenance
 from fixrl.training.reward_env import (
     autoencoders_of,
@@ -345,6 +345,39 @@ def test_one_update_per_env_step_after_learning_starts(cache, tmp_path, per_step
     assert state["agent"]["updater"]["n_copies"] == expected // cfg.target_update_every
 
 
+def test_random_steps_act_uniformly_then_the_policy_takes_over(cache, tmp_path):
+    """--random-steps N: the first N stored actions are uniform over the action box,
+    none of them pi's; from step N on every action is pi's (no noise, no updates:
+    the checkpoint's actor gives them again from the stored observations)."""
+    run = tmp_path / "random"
+    cfg = tiny(
+        run,
+        reward="supervised",
+        random_steps=210,
+        exploration_std=0.0,
+        learning_starts=10**6,  # no update: pi stays the initial one
+        eval_episodes=1,
+        video_episodes=0,
+        greedy_eval_every=0,
+    )
+    ddpg_filtered.main(cfg)
+    stored = _stored(run, cfg)
+    assert stored.shape[0] == cfg.total_steps  # supervised: nothing filtered out
+    agent = agent_for(run / "checkpoint", cfg)
+    obs = stored.select(*OBS_KEYS).clone()
+    for key in (keys.GRAY_LEFT, keys.GRAY_RIGHT):  # stored as uint8 (QuantizeGray)
+        obs.set(key, obs.get(key).float() / 255.0)
+    with torch.no_grad():
+        again = agent.actor(obs).get(keys.ACTION)
+    action = stored.get(keys.ACTION)
+    random, policy = action[:210], action[210:]
+    assert random.abs().max() <= cfg.max_step_rad
+    assert random.abs().mean().item() == pytest.approx(cfg.max_step_rad / 2, abs=0.006)
+    # the uint8 images move pi's action by < 1e-3 rad; a uniform draw is ~0.05 away
+    assert not torch.isclose(random, again[:210], atol=1e-3).all(-1).any()
+    torch.testing.assert_close(policy, again[210:], atol=1e-3, rtol=0)
+
+
 def test_a_colour_policy_input_of_another_size_trains_resumes_and_evaluates(
     cache, tmp_path
 ):
@@ -540,8 +573,8 @@ def _whole_and_resumed(tmp_path: Path, opts: dict) -> tuple[Path, Path]:
 
 
 def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
-    """A run with a decaying noise, 3-step returns, TD3's three changes and decaying
-    learning rates, stopped
+    """A run with a decaying noise, 3-step returns, TD3's three changes, decaying
+    learning rates and uniform actions over its first 210 steps, stopped
     after its first checkpoint and resumed, ends with the uninterrupted run's e_p
     log, noise std log and weights; its buffer holds 3-step transitions."""
     opts = dict(
@@ -552,6 +585,7 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
         target_noise=0.02,
         actor_update_every=2,
         lr_end_factor=0.1,
+        random_steps=210,  # uniform actions across the checkpoint at 175
         eval_episodes=1,
         video_episodes=0,
         greedy_eval_every=0,

@@ -103,6 +103,11 @@ class LearnerConfig:
     """Capacity of the circular transition buffer T_buf."""
     learning_starts: NonNegativeInt = 500
     """Updates start once the buffer holds this many transitions."""
+    random_steps: NonNegativeInt = 0
+    """Beyond the paper: the first this many env steps act uniformly at random over
+    the action box (TorchRL's ``init_random_frames``; SB3's and TD3's warm-up), a
+    multiple of frames_per_batch. 0: the paper's, pi and its noise from the first
+    step."""
     frames_per_batch: PositiveInt = 5
     """Env steps collected between two rounds of updates (as many updates as steps)."""
     n_gp: PositiveInt = 1000
@@ -389,6 +394,12 @@ def validate(cfg: LearnerConfig) -> None:
             f"checkpoint_every={cfg.checkpoint_every} must be a multiple of "
             f"{period} (episode_steps and frames_per_batch) so that checkpoints "
             "fall on episode boundaries"
+        )
+    if cfg.random_steps % cfg.frames_per_batch:
+        raise ValueError(
+            f"random_steps={cfg.random_steps} must be a multiple of frames_per_batch="
+            f"{cfg.frames_per_batch}: the collector switches from random actions to "
+            "pi between two batches (--random-steps)"
         )
     if cfg.n_gp % cfg.frames_per_batch:
         raise ValueError(

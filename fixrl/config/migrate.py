@@ -50,6 +50,7 @@ BEFORE: dict[str, object] = {
     "policy_normalize": False,  # raw intensities
     "policy_fovea_px": 50,  # no fovea was read; the option's default
     "reward_exponent": 1.0,  # eq. 7's affine reward
+    "random_steps": 0,  # pi and its noise from the first step
     "export_policy": "",
     "scene": [],  # the paper's scene, which never changed
     "scene_changes": [],
@@ -78,7 +79,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"twin_critics", "target_noise", "actor_update_every", "policy_image_size"}
     | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
     | {"adapt_trim", "adapt_pause_drift", "adapt_overlap", "adapt_drift_reference"}
-    | {"adapt_hold", "policy_fovea_px", "reward_exponent"}
+    | {"adapt_hold", "policy_fovea_px", "reward_exponent", "random_steps"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 
