@@ -17,9 +17,9 @@ steps are read from the first changed run's ``scene_changes``. Per arm:
   (``fixrl.experiments.scene_change.recovery``);
 - the GP filter's drop rate before and after the change (from the cumulative
   ``transitions_filtered_out``);
-- for every arm, changed or not, the detection median near fixation over the last
-  ``--late-fraction`` of training, and the final e_p per object beside the
-  reference's mean for that object.
+- for every arm, changed or not, the detection median near fixation and the GP
+  filter's drop rate over the last ``--late-fraction`` of training, and the final
+  e_p per object beside the reference's mean for that object.
 
 Runs without a change (e.g. a cluttered table against the paper's) are compared the
 same way, with ``--within`` as their target.
@@ -172,6 +172,9 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
             "repretrain_on_change": cfg.get("repretrain_on_change", False),
             "final": {s: {"mean": v["mean"], "n": v["n"]} for s, v in table.items()},
             "detection_late_px": late_detection(run, cfg, args.late_fraction),
+            "dropped_late_per_step": drop_rate(
+                run, (1 - args.late_fraction) * cfg["total_steps"], cfg["total_steps"]
+            ),
         }
         per_object = run.evaluation / PER_OBJECT
         if per_object.exists():
@@ -233,7 +236,8 @@ def markdown(report: dict, args: Options) -> str:
         + " | ".join(f"final e_p {s} (px)" for s in sets)
         + f" | ratio to {args.reference} | detection before / peak / end (px) "
         "| steps to recover | dropped per step before / after "
-        f"| detection, last {args.late_fraction:.0%} of steps (px) |",
+        f"| last {args.late_fraction:.0%} of steps: detection (px) / dropped per "
+        "step |",
         "|---" * (7 + len(sets)) + "|",
     ]
     reference = report.get("reference")
@@ -262,7 +266,8 @@ def markdown(report: dict, args: Options) -> str:
             + f" | {fmt(d.get('median_before_px'))} / {fmt(d.get('peak_after_px'))}"
             f" / {fmt(d.get('median_end_px'))} | {fmt(d.get('steps_to_recover'), 'd')}"
             f" | {fmt(dropped.get('before'), '.3f')} / "
-            f"{fmt(dropped.get('after'), '.3f')} | {fmt(a['detection_late_px'])} |"
+            f"{fmt(dropped.get('after'), '.3f')} | {fmt(a['detection_late_px'])} / "
+            f"{fmt(a['dropped_late_per_step'], '.3f')} |"
         )
     ratios = report.get("object_ratio_to_reference", {})
     worst = [

@@ -76,6 +76,7 @@ def test_the_report_compares_the_arms_to_the_run_without_change(tmp_path):
     # the last third of the steps: 1400-2000, where the adaptive arm is back at 1 px
     assert arms["adaptive"]["detection_late_px"] == 1.0
     assert arms["frozen"]["detection_late_px"] == 8.0
+    assert arms["frozen"]["dropped_late_per_step"] == pytest.approx(0.05)
     objects = report["object_ratio_to_reference"]["frozen"]["test"]
     assert objects == {"box": 1.5, "ball": 1.5}
     assert arms["adaptive"]["detection"]["steps_to_recover"] == 400
