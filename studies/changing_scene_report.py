@@ -24,6 +24,12 @@ steps are read from the first changed run's ``scene_changes``. Per arm:
 Runs without a change (e.g. a cluttered table against the paper's) are compared the
 same way, with ``--within`` as their target.
 
+Arms named ``NAME`` and ``NAME_s<k>`` form the group NAME (seeds of one arm). Each
+group's mean final e_p is compared with the reference group's, with a 95 % interval
+on the ratio from a bootstrap over seeds, then episodes
+(``fixrl.experiments.table2_stats.bootstrap_means``), and where that interval lies
+against the target (inside, outside, straddles).
+
 Writes ``report.json``, ``report.md`` and ``changing_scene.png`` (the greedy and
 the smoothed training e_p, the detection median and the drop rate against the
 training step).
@@ -32,6 +38,7 @@ training step).
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -42,6 +49,7 @@ from fixrl.cli import parse, usage_error
 from fixrl.config.scene_options import parse_scene_changes
 from fixrl.experiments.report import export_run
 from fixrl.experiments.scene_change import recovery, rolling_median
+from fixrl.experiments.table2_stats import bootstrap_means, percentile_interval
 from fixrl.options import NON_EMPTY, PositiveFloat, PositiveInt, Range
 from fixrl.training.learning_curve import (
     episode_final_errors,
@@ -150,6 +158,45 @@ def object_ratios(arms: dict, references: list[str]) -> dict:
     return out
 
 
+def groups_of(arms) -> dict[str, list[str]]:
+    """Arm names by group: ``NAME`` and ``NAME_s<k>`` are seeds of NAME."""
+    out: dict[str, list[str]] = {}
+    for arm in arms:
+        out.setdefault(re.sub(r"_s\d+$", "", arm), []).append(arm)
+    return out
+
+
+def group_ratios(runs: dict[str, RunFolder], args: Options) -> dict:
+    """Each group's mean final e_p over the reference group's, per set, with its
+    bootstrap interval and verdict against ``1 + args.within``."""
+    groups = groups_of(runs)
+    if args.reference not in groups:
+        return {}
+    dirs = {g: [runs[a].path for a in arms] for g, arms in groups.items()}
+    sets = tuple(
+        s
+        for s in ("train", "test", "eval")
+        if all(runs[a].errors(s).exists() for a in runs)
+    )
+    boot = bootstrap_means(dirs, sets=sets)
+    final = {a: json.loads((r.evaluation / TABLE).read_text()) for a, r in runs.items()}
+    out = {}
+    for group, arms in groups.items():
+        entry = {"arms": arms, "ratio": {}, "ratio_ci95": {}, "verdict": {}}
+        for s in sets:
+            means = [final[a][s]["mean"] for a in arms]
+            level = [final[a][s]["mean"] for a in groups[args.reference]]
+            entry["ratio"][s] = float(np.mean(means) / np.mean(level))
+            lo, hi = percentile_interval(boot[s][group] / boot[s][args.reference])
+            entry["ratio_ci95"][s] = [lo, hi]
+            bound = 1 + args.within
+            entry["verdict"][s] = (
+                "inside" if hi <= bound else "outside" if lo > bound else "straddles"
+            )
+        out[group] = entry
+    return out
+
+
 def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
     changes = change_steps(runs)
     first = changes[0] if changes else None
@@ -214,6 +261,7 @@ def summarise(runs: dict[str, RunFolder], args: Options) -> dict:
                 r <= 1 + args.within for r in entry["ratio_to_reference"].values()
             )
         out["object_ratio_to_reference"] = object_ratios(out["arms"], names)
+    out["groups"] = group_ratios(runs, args)
     return out
 
 
@@ -269,6 +317,26 @@ def markdown(report: dict, args: Options) -> str:
             f"{fmt(dropped.get('after'), '.3f')} | {fmt(a['detection_late_px'])} / "
             f"{fmt(a['dropped_late_per_step'], '.3f')} |"
         )
+    groups = {g: e for g, e in report.get("groups", {}).items() if g != args.reference}
+    if groups:
+        lines += [
+            "",
+            f"Seeds pooled (arms NAME and NAME_s<k>): the group's mean final e_p over "
+            f"{args.reference}'s, with its 95 % interval (bootstrap over seeds, then "
+            f"episodes) against the target ratio {1 + args.within:.2f}:",
+            "",
+            "| group | seeds | " + " | ".join(f"ratio {s} [95 %]" for s in sets) + " |",
+            "|---" * (2 + len(sets)) + "|",
+        ]
+        for g, e in groups.items():
+            cells = [
+                f"{e['ratio'][s]:.2f} [{e['ratio_ci95'][s][0]:.2f}, "
+                f"{e['ratio_ci95'][s][1]:.2f}] {e['verdict'][s]}"
+                if s in e["ratio"]
+                else "–"
+                for s in sets
+            ]
+            lines.append(f"| {g} | {len(e['arms'])} | " + " | ".join(cells) + " |")
     ratios = report.get("object_ratio_to_reference", {})
     worst = [
         (arm, s, max(objects.items(), key=lambda kv: kv[1]))

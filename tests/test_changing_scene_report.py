@@ -113,6 +113,11 @@ def test_runs_without_a_change_are_compared_per_object(tmp_path):
     assert not report["arms"]["clutter"]["within_target"]
     text = (out / "report.md").read_text()
     assert text.startswith("No run changes its scene")
+    group = report["groups"]["clutter"]  # every episode of a run is the same: no spread
+    assert group["ratio"]["test"] == pytest.approx(1.4)
+    assert group["ratio_ci95"]["test"] == pytest.approx([1.4, 1.4])
+    assert group["verdict"]["test"] == "outside"
+    assert report["groups"]["no_change"]["verdict"]["train"] == "inside"
     assert "| clutter | train | box | 1.40 | 2 of 2 |" in text
 
 
