@@ -199,9 +199,12 @@ def main(argv: list[str] | None = None) -> dict:
         )
         rng = np.random.default_rng(args.seed)
         seed = 100_000 * (i + 1)  # the same placements for every policy
+        box = env.action_space  # [-1, 1] per joint (the task's unit box)
         policies = {
             "do_nothing": lambda obs: zero,
-            "random": lambda obs, rng=rng: rng.uniform(-0.1, 0.1, 3).astype(np.float32),
+            "random": lambda obs, rng=rng, box=box: rng.uniform(
+                box.low, box.high
+            ).astype(np.float32),
         }
         if not args.skip_sb3:
             policies = {args.algo: greedy, **policies}
