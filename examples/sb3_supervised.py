@@ -248,6 +248,7 @@ def main(argv: list[str] | None = None) -> dict:
                 "checkpoint": str(p.path),
                 "reward": p.cfg.reward,
                 "total_steps": p.cfg.total_steps,
+                "episode_steps": p.cfg.episode_steps,
                 "seed": p.cfg.seed,
             }
             for p in fixrl_policies

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, load_recipe
+from conftest import ROOT, load_recipe, load_script
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
@@ -343,6 +343,23 @@ def test_one_update_per_env_step_after_learning_starts(cache, tmp_path, per_step
     expected = (cfg.total_steps - (first - 1) * cfg.frames_per_batch) * per_step
     assert state["agent"]["n_updates"] == expected
     assert state["agent"]["updater"]["n_copies"] == expected // cfg.target_update_every
+
+
+def test_the_sb3_example_runs_a_fixrl_checkpoint_on_its_placements(full_run, tmp_path):
+    """examples/sb3_supervised.py --skip-sb3 --fixrl: the checkpoint runs Algorithm 2
+    on the example's seeded placements, which it checks are the gym env's."""
+    example = load_script("examples", "sb3_supervised")
+    run, _ = full_run
+    out = tmp_path / "side.json"
+    argv = ["--skip-sb3", "--fixrl", f"tiny={run / 'checkpoint'}"]
+    report = example.main([*argv, "--eval-episodes", "2", "--out", str(out)])
+    assert report["placements_match"] == {"tiny/train": True, "tiny/test": True}
+    names = {"do_nothing", "random", "fixrl_tiny"}
+    assert set(report["final_e_p_px"]["train"]) == names
+    assert report["fixrl"]["tiny"]["total_steps"] == 350
+    assert report["sb3"] is None and json.loads(out.read_text()) == report
+    with pytest.raises(SystemExit, match="NAME=CHECKPOINT"):
+        example.main(["--skip-sb3", "--fixrl", str(tmp_path / "missing")])
 
 
 def test_random_steps_act_uniformly_then_the_policy_takes_over(cache, tmp_path):
