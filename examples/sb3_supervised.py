@@ -17,7 +17,7 @@ file) run Algorithm 2 on the same placements, in fixrl's own env of their run
 (``build_env``: the run's image size and policy input). Seeding that env with the
 seed gymnasium's ``reset(seed=...)`` gets gives it the same object, placement and
 sensor noise; the report checks it (``placements_match``: the do-nothing policy's
-errors are equal in both envs).
+errors on the first 10 placements are equal in both envs).
 """
 
 from __future__ import annotations
@@ -215,9 +215,12 @@ def main(argv: list[str] | None = None) -> dict:
         env.close()
         seeds = list(range(seed, seed + args.eval_episodes))
         for policy in fixrl_policies:
-            still = policy.errors(object_set, seeds, zero_policy())
+            # the placement check on the first episodes (a do-nothing episode costs
+            # as much as the policy's)
+            k = min(len(seeds), 10)
+            still = policy.errors(object_set, seeds[:k], zero_policy())
             match[f"{policy.name}/{object_set}"] = bool(
-                np.allclose(still, errors["do_nothing"], atol=1e-3)
+                np.allclose(still, errors["do_nothing"][:k], atol=1e-3)
             )
             errors[f"fixrl_{policy.name}"] = policy.errors(object_set, seeds)
         results[object_set] = {name: fixation_stats(e) for name, e in errors.items()}
