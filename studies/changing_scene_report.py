@@ -403,7 +403,11 @@ def plot(runs: dict[str, RunFolder], report: dict, out: Path) -> None:
     axes[0].set_yscale("log")
     axes[1].set_yscale("log")
     axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("training step (the scene changes at the dashed line)")
+    axes[-1].set_xlabel(
+        "training step (the scene changes at the dashed line)"
+        if report["change_steps"]
+        else "training step"
+    )
     fig.tight_layout()
     fig.savefig(out / "changing_scene.png", dpi=120)
     plt.close(fig)

@@ -239,6 +239,33 @@ def _claims() -> list[tuple[str, str]]:
             "levers screen: standardised images",
         )
     )
+    clutter = _json("clutter/learner/report.json")
+    final = {s: v["mean"] for s, v in clutter["arms"]["clutter_s0"]["final"].items()}
+    group = clutter["groups"]["clutter"]
+    ratio = " / ".join(
+        f"{group['ratio'][s]:.2f} [{group['ratio_ci95'][s][0]:.2f}, "
+        f"{group['ratio_ci95'][s][1]:.2f}]"
+        for s in ("train", "test")
+    )
+    out.append(
+        (
+            f"it ends at {final['train']:.2f} / {final['test']:.2f} px, "
+            f"{ratio} times Table II's default runs",
+            "clutter learner report",
+        )
+    )
+    side = _json("sb3/fixrl_10k/side_by_side.json")["final_e_p_px"]["train"]
+    defaults = [side[f"fixrl_s{k}"]["mean"] for k in range(3)]
+    sac = _json("sb3/sac_supervised.json")["final_e_p_px"]["train"]["sac"]["mean"]
+    best = side["fixrl_random1000_normalize_s0"]["mean"]
+    out.append(
+        (
+            f"the defaults end at {min(defaults):.1f}–{max(defaults):.1f} px on the "
+            f"training objects against SAC's {sac:.1f}; SAC's random warm-up and "
+            f"standardised images bring seed 0 to {best:.1f} px",
+            "sb3 side by side",
+        )
+    )
     return out
 
 
