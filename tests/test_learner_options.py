@@ -186,3 +186,14 @@ def test_options_that_need_another_option_name_it():
     with pytest.raises(ValueError, match="--adapt-drift-reference first_frames"):
         validate(dataclasses.replace(floorless, adapt_drift_reference="pretraining"))
     validate(floorless)
+
+
+def test_every_sweep_case_is_a_valid_command_line():
+    """Each case of recipes/ablation_noise.py parses and validates as the learner's
+    options, so that no sweep fails at its n-th run."""
+    from fixrl.experiments.cases import CASES
+
+    for name, argv in CASES.items():
+        cfg = parse_learner_args(list(argv))
+        validate(cfg)
+        assert cfg.reward in ("filtered", "noisy", "supervised"), name

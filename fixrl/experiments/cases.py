@@ -110,6 +110,8 @@ def impulse_cases() -> dict[str, tuple[str, ...]]:
 TD3 = ("--twin-critics", "true", "--target-noise", "0.01", "--actor-update-every", "2")
 # each camera's reward 1 - 2 (d / d_max)^0.5: steeper near fixation
 SQRT_REWARD = ("--reward-exponent", "0.5")
+# SB3's warm-up: uniform actions over the first 1,000 steps, updates from 1,000
+WARMUP = ("--random-steps", "1000", "--learning-starts", "1000")
 LEVER_CASES = {
     "lever_actor_lr": ("--reward", "filtered", "--actor-lr", "1e-3"),
     "lever_noise_decay": (
@@ -142,6 +144,16 @@ LEVER_CASES = {
     # the steeper reward with TD3's changes: the critic still misranks the last
     # pixels under the steeper reward alone (docs/results/precision/)
     "lever_sqrt_td3": ("--reward", "filtered", *SQRT_REWARD, *TD3),
+    # beside SB3's SAC, the warm-up and the standardised images closed most of the
+    # gap at 10,000 supervised steps (docs/gymnasium.md)
+    "lever_warmup": ("--reward", "filtered", *WARMUP),
+    "lever_warmup_normalize": (
+        "--reward",
+        "filtered",
+        *WARMUP,
+        "--policy-normalize",
+        "true",
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
@@ -152,7 +164,9 @@ transition), both learning rates decayed to a tenth over the
 run, pi's and Q's images standardised one by one, a 50 px fovea beside each
 camera's whole frame, each camera's reward 1 - 2 (d / d_max)^0.5 (steeper near
 fixation), TD3's three changes (twin heads, target noise 0.01 rad: half the
-exploration noise, a delayed actor d = 2), and the last two together."""
+exploration noise, a delayed actor d = 2), the last two together, SB3's warm-up
+(uniform actions over the first 1,000 steps, the updates from 1,000), and the warm-up
+with standardised images."""
 LEVER_SCREEN = ("filtered", *LEVER_CASES)
 """The cases of ``--preset levers``: the default beside each lever."""
 
