@@ -240,7 +240,9 @@ def _claims() -> list[tuple[str, str]]:
         )
     )
     clutter = _json("clutter/learner/report.json")
-    final = {s: v["mean"] for s, v in clutter["arms"]["clutter_s0"]["final"].items()}
+    arms = clutter["arms"]
+    final = {s: v["mean"] for s, v in arms["clutter_s0"]["final"].items()}
+    second = {s: v["mean"] for s, v in arms["clutter_s1"]["final"].items()}
     group = clutter["groups"]["clutter"]
     ratio = " / ".join(
         f"{group['ratio'][s]:.2f} [{group['ratio_ci95'][s][0]:.2f}, "
@@ -249,8 +251,9 @@ def _claims() -> list[tuple[str, str]]:
     )
     out.append(
         (
-            f"it ends at {final['train']:.2f} / {final['test']:.2f} px, "
-            f"{ratio} times Table II's default runs",
+            f"it ends at {final['train']:.2f} / {final['test']:.2f} px and "
+            f"{second['train']:.2f} / {second['test']:.2f} px, pooled {ratio} times "
+            "Table II's default runs",
             "clutter learner report",
         )
     )
