@@ -159,23 +159,6 @@ def _claims() -> list[tuple[str, str]]:
     out.append(
         (f"empty scene reaches {after['repretrain']:.2f} px", "light detection study")
     )
-    scene = _json("changing_scene/light/report.json")["arms"]
-    for arm in ("frozen", "adaptive", "paused", "no_change"):
-        final = scene[arm]["final"]
-        out.append(
-            (
-                f"{final['train']['mean']:.2f} / {final['test']['mean']:.2f} px",
-                f"light-change report: {arm}",
-            )
-        )
-    for arm in ("adaptive", "paused"):
-        ratio = scene[arm]["ratio_to_reference"]
-        out.append(
-            (
-                f"{ratio['train']:.2f}× / {ratio['test']:.2f}×",
-                f"light-change report: {arm} against no change",
-            )
-        )
     full = _json("changing_scene/light_full/report.json")["arms"]
     adaptive, frozen = full["adaptive"], full["frozen"]
     ratio = adaptive["ratio_to_reference"]
@@ -237,36 +220,6 @@ def _claims() -> list[tuple[str, str]]:
             f"{base['final']['test']:.2f} px, and {norm['greedy_at_step']:.1f} px "
             f"greedy at 10,000 steps against {base['greedy_at_step']:.1f}",
             "levers screen: standardised images",
-        )
-    )
-    clutter = _json("clutter/learner/report.json")
-    arms = clutter["arms"]
-    final = {s: v["mean"] for s, v in arms["clutter_s0"]["final"].items()}
-    second = {s: v["mean"] for s, v in arms["clutter_s1"]["final"].items()}
-    group = clutter["groups"]["clutter"]
-    ratio = " / ".join(
-        f"{group['ratio'][s]:.2f} [{group['ratio_ci95'][s][0]:.2f}, "
-        f"{group['ratio_ci95'][s][1]:.2f}]"
-        for s in ("train", "test")
-    )
-    out.append(
-        (
-            f"it ends at {final['train']:.2f} / {final['test']:.2f} px and "
-            f"{second['train']:.2f} / {second['test']:.2f} px, pooled {ratio} times "
-            "Table II's default runs",
-            "clutter learner report",
-        )
-    )
-    side = _json("sb3/fixrl_10k/side_by_side.json")["final_e_p_px"]["train"]
-    defaults = [side[f"fixrl_s{k}"]["mean"] for k in range(3)]
-    sac = _json("sb3/sac_supervised.json")["final_e_p_px"]["train"]["sac"]["mean"]
-    best = side["fixrl_random1000_normalize_s0"]["mean"]
-    out.append(
-        (
-            f"the defaults end at {min(defaults):.1f}–{max(defaults):.1f} px on the "
-            f"training objects against SAC's {sac:.1f}; SAC's random warm-up and "
-            f"standardised images bring seed 0 to {best:.1f} px",
-            "sb3 side by side",
         )
     )
     return out
