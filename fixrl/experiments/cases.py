@@ -112,6 +112,16 @@ TD3 = ("--twin-critics", "true", "--target-noise", "0.01", "--actor-update-every
 SQRT_REWARD = ("--reward-exponent", "0.5")
 # SB3's warm-up: uniform actions over the first 1,000 steps, updates from 1,000
 WARMUP = ("--random-steps", "1000", "--learning-starts", "1000")
+# both learning rates to a tenth over the run, the exploration noise from 0.02 to
+# 0.005 rad over 150,000 steps (the paper's budget)
+ANNEAL = (
+    "--lr-end-factor",
+    "0.1",
+    "--exploration-std-end",
+    "0.005",
+    "--exploration-decay-steps",
+    "150000",
+)
 LEVER_CASES = {
     "lever_actor_lr": ("--reward", "filtered", "--actor-lr", "1e-3"),
     "lever_noise_decay": (
@@ -154,6 +164,16 @@ LEVER_CASES = {
         "--policy-normalize",
         "true",
     ),
+    # for the full budget: the same, with both learning rates and the exploration
+    # noise annealed over the 150,000 steps, for the last pixels of the fixation
+    "lever_anneal": (
+        "--reward",
+        "filtered",
+        *WARMUP,
+        "--policy-normalize",
+        "true",
+        *ANNEAL,
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
@@ -165,8 +185,9 @@ run, pi's and Q's images standardised one by one, a 50 px fovea beside each
 camera's whole frame, each camera's reward 1 - 2 (d / d_max)^0.5 (steeper near
 fixation), TD3's three changes (twin heads, target noise 0.01 rad: half the
 exploration noise, a delayed actor d = 2), the last two together, SB3's warm-up
-(uniform actions over the first 1,000 steps, the updates from 1,000), and the warm-up
-with standardised images."""
+(uniform actions over the first 1,000 steps, the updates from 1,000), the warm-up
+with standardised images, and those two with both learning rates and the exploration
+noise annealed over 150,000 steps (a lever for the full budget)."""
 LEVER_SCREEN = ("filtered", *LEVER_CASES)
 """The cases of ``--preset levers``: the default beside each lever."""
 
