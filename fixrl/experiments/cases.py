@@ -174,6 +174,20 @@ LEVER_CASES = {
         "true",
         *ANNEAL,
     ),
+    # the 10,000-step supervised screens' winners together (docs/gymnasium.md): the
+    # warm-up, standardised images, N_b = 32 and a wider noise at first, annealed
+    "lever_combined": (
+        "--reward",
+        "filtered",
+        *WARMUP,
+        "--policy-normalize",
+        "true",
+        "--batch-size",
+        "32",
+        *ANNEAL,
+        "--exploration-std",
+        "0.05",
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
@@ -187,7 +201,8 @@ fixation), TD3's three changes (twin heads, target noise 0.01 rad: half the
 exploration noise, a delayed actor d = 2), the last two together, SB3's warm-up
 (uniform actions over the first 1,000 steps, the updates from 1,000), the warm-up
 with standardised images, and those two with both learning rates and the exploration
-noise annealed over 150,000 steps (a lever for the full budget)."""
+noise annealed over 150,000 steps (a lever for the full budget), and the last with
+N_b = 32 and the noise decayed from 0.05 rad instead of 0.02."""
 LEVER_SCREEN = ("filtered", *LEVER_CASES)
 """The cases of ``--preset levers``: the default beside each lever."""
 
