@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> dict:
         return model.predict(obs, deterministic=True)[0]
 
     zero = np.zeros(3, dtype=np.float32)
-    results, match = {}, {}
+    results, match, episodes = {}, {}, {}
     for i, object_set in enumerate(("train", "test")):
         env = gymnasium.make(
             GYM_ID, object_set=object_set, reward="none", image_size=args.image_size
@@ -224,6 +224,9 @@ def main(argv: list[str] | None = None) -> dict:
             )
             errors[f"fixrl_{policy.name}"] = policy.errors(object_set, seeds)
         results[object_set] = {name: fixation_stats(e) for name, e in errors.items()}
+        episodes[object_set] = {
+            n: [round(float(x), 4) for x in e] for n, e in errors.items()
+        }
     report = {
         "command": "python examples/sb3_supervised.py "
         + " ".join(argv or sys.argv[1:]),
@@ -269,6 +272,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "machine": f"{os.cpu_count()} CPU cores (shared), torch {torch.__version__}, "
         f"{platform.python_version()}, {args.threads} torch thread(s)",
+        "errors_px": episodes,  # each episode's final e_p, in seed order
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")

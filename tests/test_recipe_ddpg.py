@@ -356,6 +356,11 @@ def test_the_sb3_example_runs_a_fixrl_checkpoint_on_its_placements(full_run, tmp
     assert report["placements_match"] == {"tiny/train": True, "tiny/test": True}
     names = {"do_nothing", "random", "fixrl_tiny"}
     assert set(report["final_e_p_px"]["train"]) == names
+    for object_set, stats in report["final_e_p_px"].items():  # the episodes' own
+        for name, summary in stats.items():
+            episodes = report["errors_px"][object_set][name]
+            assert len(episodes) == 2
+            assert np.mean(episodes) == pytest.approx(summary["mean"], abs=1e-3)
     assert report["fixrl"]["tiny"]["total_steps"] == 350
     assert report["sb3"] is None and json.loads(out.read_text()) == report
     with pytest.raises(SystemExit, match="NAME=CHECKPOINT"):

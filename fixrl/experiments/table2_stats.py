@@ -8,6 +8,7 @@ assembles them with the figures and the Markdown into the sweep's report.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -94,17 +95,19 @@ def table_ii(runs: dict[str, list[Path]], sets: tuple[str, ...] = SETS) -> dict:
 
 
 def bootstrap_means(
-    runs: dict[str, list[Path]],
+    runs: dict[str, list],
     replicates: int = BOOTSTRAP_REPLICATES,
     seed: int = 0,
     sets: tuple[str, ...] = SETS,
+    errors: Callable[[object, str], np.ndarray] = load_errors,
 ) -> dict:
     """{set: {case: (replicates,) seed-averaged means}}: seeds, then episodes resampled.
 
     Replicate r draws k seeds of the case with replacement and, for each draw, a
     bootstrap mean of that seed's episodes; the replicate is their average. The seed
     draw of a replicate is shared by all the sets of a case, so a test/train ratio
-    keeps each policy paired with itself.
+    keeps each policy paired with itself. ``errors(run, set)`` gives a run's final
+    e_p per episode (default: a run folder's evaluation CSV).
     """
     rng = np.random.default_rng(seed)
     out = {object_set: {} for object_set in sets}
@@ -115,7 +118,7 @@ def bootstrap_means(
             per_seed = np.stack(
                 [
                     e[rng.integers(e.size, size=(replicates, e.size))].mean(1)
-                    for e in (load_errors(d, object_set) for d in dirs)
+                    for e in (errors(d, object_set) for d in dirs)
                 ]
             )  # (k, R)
             out[object_set][case] = per_seed[pick, rows].mean(1)
