@@ -5,7 +5,6 @@ import json
 import re
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,13 +14,6 @@ README = (ROOT / "README.md").read_text()
 
 def _json(path: str) -> dict:
     return json.loads((RESULTS / path).read_text())
-
-
-def _late_median(windows: list[dict], after: int = 10_000) -> float:
-    """The median of a detection study's window medians after step ``after`` (the
-    last third of the light-change study)."""
-    values = [w["detection_near_px"] for w in windows if w["step"] > after]
-    return float(np.median(values))
 
 
 def _claims() -> list[tuple[str, str]]:
@@ -90,23 +82,6 @@ def _claims() -> list[tuple[str, str]]:
             "bench_adaptive_overlap.json",
         )
     )
-    table = _json("changing_scene/table_detection/study.json")["arms"]
-    windows = {a: table[a]["windows"] for a in ("frozen", "adaptive", "repretrain")}
-    near = {a: _late_median(w) for a, w in windows.items()}
-    impulses = {
-        a: 100
-        * np.mean([w["detection_near_impulses"] for w in v if w["step"] > 10_000])
-        for a, v in windows.items()
-    }
-    out.append(
-        (
-            f"frozen {near['frozen']:.1f} px near fixation, adaptive "
-            f"{near['adaptive']:.2f} px with {impulses['adaptive']:.0f} % impulses, "
-            f"re-pretrained {near['repretrain']:.2f} px with "
-            f"{impulses['repretrain']:.1f} %",
-            "table change detection study",
-        )
-    )
     share = overlap["adaptation_share"]["recipe_sync_adaptive_baseline"]
     added = share / (1 - share)  # the loop's time inside the calls, as a cost
     out.append((f"({100 * added:.0f} % from its time inside the calls)", "share"))
@@ -146,18 +121,17 @@ def _claims() -> list[tuple[str, str]]:
             "clutter comparison",
         )
     )
-    light = _json("changing_scene/light_detection/study.json")["arms"]
-    after = {arm: _late_median(r["windows"]) for arm, r in light.items()}
-    before = light["frozen"]["summary"]["median_before_px"]
+    sb3 = _json("sb3/fixrl_10k_levers/report.json")["cases"]["wn_batch32"]
     out.append(
         (
-            f"median goes from {before:.2f} to {after['frozen']:.1f} px, the adaptive "
-            f"one's comes back to {after['adaptive']:.2f} px",
-            "light-change detection study",
+            "{:.2f} / {:.2f} px over three seeds, {:.2f}× / {:.2f}× SAC's".format(
+                sb3["train"]["mean"],
+                sb3["test"]["mean"],
+                sb3["train"]["ratio_to_reference"],
+                sb3["test"]["ratio_to_reference"],
+            ),
+            "SB3 side by side, the levers at three seeds",
         )
-    )
-    out.append(
-        (f"empty scene reaches {after['repretrain']:.2f} px", "light detection study")
     )
     full = _json("changing_scene/light_full/report.json")["arms"]
     adaptive, frozen = full["adaptive"], full["frozen"]
