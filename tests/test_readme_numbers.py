@@ -121,6 +121,14 @@ def _claims() -> list[tuple[str, str]]:
             "clutter comparison",
         )
     )
+    combined = _json("table2_combined/lever_combined_s0/evaluation/table.json")
+    out.append(
+        (
+            f"end at {combined['train']['mean']:.2f} / {combined['test']['mean']:.2f} "
+            "px, greedy at or below 5 px from 15,000 steps",
+            "table2_combined seed 0",
+        )
+    )
     sb3 = _json("sb3/fixrl_10k_levers/report.json")["cases"]["wn_batch32"]
     out.append(
         (
