@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from fixrl.experiments.table2_stats import greedy_stays_below
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 README = (ROOT / "README.md").read_text()
@@ -122,10 +124,11 @@ def _claims() -> list[tuple[str, str]]:
         )
     )
     combined = _json("table2_combined/lever_combined_s0/evaluation/table.json")
+    stays = greedy_stays_below(RESULTS / "table2_combined" / "lever_combined_s0")
     out.append(
         (
             f"end at {combined['train']['mean']:.2f} / {combined['test']['mean']:.2f} "
-            "px, greedy at or below 5 px from 15,000 steps",
+            f"px, greedy at or below 5 px from {stays:,} steps",
             "table2_combined seed 0",
         )
     )
