@@ -29,10 +29,9 @@ from typing import Annotated
 import numpy as np
 
 from fixrl.cli import parse, usage_error
+from fixrl.evaluation.greedy_curve import read_greedy_curve
 from fixrl.experiments.table2_stats import bootstrap_means, percentile_interval
 from fixrl.options import NON_EMPTY, PositiveInt
-from fixrl.training.learning_curve import read_scalar_csv
-from fixrl.training.logs import GREEDY_KEY
 
 SETS = ("train", "test")
 SEED = re.compile(r"^(?:(?P<case>.+)_)?s(?P<seed>\d+)$")
@@ -65,9 +64,8 @@ def case_of(name: str) -> tuple[str, int]:
 def greedy_at(folders: list[Path], name: str, step: int) -> float | None:
     """The greedy e_p logged at ``step`` in the exported run ``name`` (None: none)."""
     for folder in folders:
-        path = folder / name / "metrics" / "scalars" / f"{GREEDY_KEY}.csv"
-        if path.is_file():
-            steps, values = read_scalar_csv(path)
+        steps, values = read_greedy_curve(folder / name)
+        if steps.size:
             hit = np.flatnonzero(steps == step)
             return float(values[hit[0]]) if hit.size else None
     return None
@@ -79,8 +77,10 @@ def report(a: Options) -> dict:
     reference = {s: sac["final_e_p_px"][s][algo]["mean"] for s in SETS}
     folders = [Path(r) for r in a.runs]
     policies: dict[str, dict] = {}  # name -> its summary and episodes per set
+    episodes_per_set = set()
     for path in a.side:
         side = json.loads(Path(path).read_text())
+        episodes_per_set.add(side["eval_episodes_per_set"])
         if not all(side["placements_match"].values()):
             raise ValueError(f"{path}: its placements differ from SB3's")
         for name in side["fixrl"]:
@@ -88,7 +88,6 @@ def report(a: Options) -> dict:
                 raise ValueError(f"policy {name!r} is in two reports")
             key = f"fixrl_{name}"
             policies[name] = {
-                "report": path,
                 "mean": {s: side["final_e_p_px"][s][key]["mean"] for s in SETS},
                 "errors": {
                     s: np.asarray(side["errors_px"][s][key])
@@ -101,7 +100,11 @@ def report(a: Options) -> dict:
     for name in policies:
         case, seed = case_of(name)
         cases.setdefault(case, []).append((seed, name))
-    out = {"reference": {"algo": algo, "mean": reference, "file": a.sac}, "cases": {}}
+    out = {
+        "reference": {"algo": algo, "mean": reference, "file": a.sac},
+        "eval_episodes_per_set": sorted(episodes_per_set),
+        "cases": {},
+    }
     for case, members in cases.items():
         members.sort()
         names = [n for _, n in members]
@@ -140,10 +143,11 @@ def report(a: Options) -> dict:
 
 def markdown(r: dict) -> str:
     ref = r["reference"]
+    episodes = " or ".join(str(n) for n in r["eval_episodes_per_set"])
     lines = [
         "# fixrl beside SB3 on the same placements",
         "",
-        f"Final mean e_p (px) of Algorithm 2, 50 episodes per set; SB3 "
+        f"Final mean e_p (px) of Algorithm 2, {episodes} episodes per set; SB3 "
         f"{ref['algo'].upper()}: {ref['mean']['train']:.2f} / "
         f"{ref['mean']['test']:.2f} px (train / test). Brackets: 95 % bootstrap "
         "interval over seeds, then episodes (none where the report holds no "

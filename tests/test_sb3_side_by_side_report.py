@@ -7,6 +7,7 @@ import pytest
 from conftest import load_study
 
 from fixrl.training.logs import GREEDY_KEY
+from fixrl.training.run_folder import RunFolder
 
 
 def _side(path, errors: dict[str, list[float]], episodes: bool = True, match=True):
@@ -19,6 +20,7 @@ def _side(path, errors: dict[str, list[float]], episodes: bool = True, match=Tru
         "command": "python examples/sb3_supervised.py ...",
         "fixrl": {n: {} for n in errors},
         "placements_match": {f"{n}/train": match for n in errors},
+        "eval_episodes_per_set": 2,
         "final_e_p_px": stats,
     }
     if episodes:
@@ -51,9 +53,9 @@ def test_seeds_pool_into_cases_with_their_ratio_to_sb3(tmp_path):
         tmp_path / "new.json",
         {"s1": [10.0, 10.0], "fast_s0": [4.0, 4.0], "fast_s1": [6.0, 8.0]},
     )
-    run = tmp_path / "runs" / "fast_s1" / "metrics" / "scalars"
-    run.mkdir(parents=True)
-    (run / f"{GREEDY_KEY}.csv").write_text("5000,9.0\n10000,5.5\n")
+    run = RunFolder(tmp_path / "runs" / "fast_s1")
+    run.scalar(GREEDY_KEY).parent.mkdir(parents=True)
+    run.scalar(GREEDY_KEY).write_text("5000,9.0\n10000,5.5\n")
     argv = ["--side", old, new, "--sac", _sac(tmp_path / "sac.json")]
     argv += ["--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
     r = study.main(argv)
@@ -68,7 +70,8 @@ def test_seeds_pool_into_cases_with_their_ratio_to_sb3(tmp_path):
     assert 4.0 <= lo < 5.5 < hi <= 8.0  # seeds (4, 4) and (6, 8), then episodes
     assert fast["train"]["ratio_ci"] == pytest.approx([lo / 4.0, hi / 4.0])
     assert fast["greedy_px"] == [None, 5.5]
-    assert "| fast | 0, 1 | 5.50 [" in (tmp_path / "out" / "report.md").read_text()
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "| fast | 0, 1 | 5.50 [" in text and "2 episodes per set" in text
 
 
 def test_a_report_on_other_placements_or_a_bad_name_is_refused(tmp_path):
