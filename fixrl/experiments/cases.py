@@ -203,8 +203,11 @@ exploration noise, a delayed actor d = 2), the last two together, SB3's warm-up
 with standardised images, and those two with both learning rates and the exploration
 noise annealed over 150,000 steps (a lever for the full budget), and the last with
 N_b = 32 and the noise decayed from 0.05 rad instead of 0.02."""
-LEVER_SCREEN = ("filtered", *LEVER_CASES)
-"""The cases of ``--preset levers``: the default beside each lever."""
+FULL_BUDGET_LEVERS = ("lever_anneal", "lever_combined")
+"""Levers whose schedules span 150,000 steps: run with ``--cases``, not screened."""
+LEVER_SCREEN = ("filtered", *(c for c in LEVER_CASES if c not in FULL_BUDGET_LEVERS))
+"""The cases of ``--preset levers``: the default beside each lever but those of the
+full budget."""
 
 
 CASES = {**REWARD_CASES, **impulse_cases(), **LEVER_CASES}
