@@ -26,7 +26,12 @@ autoencoders, trained first if none are cached). Loops, side by side, alternatin
   caller's part only, not the round's thread nor what that thread slows);
 - ``baseline_async`` / ``baseline_sync`` (with ``--baseline-root DIR``): the recipe
   of another checkout (e.g. ``git worktree add /tmp/base <commit>``), run in a
-  subprocess that imports that checkout's ``fixrl``.
+  subprocess that imports that checkout's ``fixrl``;
+- ``case_sync`` / ``case_async`` (with ``--case NAME``): the recipe with a case of
+  the sweep (``fixrl.experiments.cases``, e.g. ``lever_combined``) in place of the
+  defaults, inside the same window (its learning starts, random steps and budget
+  are the bench's); ``case_speed_async`` = case_async / recipe_async (>= 1: no
+  slower than the default).
 
 ``ratio`` = recipe_sync / bare, both serial (TorchRL's assembly cost: >= 1 means no
 cost); ``speedup`` = recipe_async / baseline_async. Medians over ``--repeats``.
@@ -34,6 +39,8 @@ Timing starts at the 100th update, after the GP fit (N_gp = learning_starts here
 
     python benchmarks/bench_train.py [--steps 1500] [--repeats 3] \
         [--baseline-root /tmp/base] [--out docs/results/bench_train.json]
+    python benchmarks/bench_train.py --case lever_combined --case-only \
+        --out docs/results/bench_train_lever_combined.json
     python benchmarks/bench_train.py --adaptive --adaptive-only \
         --adapt adapt_every=50 adapt_updates=4 adapt_lr=1e-3 adapt_floor_rate=0.05 \
         adapt_trim=0.05 adapt_overlap=true --adapt-baseline adapt_overlap=false
@@ -92,15 +99,20 @@ class Options:
     """With --adaptive: a second adaptive loop beside it, --adapt with these
     KEY=VALUE options on top (e.g. adapt_overlap=false: the rounds in line), and
     its cost (``adaptive_cost_baseline``)."""
+    case: str | None = None
+    """Also time this case of the sweep (``fixrl.experiments.cases``) beside the
+    default, sync and async (``case_speed_async``)."""
+    case_only: bool = False
+    """With --case: time recipe_sync / recipe_async and the case's loops only."""
 
 
-def bench_config(collector: str, steps: int, run_dir: str, **overrides):
-    """The default filtered learner, shortened: GP fitted when updates begin."""
-    from fixrl.config.learner import learner_config
-
-    return learner_config(
+def bench_window(collector: str, steps: int, run_dir: str) -> dict:
+    """The learner options that make the bench's window: the GP fitted when the
+    updates begin at step 500, no random steps, nothing logged or checkpointed."""
+    return dict(
         total_steps=500 + WARMUP_UPDATES + steps,
         learning_starts=500,
+        random_steps=0,
         n_gp=500,
         checkpoint_every=35 * 10**7,
         log_every=10**9,
@@ -108,8 +120,31 @@ def bench_config(collector: str, steps: int, run_dir: str, **overrides):
         progress=False,
         collector=collector,
         run_dir=run_dir,
-        **overrides,
     )
+
+
+def bench_config(collector: str, steps: int, run_dir: str, **overrides):
+    """The default filtered learner, shortened: GP fitted when updates begin."""
+    from fixrl.config.learner import learner_config
+
+    return learner_config(**bench_window(collector, steps, run_dir), **overrides)
+
+
+def case_overrides(name: str) -> dict:
+    """A case's learner options that differ from the defaults, less the bench's
+    window (``bench_window``): the same loop and window, the case's learner."""
+    from fixrl.config.learner import LearnerConfig, parse_learner_args
+    from fixrl.experiments.cases import CASES
+
+    if name not in CASES:
+        usage_error(Options, f"--case {name!r} is not a case; known: {sorted(CASES)}")
+    cfg, default = parse_learner_args(list(CASES[name])), LearnerConfig()
+    window = bench_window("sync", 1, "")
+    return {
+        f.name: getattr(cfg, f.name)
+        for f in dataclasses.fields(LearnerConfig)
+        if f.name not in window and getattr(cfg, f.name) != getattr(default, f.name)
+    }
 
 
 def recipe_rate(
@@ -327,6 +362,11 @@ def main() -> None:
     args = parse(Options, description=__doc__.splitlines()[0])
     if (args.adaptive_only or args.adapt_baseline) and not args.adaptive:
         usage_error(Options, "--adaptive-only and --adapt-baseline need --adaptive")
+    if args.case_only and not args.case:
+        usage_error(Options, "--case-only needs --case NAME")
+    if args.case_only and args.adaptive_only:
+        usage_error(Options, "--case-only and --adaptive-only exclude each other")
+    case = case_overrides(args.case) if args.case else None
     if args.baseline_root and not (Path(args.baseline_root) / "recipes").is_dir():
         usage_error(
             Options, f"--baseline-root {args.baseline_root} has no recipes/ folder"
@@ -346,12 +386,21 @@ def main() -> None:
     if args.baseline_root:
         base = args.baseline_root
         loops["baseline_sync"] = lambda: recipe_rate_in(base, "sync", args.steps)
+    if case is not None:
+        loops["case_sync"] = lambda: recipe_rate_in(str(ROOT), "sync", args.steps, case)
     loops["bare"] = lambda: bare_loop(args.steps)
     loops["recipe_async"] = lambda: recipe_rate_in(str(ROOT), "async", args.steps)
     if args.baseline_root:
         loops["baseline_async"] = lambda: recipe_rate_in(base, "async", args.steps)
+    if case is not None:
+        loops["case_async"] = lambda: recipe_rate_in(
+            str(ROOT), "async", args.steps, case
+        )
     if args.adaptive_only:
         loops = {k: v for k, v in loops.items() if k.startswith("recipe_sync")}
+    if args.case_only:
+        keep = ("recipe_sync", "recipe_async", "case_sync", "case_async")
+        loops = {k: v for k, v in loops.items() if k in keep}
     runs = {name: [] for name in loops}
     update_ms = {name: [] for name in loops}
     shares = {name: [] for name in loops}
@@ -381,7 +430,11 @@ def main() -> None:
             k: float(np.median(v)) for k, v in shares.items() if "adaptive" in k
         }
         out["adaptation_shares"] = {k: v for k, v in shares.items() if "adaptive" in k}
-    if args.baseline_root and not args.adaptive_only:
+    if case is not None:
+        out["case"] = {"name": args.case, "options": case}
+        out["case_speed_sync"] = med["case_sync"] / med["recipe_sync"]
+        out["case_speed_async"] = med["case_async"] / med["recipe_async"]
+    if args.baseline_root and not (args.adaptive_only or args.case_only):
         out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
         out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]
         out["baseline_root"] = args.baseline_root

@@ -84,6 +84,12 @@ def test_a_benchmark_command_line(capsys):
     assert typed == {"adapt_lr": 0.001, "adapt_updates": 2}
     for bad in ("adapt_background=true", "adapt_lr", "lr=1"):
         assert "--adapt" in _refused(capsys, train.adapt_overrides, (bad,))
+    # a case's own options, less the bench's window (its warm-up and budget)
+    case = train.case_overrides("lever_combined")
+    assert case["batch_size"] == 32 and case["policy_normalize"] is True
+    assert "learning_starts" not in case and "random_steps" not in case
+    assert train.case_overrides("filtered") == {}
+    assert "--case" in _refused(capsys, train.case_overrides, "lever_nope")
 
 
 def test_the_show_command_line(capsys):
