@@ -139,6 +139,8 @@ class StereoFixationTask(gymnasium.Env):
         scene: the scene, a ``SceneConfig`` or a dict of its fields (None: the
             paper's).
         scene_changes: ``SceneChange``s (or (at_step, dict) pairs), sorted.
+        object_scales: beyond the paper, each object at each of these scales, one
+            drawn with the object per episode (``fixrl.envs.objects.at_scales``).
 
     Seed with ``reset(seed=...)``: gymnasium's ``np_random`` then drives the object
     choice and placement, and the seed (through a child stream) the sensor noise.
@@ -177,6 +179,7 @@ class StereoFixationTask(gymnasium.Env):
         reward_median_window: int = 0,
         scene: SceneConfig | dict | None = None,
         scene_changes: Iterable[SceneChange] = (),
+        object_scales: tuple[float, ...] = (1.0,),
     ):
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
@@ -213,6 +216,7 @@ class StereoFixationTask(gymnasium.Env):
             max_step_rad=max_step_rad,
             scene=as_scene(scene),
             scene_changes=scene_changes,
+            object_scales=tuple(object_scales),
         )
         self.sim, self.config = base.sim, base.config
         if reward == "weak" and detection == "autoencoder" and autoencoders is None:

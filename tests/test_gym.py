@@ -86,3 +86,18 @@ def test_non_finite_action_raises():
         env.step(np.array([np.nan, 0, 0], dtype=np.float32))
     env.close()
     assert env.config.max_steps == 35
+
+
+def test_both_gymnasium_envs_take_object_scales():
+    """``object_scales=`` reaches the simulator of both adapters: each object at
+    each scale, drawn among them on reset."""
+    for make in (GymStereoFixationEnv, StereoFixationTask):
+        env = make("train", image_size=SIZE, object_scales=(0.5, 1.0))
+        names = [o.name for o in env.sim.objects]
+        seen = set()
+        for seed in range(12):
+            env.reset(seed=seed)
+            seen.add(env.sim.objects[env.sim.object_index].name)
+        env.close()
+        assert len(names) == 18 and "white_sphere_x50" in names
+        assert any(n.endswith("_x50") for n in seen)

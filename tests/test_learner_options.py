@@ -77,6 +77,7 @@ BAD = {
     "policy_fovea_px": 4,
     "eval_episodes": 0,
     "eval_sets": (),
+    "object_scales": (0.0,),
     "video_episodes": -1,
     "eval_workers": -2,
     "greedy_eval_every": -1,

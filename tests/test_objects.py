@@ -7,11 +7,14 @@ import json
 import math
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 
 from fixrl import keys
 from fixrl.assets import asset_path
+from fixrl.config.learner import parse_learner_args
 from fixrl.envs import StereoFixationEnv, load_object_set
+from fixrl.envs.objects import at_scales
 from fixrl.envs.scene import CONVEX_MESHES
 
 
@@ -180,3 +183,49 @@ def _write(tmp_path, data: dict):
     path = tmp_path / "env.json"
     path.write_text(json.dumps(data))
     return path
+
+
+def test_objects_at_scales_keep_shape_and_colour_and_change_the_view():
+    """``at_scales``: every object at every scale, sizes times the factor, the same
+    shape and colour; scale 1 is the set itself (the paper's objects, same names).
+    Rendered at the same placement, a sphere at half its radius covers about a
+    quarter of the pixels it covers at full size."""
+    train = load_object_set("train")
+    assert at_scales(train, (1.0,)) == train
+    both = at_scales(train, (0.5, 1.0))
+    assert len(both) == 2 * len(train)
+    half, full = both[0], both[1]
+    assert full == train[0] and half.name == f"{train[0].name}_x50"
+    assert (half.shape, half.color) == (full.shape, full.color)
+    assert half.size == tuple(v / 2 for v in full.size)
+    assert math.isclose(half.half_height, full.half_height / 2)
+
+    path = asset_path("objects/train.json")
+    env = StereoFixationEnv(path, image_size=64, object_scales=(0.5, 1.0))
+    sphere = [o.name for o in load_object_set(path)].index("white_sphere")
+    covered = []
+    for index in (2 * sphere, 2 * sphere + 1):
+        env.sim.place_object(np.random.default_rng(3), index)
+        env.sim.set_joints(env.sim.oracle_joints())  # fixating it
+        left, _ = env.sim.render()
+        env.sim.park_objects()
+        empty, _ = env.sim.render()
+        covered.append(int((np.abs(left.astype(int) - empty).sum(-1) > 30).sum()))
+    env.close()
+    assert covered[1] > 20 and 0.1 < covered[0] / covered[1] < 0.45
+
+
+def test_an_object_scale_that_does_not_fit_is_refused(capsys):
+    """A scale that makes an object larger than the tabletop region allows, or one
+    that is not positive, fails with the object, the limit and the flag."""
+    with pytest.raises(
+        ValueError, match=r"yellow_cylinder at scale 2 .*--object-scales"
+    ):
+        at_scales(load_object_set("train"), (1.0, 2.0))
+    with pytest.raises(ValueError, match="> 0"):
+        at_scales(load_object_set("train"), (-1.0,))
+    with pytest.raises(ValueError, match="object_scales"):
+        parse_learner_args(["--object-scales", "2"])
+    with pytest.raises(SystemExit):
+        parse_learner_args(["--object-scales", "0"])
+    assert "--object-scales" in capsys.readouterr().err

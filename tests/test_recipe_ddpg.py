@@ -21,6 +21,7 @@ from fixrl import keys
 from fixrl.config.learner import learner_config, parse_learner_args, validate
 from fixrl.ddpg.agent import OBS_KEYS, Agent
 from fixrl.ddpg.replay import STORED_KEYS, make_filtered_buffer
+from fixrl.envs.objects import at_scales, load_object_set
 from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.adaptation import RepretrainedDetectors
 from fixrl.training.checkpoint import read_manifest
@@ -263,6 +264,19 @@ def transitions(cache):
     env.close()
     rollout.set(("next", keys.INLIER), torch.ones(*rollout.shape, 1, dtype=torch.bool))
     return rollout.select(*STORED_KEYS, strict=False), spec
+
+
+def test_object_scales_reach_the_training_env_only(cache):
+    """--object-scales: the training env draws each object at each scale; the
+    evaluation env shows the set at its own sizes (its per-object names)."""
+    cfg = learner_config("tiny", reward="supervised", object_scales=(0.5, 1.0))
+    trained = build_env(cfg, object_set="train", seed=0, training=True)
+    evaluated = build_env(cfg, object_set="train", seed=0, training=False)
+    names = [o.name for o in trained.base_env.sim.objects]
+    assert names == [o.name for o in at_scales(load_object_set("train"), (0.5, 1.0))]
+    assert evaluated.base_env.sim.objects == load_object_set("train")
+    trained.close()
+    evaluated.close()
 
 
 def test_actor_loss_sends_no_gradient_into_the_critic(transitions):

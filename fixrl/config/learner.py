@@ -23,6 +23,7 @@ import torch
 from fixrl.cli import build_config, dataclass_parser
 from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, GRAY_SIZE, MAX_STEP_RAD
+from fixrl.envs.objects import at_scales, load_object_set
 from fixrl.models.actor_critic import BatchNormPlacement
 from fixrl.options import (
     NON_EMPTY,
@@ -189,6 +190,10 @@ class LearnerConfig:
     words of one step make one change), e.g. 50000:light_intensity=0.6
     50000:light_azimuth_deg=30. The autoencoders keep the starting scene's; the
     evaluation runs in the scene after the last change."""
+    object_scales: Annotated[tuple[PositiveFloat, ...], NON_EMPTY] = (1.0,)
+    """Beyond the paper: the training objects, each at each of these scales (every
+    size parameter times the factor), one drawn with the object per episode, e.g.
+    0.5 1 1.5; the evaluation sets keep their sizes. 1: the paper's objects."""
     eval_episodes: PositiveInt = 2000
     """Algorithm 2's N_tot test episodes, on each object set."""
     eval_sets: Annotated[tuple[str, ...], NON_EMPTY] = ("train", "test")
@@ -511,6 +516,10 @@ def validate(cfg: LearnerConfig) -> None:
             f"device must be 'cpu', 'cuda', 'cuda:N' or 'mps', got {cfg.device!r} "
             "(--device)"
         )
+    try:  # every training object fits the tabletop region at every scale
+        at_scales(load_object_set("train"), cfg.object_scales)
+    except ValueError as err:
+        raise ValueError(f"object_scales={cfg.object_scales}: {err}") from None
     for object_set in cfg.eval_sets:
         if object_set not in NAMED_SETS and not Path(object_set).is_file():
             raise ValueError(

@@ -102,6 +102,8 @@ class GymStereoFixationEnv(gymnasium.Env):
         render_mode: ``None`` or ``"rgb_array"`` (left and right views side by side).
         scene: the scene (``SceneConfig``; None: the paper's).
         scene_changes: ``SceneChange``s at env steps counted since construction.
+        object_scales: beyond the paper, each object at each of these scales
+            (``fixrl.envs.objects.at_scales``; (1.0,): the set as it is).
 
     Seed with ``reset(seed=...)``; the object choice and placement then come from
     gymnasium's ``np_random`` generator, the sensor noise from a child stream of the
@@ -122,6 +124,7 @@ class GymStereoFixationEnv(gymnasium.Env):
         render_mode: str | None = None,
         scene: SceneConfig | None = None,
         scene_changes: Iterable[SceneChange] = (),
+        object_scales: tuple[float, ...] = (1.0,),
     ):
         check_action_scale(action_scale)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -138,6 +141,7 @@ class GymStereoFixationEnv(gymnasium.Env):
             empty_table=empty_table,
             scene=scene,
             scene_changes=scene_changes,
+            object_scales=object_scales,
         )
         self.config = self.sim.config
         self.sim.seed_noise(None)  # unseeded like np_random until reset(seed=...)

@@ -167,6 +167,32 @@ def load_object_file(path: str | Path) -> tuple[ObjectSpec, ...]:
     return objects
 
 
+def scaled(obj: ObjectSpec, factor: float) -> ObjectSpec:
+    """``obj`` with every size parameter times ``factor`` (the same shape, colour
+    and proportions), named ``<name>_x<percent>``; 1 gives ``obj`` itself."""
+    if factor == 1.0:
+        return obj
+    if not (math.isfinite(factor) and factor > 0):
+        raise ValueError(f"an object scale must be a number > 0, got {factor!r}")
+    size = tuple(v * factor for v in obj.size)
+    if max(size) > MAX_SIZE_M:
+        raise ValueError(
+            f"{obj.name} at scale {factor:g} has a size parameter of {max(size):.3f}"
+            f" m, above the {MAX_SIZE_M} m that fits the tabletop region: use a "
+            f"scale of at most {MAX_SIZE_M / max(obj.size):.2f} (--object-scales)"
+        )
+    return ObjectSpec(f"{obj.name}_x{round(100 * factor)}", obj.shape, size, obj.color)
+
+
+def at_scales(
+    objects: tuple[ObjectSpec, ...], scales: tuple[float, ...]
+) -> tuple[ObjectSpec, ...]:
+    """Every object at every scale, object by object (scales (1,): ``objects``)."""
+    if not scales:
+        raise ValueError("object scales must hold at least one factor, e.g. (1.0,)")
+    return tuple(scaled(o, f) for o in objects for f in scales)
+
+
 def load_object_set(object_set: str | Path) -> tuple[ObjectSpec, ...]:
     """``"train"``, ``"test"``, ``"eval"`` (evaluation only: no run trains on it),
     ``"all"`` (train + test) or the path of a JSON file."""

@@ -21,7 +21,7 @@ import numpy as np
 from fixrl.constants import EPISODE_STEPS, FULL_IMAGE_SIZE, MAX_STEP_RAD
 from fixrl.envs import geometry
 from fixrl.envs.clutter import load_distractors
-from fixrl.envs.objects import ObjectSpec, load_object_set
+from fixrl.envs.objects import ObjectSpec, at_scales, load_object_set
 from fixrl.envs.render import MultiCameraRenderer
 from fixrl.envs.scene import (
     OBJECT_GROUP,
@@ -94,6 +94,8 @@ class StereoHeadSim:
         scene: the scene (None: the paper's); see ``fixrl.envs.scene_variation``.
         scene_changes: ``SceneChange``s applied by ``count_step`` when their env
             step comes; the model is built to show every scene they lead to.
+        object_scales: beyond the paper, each object of the set at each of these
+            scales (``fixrl.envs.objects.at_scales``); (1.0,): the set as it is.
     """
 
     def __init__(
@@ -103,10 +105,13 @@ class StereoHeadSim:
         empty_table: bool = False,
         scene: SceneConfig | None = None,
         scene_changes: Iterable[SceneChange] = (),
+        object_scales: tuple[float, ...] = (1.0,),
     ):
         self.config = config or HeadConfig()
         self.empty_table = empty_table
-        self.objects: tuple[ObjectSpec, ...] = load_object_set(object_set)
+        self.objects: tuple[ObjectSpec, ...] = at_scales(
+            load_object_set(object_set), tuple(object_scales)
+        )
         self.schedule = SceneSchedule(scene, scene_changes)
         scenes = self.schedule.scenes
         self.distractors: tuple[ObjectSpec, ...] = (

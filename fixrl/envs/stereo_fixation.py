@@ -51,6 +51,8 @@ class StereoFixationEnv(EnvBase):
         empty_table: no object (autoencoder pretraining, SII-C1a).
         scene: the scene (``SceneConfig``; None: the paper's).
         scene_changes: ``SceneChange``s, sorted by ``at_step``.
+        object_scales: beyond the paper, each object of the set at each of these
+            scales, one drawn with the object (``fixrl.envs.objects.at_scales``).
         device: torch device of the output tensors.
     """
 
@@ -67,6 +69,7 @@ class StereoFixationEnv(EnvBase):
         empty_table: bool = False,
         scene: SceneConfig | None = None,
         scene_changes: Iterable[SceneChange] = (),
+        object_scales: tuple[float, ...] = (1.0,),
         device: str | torch.device = "cpu",
     ):
         super().__init__(device=device, batch_size=torch.Size([]))
@@ -79,6 +82,7 @@ class StereoFixationEnv(EnvBase):
             empty_table=empty_table,
             scene=scene,
             scene_changes=scene_changes,
+            object_scales=object_scales,
         )
         self._rng = np.random.default_rng(seed)
         self.sim.seed_noise(seed)

@@ -122,6 +122,19 @@ ANNEAL = (
     "--exploration-decay-steps",
     "150000",
 )
+COMBINED = (
+    "--reward",
+    "filtered",
+    *WARMUP,
+    "--policy-normalize",
+    "true",
+    "--batch-size",
+    "32",
+    *ANNEAL,
+    "--exploration-std",
+    "0.05",
+)
+OBJECT_SCALES = ("--object-scales", "0.5", "1", "1.5")
 LEVER_CASES = {
     "lever_actor_lr": ("--reward", "filtered", "--actor-lr", "1e-3"),
     "lever_noise_decay": (
@@ -176,18 +189,10 @@ LEVER_CASES = {
     ),
     # the 10,000-step supervised screens' winners together (docs/gymnasium.md): the
     # warm-up, standardised images, N_b = 32 and a wider noise at first, annealed
-    "lever_combined": (
-        "--reward",
-        "filtered",
-        *WARMUP,
-        "--policy-normalize",
-        "true",
-        "--batch-size",
-        "32",
-        *ANNEAL,
-        "--exploration-std",
-        "0.05",
-    ),
+    "lever_combined": COMBINED,
+    # every training object also at half and 1.5 times its size (docs/learner.md)
+    "lever_object_scales": ("--reward", "filtered", *OBJECT_SCALES),
+    "lever_combined_scales": (*COMBINED, *OBJECT_SCALES),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
@@ -201,9 +206,10 @@ fixation), TD3's three changes (twin heads, target noise 0.01 rad: half the
 exploration noise, a delayed actor d = 2), the last two together, SB3's warm-up
 (uniform actions over the first 1,000 steps, the updates from 1,000), the warm-up
 with standardised images, and those two with both learning rates and the exploration
-noise annealed over 150,000 steps (a lever for the full budget), and the last with
-N_b = 32 and the noise decayed from 0.05 rad instead of 0.02."""
-FULL_BUDGET_LEVERS = ("lever_anneal", "lever_combined")
+noise annealed over 150,000 steps (a lever for the full budget), the last with
+N_b = 32 and the noise decayed from 0.05 rad instead of 0.02, every training object
+also at half and 1.5 times its size, and that with the last."""
+FULL_BUDGET_LEVERS = ("lever_anneal", "lever_combined", "lever_combined_scales")
 """Levers whose schedules span 150,000 steps: run with ``--cases``, not screened."""
 LEVER_SCREEN = ("filtered", *(c for c in LEVER_CASES if c not in FULL_BUDGET_LEVERS))
 """The cases of ``--preset levers``: the default beside each lever but those of the

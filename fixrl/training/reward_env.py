@@ -75,6 +75,7 @@ def build_env(
         max_step_rad=cfg.max_step_rad,
         scene=start if training else scene_at(start, changes, scene_step),
         scene_changes=changes if training else (),
+        object_scales=cfg.object_scales if training else (1.0,),
     )
     # pi's input: the paper's 50 x 50 gray images, or beyond it another size,
     # colour images or foveated gray ones (the detector, if gray, then makes its own
