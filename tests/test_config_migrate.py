@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 
@@ -88,3 +89,14 @@ def test_an_option_added_later_keeps_fingerprints_while_it_has_its_old_value():
         fingerprint(base)
     )
     assert fingerprint(dataclasses.replace(base, n_step=3)) != fingerprint(base)
+
+
+def test_every_committed_run_config_reads_with_todays_options():
+    """The config.json of every run exported under docs/results/ (runs of several
+    releases) reads as today's LearnerConfig: an option added since gets its value
+    in ``BEFORE``, so that no run of an earlier release becomes unreadable."""
+    root = Path(__file__).resolve().parents[1] / "docs" / "results"
+    paths = sorted(root.rglob("config.json"))
+    assert len(paths) > 10
+    for path in paths:
+        load_learner_config(path)

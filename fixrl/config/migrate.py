@@ -51,6 +51,7 @@ BEFORE: dict[str, object] = {
     "policy_fovea_px": 50,  # no fovea was read; the option's default
     "reward_exponent": 1.0,  # eq. 7's affine reward
     "random_steps": 0,  # pi and its noise from the first step
+    "object_scales": [1.0],  # the paper's objects at their own sizes
     "export_policy": "",
     "scene": [],  # the paper's scene, which never changed
     "scene_changes": [],
@@ -80,6 +81,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
     | {"adapt_trim", "adapt_pause_drift", "adapt_overlap", "adapt_drift_reference"}
     | {"adapt_hold", "policy_fovea_px", "reward_exponent", "random_steps"}
+    | {"object_scales"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 
