@@ -50,7 +50,13 @@ from fixrl.config.scene_options import parse_scene_changes
 from fixrl.experiments.report import export_run
 from fixrl.experiments.scene_change import recovery, rolling_median
 from fixrl.experiments.table2_stats import bootstrap_means, percentile_interval
-from fixrl.options import NON_EMPTY, PositiveFloat, PositiveInt, Range
+from fixrl.options import (
+    NON_EMPTY,
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    Range,
+)
 from fixrl.training.learning_curve import (
     episode_final_errors,
     exponential_smoothing,
@@ -78,8 +84,9 @@ class Options:
     smooth_steps: PositiveInt = 1000
     """The logged detection median is a rolling median over this many steps before
     its recovery is read (``fixrl.experiments.scene_change.rolling_median``)."""
-    within: PositiveFloat = 0.2
-    """The target: final e_p within this fraction of the reference's."""
+    within: NonNegativeFloat = 0.2
+    """The target: final e_p within this fraction of the reference's (0: no worse
+    than the reference)."""
     late_fraction: Annotated[float, Range(0, 1, low_open=True)] = 1 / 3
     """The detection median "late" is read over this last fraction of training."""
     export: Path | None = None
@@ -308,7 +315,9 @@ def markdown(report: dict, args: Options) -> str:
         dropped = a.get("dropped_per_step", {})
         lines.append(
             f"| {arm} | {a['total_steps']} | "
-            + " | ".join(fmt(a["final"][s]["mean"]) for s in sets)
+            + " | ".join(
+                (fmt(a["final"][s]["mean"]) if s in a["final"] else "–") for s in sets
+            )
             + " | "
             + " / ".join(fmt(ratio.get(s)) for s in sets)
             + f" | {fmt(d.get('median_before_px'))} / {fmt(d.get('peak_after_px'))}"

@@ -128,3 +128,30 @@ def test_the_rolling_median_spans_the_given_steps():
     assert rolling_median(points, 100) == points
     assert rolling_median(points, 250) == [(100, 1.0), (200, 5.0), (300, 2.0),
                                            (400, 3.0)]  # fmt: skip
+
+
+def test_an_arm_with_a_set_the_reference_lacks_and_a_target_of_no_worse(tmp_path):
+    """A lever evaluated also on the eval set, beside a reference that was not: its
+    eval column shows, the reference's reads "–", the ratios cover the shared sets;
+    --within 0 asks for no worse than the reference."""
+    report_module = _module()
+    root = tmp_path / "runs"
+    runs = [_run(root, "no_change", 2.0, 1.0, 0)]
+    (root / "lever").mkdir(parents=True)
+    lever = _run(root / "lever", "no_change", 1.5, 1.0, 0).partition("=")[2]
+    run = RunFolder(Path(lever))
+    run.errors("eval").write_text("fixation_error_px\n" + "7.0\n" * 10)
+    table = json.loads((run.evaluation / "table.json").read_text())
+    table["eval"] = {"mean": 7.0, "median": 7.0, "std": 0.0, "n": 10}
+    (run.evaluation / "table.json").write_text(json.dumps(table))
+    runs.append(f"lever={lever}")
+    out = tmp_path / "report"
+    argv = ["--runs", *runs, "--out", str(out), "--within", "0"]
+    report = report_module.main(argv + ["--smooth-steps", "100"])
+    group = report["groups"]["lever"]
+    assert set(group["ratio"]) == {"train", "test"}
+    assert group["ratio"]["train"] == pytest.approx(0.75)
+    assert group["verdict"]["train"] == "inside"
+    text = (out / "report.md").read_text()
+    assert "| lever | 2000 | 1.50 | 1.50 | 7.00 |" in text
+    assert "| no_change | 2000 | 2.00 | 2.00 | – |" in text

@@ -123,14 +123,28 @@ def _claims() -> list[tuple[str, str]]:
             "clutter comparison",
         )
     )
-    combined = _json("table2_combined/lever_combined_s0/evaluation/table.json")
-    stays = greedy_stays_below(RESULTS / "table2_combined" / "lever_combined_s0")
+    table = _json("table2_combined/report/table_ii.json")
+    combined = {s: table[s]["lever_combined"] for s in ("train", "test")}
+    vs = _json("table2_combined/vs_default/report.json")["groups"]["lever_combined"]
+    stays = {
+        greedy_stays_below(RESULTS / "table2_combined" / f"lever_combined_s{k}")
+        for k in (0, 1)
+    }
+    assert len(stays) == 1  # the README says "from 15,000 steps" for both seeds
     out.append(
         (
-            f"end at {combined['train']['mean']:.2f} / {combined['test']['mean']:.2f} "
-            f"px, greedy at or below 5 px from {stays:,} steps",
-            "table2_combined seed 0",
+            f"{combined['train']['mean']:.2f} / {combined['test']['mean']:.2f} px, "
+            "{:.2f} [{:.2f}, {:.2f}] / {:.2f} [{:.2f}, {:.2f}] of the default's".format(
+                vs["ratio"]["train"],
+                *vs["ratio_ci95"]["train"],
+                vs["ratio"]["test"],
+                *vs["ratio_ci95"]["test"],
+            ),
+            "table2_combined seeds 0-1",
         )
+    )
+    out.append(
+        (f"greedy at or below 5 px from {stays.pop():,} steps", "table2_combined")
     )
     sb3 = _json("sb3/fixrl_10k_levers/report.json")["cases"]["wn_batch32"]
     out.append(
