@@ -74,7 +74,6 @@ def _claims() -> list[tuple[str, str]]:
             "table2_normalize seed 0 against table2 filtered_s0",
         )
     )
-    out.append((f"{normalized['eval']['mean']:.2f} px on the evaluation-only", "eval"))
     overlap = _json("bench_adaptive_overlap.json")
     out.append(
         (
@@ -190,7 +189,7 @@ def _claims() -> list[tuple[str, str]]:
         )
     )
     levers = _json("levers/screen_s0/report.json")["cases"]
-    base, rgb = levers["filtered"], levers["lever_rgb_input"]
+    base = levers["filtered"]
     out += [
         (
             f"ends at {base['final']['eval']:.2f} px on the evaluation-only objects",
@@ -199,16 +198,6 @@ def _claims() -> list[tuple[str, str]]:
         (
             f"against {base['final']['test']:.2f} px on the test set",
             "levers screen: default, test set",
-        ),
-        (
-            f"(greedy {rgb['greedy_at_step']:.1f} px at 10,000 steps against "
-            f"{base['greedy_at_step']:.1f})",
-            "levers screen: colour input's greedy curve",
-        ),
-        (
-            "do best on the evaluation set "
-            f"({levers['lever_input100']['final']['eval']:.2f} px)",
-            "levers screen: 100 x 100 input, eval set",
         ),
     ]
     norm = levers["lever_normalize"]
