@@ -224,6 +224,8 @@ def test_an_object_scale_that_does_not_fit_is_refused(capsys):
         at_scales(load_object_set("train"), (1.0, 2.0))
     with pytest.raises(ValueError, match="> 0"):
         at_scales(load_object_set("train"), (-1.0,))
+    with pytest.raises(ValueError, match="differ by at least 0.01"):
+        at_scales(load_object_set("train"), (1.0, 0.5, 1.0))
     with pytest.raises(ValueError, match="object_scales"):
         parse_learner_args(["--object-scales", "2"])
     with pytest.raises(SystemExit):

@@ -190,6 +190,12 @@ def at_scales(
     """Every object at every scale, object by object (scales (1,): ``objects``)."""
     if not scales:
         raise ValueError("object scales must hold at least one factor, e.g. (1.0,)")
+    percents = [round(100 * f) for f in scales]
+    if len(set(percents)) != len(percents):
+        raise ValueError(
+            f"object scales must differ by at least 0.01 (each names its copies "
+            f"by percent), got {tuple(scales)} (--object-scales)"
+        )
     return tuple(scaled(o, f) for o in objects for f in scales)
 
 
