@@ -127,9 +127,9 @@ def _claims() -> list[tuple[str, str]]:
     vs = _json("table2_combined/vs_default/report.json")["groups"]["lever_combined"]
     stays = {
         greedy_stays_below(RESULTS / "table2_combined" / f"lever_combined_s{k}")
-        for k in (0, 1)
+        for k in (0, 1, 2)
     }
-    assert len(stays) == 1  # the README says "from 15,000 steps" for both seeds
+    assert len(stays) == 1  # the README says "from 15,000 steps" for every seed
     out.append(
         (
             f"{combined['train']['mean']:.2f} / {combined['test']['mean']:.2f} px, "
@@ -139,7 +139,7 @@ def _claims() -> list[tuple[str, str]]:
                 vs["ratio"]["test"],
                 *vs["ratio_ci95"]["test"],
             ),
-            "table2_combined seeds 0-1",
+            "table2_combined seeds 0-2",
         )
     )
     out.append(
