@@ -145,6 +145,8 @@ def _claims() -> list[tuple[str, str]]:
     out.append(
         (f"greedy at or below 5 px from {stays.pop():,} steps", "table2_combined")
     )
+    speed = _json("bench_train_lever_combined.json")["case_speed_async"]
+    out.append((f"it trains {speed:.2f}× as fast", "bench_train --case"))
     sb3 = _json("sb3/fixrl_10k_levers/report.json")["cases"]["wn_batch32"]
     out.append(
         (
