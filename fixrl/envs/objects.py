@@ -190,13 +190,13 @@ def at_scales(
     """Every object at every scale, object by object (scales (1,): ``objects``)."""
     if not scales:
         raise ValueError("object scales must hold at least one factor, e.g. (1.0,)")
-    percents = [round(100 * f) for f in scales]
-    if len(set(percents)) != len(percents):
+    out = tuple(scaled(o, f) for o in objects for f in scales)
+    if len({o.name for o in out}) != len(out):  # copies are named by percent
         raise ValueError(
             f"object scales must differ by at least 0.01 (each names its copies "
             f"by percent), got {tuple(scales)} (--object-scales)"
         )
-    return tuple(scaled(o, f) for o in objects for f in scales)
+    return out
 
 
 def load_object_set(object_set: str | Path) -> tuple[ObjectSpec, ...]:
