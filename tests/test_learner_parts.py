@@ -15,7 +15,12 @@ from fixrl.evaluation.episodes import (
     fixation_stats,
     per_object_stats,
 )
-from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
+from fixrl.models.actor_critic import (
+    FixationActor,
+    FixationCritic,
+    NetConfig,
+    standardize,
+)
 from fixrl.models.inverting_gradients import (
     InvertingGradients,
     inverting_gradient_scale,
@@ -352,6 +357,27 @@ def test_standardized_trunk_does_not_see_a_change_of_brightness(trunk):
         ]
         assert torch.isfinite(flat).all()
     assert kinds == {True: [True, True], False: [False, False]}
+
+
+def test_standardize_equals_torch_variance_in_values_and_gradients():
+    """``standardize``'s hand-written two-pass variance gives torch.var's
+    (population) standardisation, and the same gradient, per image over C x H x W."""
+    torch.manual_seed(0)
+    image = (3 * torch.rand(5, 2, 1, 20, 20) + 1).requires_grad_()
+    weights = torch.randn(5, 2, 1, 20, 20)
+    reference = image.detach().clone().requires_grad_()
+    dims = (-3, -2, -1)
+    mean = reference.mean(dim=dims, keepdim=True)
+    var = reference.var(dim=dims, keepdim=True, unbiased=False)
+    expected = (reference - mean) * torch.rsqrt(var + 1e-6)
+    out = standardize(image)
+    (out * weights).sum().backward()
+    (expected * weights).sum().backward()
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(image.grad, reference.grad, rtol=1e-4, atol=1e-6)
+    per_image = out.detach().flatten(2)
+    torch.testing.assert_close(per_image.mean(-1), torch.zeros(5, 2), atol=1e-5, rtol=0)
+    torch.testing.assert_close(per_image.std(-1, unbiased=False), torch.ones(5, 2))
 
 
 # -- TD3's changes (beyond the paper) --------------------------------------------

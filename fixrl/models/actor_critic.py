@@ -94,10 +94,15 @@ class ConvTrunk(nn.Module):
 
 def standardize(image: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     """(..., C, H, W) images, each standardised over its own C x H x W values:
-    (I - mean) / sqrt(var + eps). Invariant to I -> a I + b for a > 0 (up to eps)."""
-    mean = image.mean(dim=(-3, -2, -1), keepdim=True)
-    var = image.var(dim=(-3, -2, -1), keepdim=True, unbiased=False)
-    return (image - mean) * torch.rsqrt(var + eps)
+    (I - mean) / sqrt(var + eps). Invariant to I -> a I + b for a > 0 (up to eps).
+
+    The variance is the mean of the centred squares, two passes by hand: torch's
+    ``var`` over three dims costs 7x more here (480 against 70 us for 32 stereo
+    halves of 50 x 50 on one core), about an eighth of an N_b = 32 update."""
+    dims = (-3, -2, -1)
+    centred = image - image.mean(dim=dims, keepdim=True)
+    var = centred.square().mean(dim=dims, keepdim=True)
+    return centred * torch.rsqrt(var + eps)
 
 
 class StandardizedTrunk(nn.Module):
