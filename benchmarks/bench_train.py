@@ -3,7 +3,8 @@
 One iteration = one env step at 200 x 200 (two renders, the truth projections) + the
 default reward stack (colour autoencoders, background floor, KDE + blob detection,
 eqs. 7-8, the vergence term, Delta Det) + Algorithm 1's filter decision and uint8
-storage + one DDPG update at N_b = 16, with an episode reset every N_eps = 35 steps.
+storage + one DDPG update at N_b = 32 (16 before 0.3.0), with an episode reset every
+N_eps = 35 steps.
 The filtered case with the defaults of ``LearnerConfig`` (and its pretrained
 autoencoders, trained first if none are cached). Loops, side by side, alternating:
 

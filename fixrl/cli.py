@@ -6,7 +6,8 @@ or a study reads its command line: one ``--field-name`` per field, bool fields a
 ``--field a b c``, and every value checked against its type and ``Range``
 (``fixrl.options``) before any work starts. A small stand-in for tyro, which is not
 among fixrl's dependencies; fields of type bool, int, float, str, Path,
-``Literal[...]``, Optional[...] and tuples of those are supported.
+``Literal[...]``, Optional[...] (``none`` on the command line) and tuples of
+those are supported.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import inspect
 import itertools
 import sys
 import textwrap
+import types
 import typing
 
 from fixrl.options import base_type, check_fields, check_value, field_ranges
@@ -119,9 +121,28 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
                 kwargs.update(nargs="+", type=_item_type(item))
         elif tp is bool:
             kwargs.update(type=_parse_bool, metavar="BOOL", nargs="?", const=True)
+        elif _optional(hints[field.name]):  # "none" gives None
+            kwargs.update(type=_or_none(tp), metavar=tp.__name__.upper())
         else:
             kwargs.update(type=tp)
         parser.add_argument(*names, **kwargs)
+
+
+def _optional(hint) -> bool:
+    """Whether a field's type admits None (``X | None``)."""
+    return typing.get_origin(hint) in (typing.Union, types.UnionType) and (
+        type(None) in typing.get_args(hint)
+    )
+
+
+def _or_none(tp):
+    """argparse's type of an optional field: ``none`` (any case) reads as None."""
+
+    def read(text: str):
+        return None if text.lower() == "none" else tp(text)
+
+    read.__name__ = tp.__name__  # argparse's "invalid float value: 'x'"
+    return read
 
 
 def dataclass_parser(

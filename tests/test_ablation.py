@@ -1,19 +1,26 @@
 """recipes/ablation.py: a tiny sweep, its report, a no-op rerun, on Ray."""
 
 import csv
+import dataclasses
 import json
 import time
 from pathlib import Path
 
 import pytest
-from conftest import load_recipe
+from conftest import ROOT, load_recipe
 
 from fixrl.cli import build_config
-from fixrl.config.learner import LearnerConfig, parse_learner_args, validate
-from fixrl.config.saved import save_learner_config
+from fixrl.config.learner import (
+    PAPER_LEARNER,
+    LearnerConfig,
+    parse_learner_args,
+    validate,
+)
+from fixrl.config.saved import fingerprint, load_learner_config, save_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.experiments import ablation
 from fixrl.experiments import report as ablation_report
+from fixrl.experiments.cases import IN_DEFAULT_LEVERS, LEVER_SCREEN
 from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.reward_median import RewardMedianFilter
@@ -423,3 +430,58 @@ def test_a_verdict_follows_the_intervals_not_the_point_estimates():
     assert verdict(check, True) == "FAIL"
     assert verdict({"passed": False}, True) == "FAIL (point estimates only)"
     assert verdict(check, False) == "n/a (a case is missing)"
+
+
+def _case_config(case: str, seed: int = 0) -> LearnerConfig:
+    return parse_learner_args([*ablation.CASES[case], "--seed", str(seed)])
+
+
+def test_paper_case_reproduces_the_committed_paper_runs():
+    """The defaults changed in 0.3.0; the ``paper`` case still gives the options of
+    the Table II paper runs of 0.2.0 exactly (their checkpoint fingerprint), and
+    ``lever_combined`` those of its three seeds."""
+    results = ROOT / "docs" / "results"
+    for case, folder in (
+        ("paper", results / "table2" / "paper_s0"),
+        ("lever_combined", results / "table2_combined" / "lever_combined_s1"),
+    ):
+        saved = load_learner_config(folder / "config.json")
+        assert fingerprint(_case_config(case, saved.seed)) == fingerprint(saved)
+    paper = _case_config("paper")
+    assert {k: getattr(paper, k) for k in PAPER_LEARNER} == PAPER_LEARNER
+    assert (paper.batch_size, paper.random_steps, paper.policy_normalize) == (
+        16,
+        0,
+        False,
+    )
+
+
+def test_the_default_learner_holds_the_in_default_levers():
+    """``filtered`` (the default) runs what ``lever_combined`` ran, and each lever
+    the default now holds gives the default's options; every lever of the screen
+    changes them."""
+
+    def resolved(case):  # the noise decays over the run when no length is given
+        cfg = _case_config(case)
+        steps = cfg.exploration_decay_steps or cfg.total_steps
+        return dataclasses.replace(cfg, exploration_decay_steps=steps)
+
+    default = resolved("filtered")
+    assert default == resolved("lever_combined")
+    for case in IN_DEFAULT_LEVERS:
+        assert resolved(case) == default, case
+    for case in LEVER_SCREEN[1:]:
+        assert resolved(case) != default, case
+    assert LEVER_SCREEN[0] == "filtered"
+
+
+def test_report_only_reads_the_runs_of_an_older_default():
+    """The committed 0.2.0 Table II runs ran the learner before 0.3.0's defaults: a
+    sweep that would train refuses their folders, a report-only one reads them."""
+    table = ROOT / "docs" / "results" / "table2"
+    cases = {"cases": ("noisy", "filtered", "supervised"), "sweep_dir": str(table)}
+    cfg = build_config(ablation.AblationConfig, {**cases, "report_only": True})
+    runs = ablation.plan(cfg)
+    assert [r.action for r in runs] == ["done"] * 9
+    with pytest.raises(ValueError, match="batch_size: 16 -> 32"):
+        ablation.plan(build_config(ablation.AblationConfig, cases))

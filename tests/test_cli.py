@@ -85,9 +85,12 @@ def test_a_benchmark_command_line(capsys):
     for bad in ("adapt_background=true", "adapt_lr", "lr=1"):
         assert "--adapt" in _refused(capsys, train.adapt_overrides, (bad,))
     # a case's own options, less the bench's window (its warm-up and budget)
-    case = train.case_overrides("lever_combined")
-    assert case["batch_size"] == 32 and case["policy_normalize"] is True
+    case = train.case_overrides("paper")
+    assert case["batch_size"] == 16 and case["policy_normalize"] is False
     assert "learning_starts" not in case and "random_steps" not in case
+    # the default since 0.3.0, whose noise decays over the run's 150,000 steps
+    combined = train.case_overrides("lever_combined")
+    assert combined == {"exploration_decay_steps": 150_000}
     assert train.case_overrides("filtered") == {}
     assert "--case" in _refused(capsys, train.case_overrides, "lever_nope")
 
@@ -135,3 +138,22 @@ def test_tuple_items_are_checked_against_their_range(capsys):
     assert "[0, 1), got 1.5" in _refused(capsys, read, ["--rates", "0.1", "1.5"])
     assert parse(_Sweep, ["--arms", "b", "a"]).arms == ("b", "a")
     assert "invalid choice: 'c'" in _refused(capsys, read, ["--arms", "a", "c"])
+
+
+@dataclass
+class _Schedule:
+    end: Annotated[float, Range(0)] | None = 0.5
+    """A value, or None."""
+    steps: int | None = None
+    """None: the run's length."""
+
+
+def test_optional_options_read_none(capsys):
+    """An option whose type admits None reads ``none`` (any case) as None, other
+    words as its type, still checked against its range."""
+    assert parse(_Schedule, ["--end", "none"]).end is None
+    assert parse(_Schedule, ["--end", "None", "--steps", "7"]) == _Schedule(None, 7)
+    assert parse(_Schedule, ["--steps", "none"]).steps is None
+    read = lambda argv: parse(_Schedule, argv)  # noqa: E731
+    assert "invalid float value: 'nil'" in _refused(capsys, read, ["--end", "nil"])
+    assert "end must be" in _refused(capsys, read, ["--end", "-1"])

@@ -391,6 +391,7 @@ def test_random_steps_act_uniformly_then_the_policy_takes_over(cache, tmp_path):
         reward="supervised",
         random_steps=210,
         exploration_std=0.0,
+        exploration_std_end=None,
         learning_starts=10**6,  # no update: pi stays the initial one
         eval_episodes=1,
         video_episodes=0,
@@ -567,10 +568,14 @@ def test_parallel_and_serial_evaluation_agree(full_run):
 
 def test_the_noise_schedule_decays_linearly_then_holds(transitions):
     """exploration_std decays from its start to exploration_std_end over
-    exploration_decay_steps env steps, then stays; None keeps it constant."""
+    exploration_decay_steps env steps (None: the run's total_steps), then stays;
+    an end of None keeps it constant."""
     _, spec = transitions
     cfg = learner_config(
-        "tiny", exploration_std_end=0.002, exploration_decay_steps=1000
+        "tiny",
+        exploration_std=0.02,
+        exploration_std_end=0.002,
+        exploration_decay_steps=1000,
     )
     agent = Agent(cfg, spec)
     seen = [agent.exploration_std]
@@ -578,9 +583,14 @@ def test_the_noise_schedule_decays_linearly_then_holds(transitions):
         agent.step_noise(steps)
         seen.append(agent.exploration_std)
     assert seen == pytest.approx([0.02, 0.011, 0.002, 0.002], abs=1e-6)
-    constant = Agent(learner_config("tiny"), spec)
+    constant = Agent(learner_config("tiny", exploration_std_end=None), spec)
     constant.step_noise(1000)
-    assert constant.exploration_std == pytest.approx(0.02)
+    assert constant.exploration_std == pytest.approx(0.05)
+    default = Agent(learner_config("tiny"), spec)  # 0.05 -> 0.005 over 350 steps
+    default.step_noise(175)
+    assert default.exploration_std == pytest.approx(0.0275, abs=1e-6)
+    default.step_noise(200)
+    assert default.exploration_std == pytest.approx(0.005, abs=1e-6)
 
 
 def test_the_learning_rates_decay_linearly_over_the_updates(transitions):
@@ -593,7 +603,7 @@ def test_the_learning_rates_decay_linearly_over_the_updates(transitions):
         agent.update(batch[i : i + 16].clone())
     expected = (cfg.critic_lr * (1 - 0.75 * 0.5), cfg.actor_lr * (1 - 0.75 * 0.5))
     assert agent.learning_rates == pytest.approx(expected)
-    constant = Agent(learner_config("tiny"), spec)
+    constant = Agent(learner_config("tiny", lr_end_factor=1.0), spec)
     constant.update(batch[:16].clone())
     assert constant.learning_rates == pytest.approx((cfg.critic_lr, cfg.actor_lr))
 
@@ -615,6 +625,7 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
     log, noise std log and weights; its buffer holds 3-step transitions."""
     opts = dict(
         n_step=3,
+        exploration_std=0.02,
         exploration_std_end=0.005,
         exploration_decay_steps=350,
         twin_critics=True,

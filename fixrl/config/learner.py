@@ -47,7 +47,13 @@ RewardCase = Literal["filtered", "noisy", "supervised"]
 
 @dataclass
 class LearnerConfig:
-    """Options of the fixation learner; defaults: the paper's (Table I) or noted."""
+    """Options of the fixation learner; defaults: the paper's (Table I) or noted.
+
+    Six defaults are fixrl's own learner since 0.3.0, each measured (three seeds at
+    the full budget, docs/results/table2_combined/): N_b = 32, a warm-up of 1,000
+    uniform steps before the updates, standardised policy images, both learning
+    rates and the exploration noise annealed over the run. ``PAPER_LEARNER`` holds
+    the paper's values of those options (the ``paper`` case of the sweep)."""
 
     reward: RewardCase = "filtered"
     """Reward case: 'filtered' (weak reward + GP filter), 'noisy' (weak, unfiltered) or
@@ -56,17 +62,19 @@ class LearnerConfig:
     """N_tot: training iterations = env steps, one DDPG update each (Table I)."""
     episode_steps: PositiveInt = EPISODE_STEPS
     """N_eps: steps per episode (Table I)."""
-    batch_size: Annotated[int, Range(2)] = 16
-    """N_b: transitions per DDPG update (Table I)."""
-    exploration_std: NonNegativeFloat = 0.02
-    """Std of the constant zero-mean Gaussian exploration noise, in radians per joint
-    step; the paper's epsilon = 0.02 has no unit (see docs/learner.md)."""
-    exploration_std_end: NonNegativeFloat | None = None
+    batch_size: Annotated[int, Range(2)] = 32
+    """N_b: transitions per DDPG update (Table I: 16; 32 since 0.3.0)."""
+    exploration_std: NonNegativeFloat = 0.05
+    """Std of the zero-mean Gaussian exploration noise at the start, in radians per
+    joint step (the paper's constant epsilon = 0.02 has no unit, see
+    docs/learner.md; 0.05 decaying since 0.3.0)."""
+    exploration_std_end: NonNegativeFloat | None = 0.005
     """Beyond the paper: the std the noise decays to, linearly over
-    exploration_decay_steps env steps, then holds (<= exploration_std; None: constant,
+    exploration_decay_steps env steps, then holds (<= exploration_std; none: constant,
     the paper's)."""
-    exploration_decay_steps: PositiveInt = 100_000
-    """Env steps of the linear decay to exploration_std_end."""
+    exploration_decay_steps: PositiveInt | None = None
+    """Env steps of the linear decay to exploration_std_end (none: the whole run,
+    total_steps)."""
     max_step_rad: Annotated[float, Range(0, math.pi, low_open=True)] = MAX_STEP_RAD
     """Bound of each action component |Delta J_i| (rad)."""
     gamma: Annotated[float, Range(0, 1, high_open=True)] = 0.5
@@ -95,20 +103,20 @@ class LearnerConfig:
     """Adam learning rate of Q_phi."""
     actor_lr: PositiveFloat = 1e-4
     """Learning rate of pi_theta (hand-tuned in the paper)."""
-    lr_end_factor: Annotated[float, Range(0, 1, low_open=True)] = 1.0
+    lr_end_factor: Annotated[float, Range(0, 1, low_open=True)] = 0.1
     """Beyond the paper: both learning rates decay linearly over the run's updates
-    to this fraction of their start (1: constant, the paper's)."""
+    to this fraction of their start (1: constant, the paper's; 0.1 since 0.3.0)."""
     actor_optimizer: Literal["adam", "sgd"] = "adam"
     """Optimizer of pi_theta: 'adam' or 'sgd'."""
     buffer_size: PositiveInt = 100_000
     """Capacity of the circular transition buffer T_buf."""
-    learning_starts: NonNegativeInt = 500
-    """Updates start once the buffer holds this many transitions."""
-    random_steps: NonNegativeInt = 0
+    learning_starts: NonNegativeInt = 1000
+    """Updates start once the buffer holds this many transitions (500 before 0.3.0)."""
+    random_steps: NonNegativeInt = 1000
     """Beyond the paper: the first this many env steps act uniformly at random over
     the action box (TorchRL's ``init_random_frames``; SB3's and TD3's warm-up), a
     multiple of frames_per_batch. 0: the paper's, pi and its noise from the first
-    step."""
+    step (1000 since 0.3.0)."""
     frames_per_batch: PositiveInt = 5
     """Env steps collected between two rounds of updates (as many updates as steps)."""
     n_gp: PositiveInt = 1000
@@ -171,11 +179,11 @@ class LearnerConfig:
     channels permuted at random, the same for both cameras and s, s' (the target
     never moves; fixrl.ddpg.augment), so that pi does not tie fixation to the
     training objects' colours."""
-    policy_normalize: bool = False
+    policy_normalize: bool = True
     """Beyond the paper: pi and Q standardise each camera's image (zero mean, unit
     variance) before their trunk, so that a change of light's level does not change
     what they read (``fixrl.models.actor_critic.StandardizedTrunk``). False: the
-    paper's raw intensities."""
+    paper's raw intensities (True since 0.3.0)."""
     policy_image_size: Annotated[int, Range(16, FULL_IMAGE_SIZE)] = GRAY_SIZE
     """Beyond the paper: side of the gray images pi and Q read (50: the paper's
     50 x 50, SII-C1a); another size needs --detector-input rgb, since the gray
@@ -330,6 +338,22 @@ class LearnerConfig:
     the episode (after ref. [11]; 0: off, else k >= 2)."""
 
 
+PAPER_LEARNER = {
+    "batch_size": 16,
+    "exploration_std": 0.02,
+    "exploration_std_end": None,
+    "exploration_decay_steps": 100_000,  # inert at a constant noise; 0.2.0's value
+    "lr_end_factor": 1.0,
+    "learning_starts": 500,
+    "random_steps": 0,
+    "policy_normalize": False,
+}
+"""The learner before 0.3.0, on the options whose defaults changed then: Table I's
+N_b = 16 and constant epsilon = 0.02, constant learning rates, pi and its noise from
+the first step, raw intensities (the paper's), and updates from 500 transitions
+(the paper gives none): part of the ``paper`` case of the sweep
+(``fixrl.experiments.cases``)."""
+
 PRESETS = {
     "quick": {
         "total_steps": 12_250,
@@ -351,6 +375,7 @@ PRESETS = {
         "buffer_size": 2000,
         "ae_grid": 8,
         "ae_epochs": 2,
+        "random_steps": 0,  # the warm-up would outlast the 350 steps
         "collector": "sync",  # bitwise reproducible, also across a resume
         "eval_workers": 1,  # a few episodes: not worth spawning processes
     },
@@ -405,6 +430,12 @@ def validate(cfg: LearnerConfig) -> None:
             f"random_steps={cfg.random_steps} must be a multiple of frames_per_batch="
             f"{cfg.frames_per_batch}: the collector switches from random actions to "
             "pi between two batches (--random-steps)"
+        )
+    if cfg.random_steps > cfg.total_steps:
+        raise ValueError(
+            f"random_steps={cfg.random_steps} exceeds total_steps={cfg.total_steps}: "
+            "the run would never act with pi; pass a smaller --random-steps (0: "
+            "pi from the first step)"
         )
     if cfg.n_gp % cfg.frames_per_batch:
         raise ValueError(

@@ -79,7 +79,7 @@ class Agent:
             action_spec,
             sigma_init=1.0,
             sigma_end=float(ratio),
-            annealing_num_steps=cfg.exploration_decay_steps,
+            annealing_num_steps=cfg.exploration_decay_steps or cfg.total_steps,
             mean=0.0,
             std=cfg.exploration_std,
             action_key=keys.ACTION,

@@ -229,7 +229,10 @@ def plan(cfg: AblationConfig) -> list[Run]:
             argv = learner_argv(cfg, case, seed, run_dir)
             learner = parse_learner_args(argv)  # bad learner options fail here
             expected = json.loads(json.dumps(asdict(learner)))
-            action = run_action(run_dir, expected)
+            if cfg.report_only:  # aggregate what is there, whatever it ran with
+                action = "done" if RunFolder(run_dir).finished() else "new"
+            else:
+                action = run_action(run_dir, expected)
             runs.append(Run(case, seed, run_dir, tuple(argv), action))
     return runs
 

@@ -7,6 +7,24 @@ detector, ...) and the controlled impulse study (``impulse<pct>[_run5]_<rule>``)
 
 from __future__ import annotations
 
+from fixrl.config.learner import PAPER_LEARNER
+
+
+def as_options(values: dict) -> tuple[str, ...]:
+    """Learner options as command-line words: ``{"batch_size": 16}`` ->
+    ``("--batch-size", "16")``; None as ``none``, bools as ``true`` / ``false``."""
+    words: list[str] = []
+    for name, value in values.items():
+        if value is None or isinstance(value, bool):
+            text = str(value).lower()
+        else:
+            text = str(value)
+        words += ["--" + name.replace("_", "-"), text]
+    return tuple(words)
+
+
+# the paper's learner on the options whose defaults are fixrl's own since 0.3.0
+PAPER_LEARNER_OPTIONS = as_options(PAPER_LEARNER)
 # the paper's detector (SII-C1a): gray input, refined KDE argmax, no background floor
 PAPER_DETECTOR = (
     "--detector-input",
@@ -38,11 +56,13 @@ REWARD_CASES = {
     # colour default
     "filtered_gray": ("--reward", "filtered", *PAPER_DETECTOR),
     "noisy_gray": ("--reward", "noisy", *PAPER_DETECTOR),
-    # the paper's own configuration: its detector, Algorithm 1's literal filter
-    # (one Gaussian GP, RBF kernel, on the whole ||Delta q||), BatchNorm, two trunks
+    # the paper's own configuration: its learner (Table I), its detector, Algorithm
+    # 1's literal filter (one Gaussian GP, RBF kernel, on the whole ||Delta q||),
+    # BatchNorm, two trunks
     "paper": (
         "--reward",
         "filtered",
+        *PAPER_LEARNER_OPTIONS,
         *PAPER_DETECTOR,
         *PAPER_FILTER,
         "--batch-norm",
@@ -211,7 +231,24 @@ N_b = 32 and the noise decayed from 0.05 rad instead of 0.02, every training obj
 also at half and 1.5 times its size, and that with the last."""
 FULL_BUDGET_LEVERS = ("lever_anneal", "lever_combined", "lever_combined_scales")
 """Levers whose schedules span 150,000 steps: run with ``--cases``, not screened."""
-LEVER_SCREEN = ("filtered", *(c for c in LEVER_CASES if c not in FULL_BUDGET_LEVERS))
+IN_DEFAULT_LEVERS = (
+    "lever_lr_decay",
+    "lever_normalize",
+    "lever_warmup",
+    "lever_warmup_normalize",
+    "lever_combined",
+)
+"""Levers that the default learner holds since 0.3.0: the same options as the
+``filtered`` case (tested). Their screens ran on the learner before 0.3.0, whose
+values every run's ``config.json`` records (docs/results/levers/)."""
+LEVER_SCREEN = (
+    "filtered",
+    *(
+        c
+        for c in LEVER_CASES
+        if c not in FULL_BUDGET_LEVERS and c not in IN_DEFAULT_LEVERS
+    ),
+)
 """The cases of ``--preset levers``: the default beside each lever but those of the
 full budget."""
 
