@@ -21,6 +21,21 @@ def _json(path: str) -> dict:
 def _claims() -> list[tuple[str, str]]:
     """(README text, where it comes from) for every figure the README quotes."""
     out = []
+    combined = _json("table2_combined/report/report.json")["table"]
+    out.append(
+        (
+            "{:.2f} ± {:.2f} px on the training objects and {:.2f} ± {:.2f} px on the "
+            "test objects [the paper: 4.95 / 5.92], {:.2f} ± {:.2f} px on the "
+            "evaluation-only set (3 seeds".format(
+                *(
+                    combined[s]["lever_combined"][k]
+                    for s in ("train", "test", "eval")
+                    for k in ("mean", "mean_sd")
+                )
+            ),
+            "the default learner of 0.3.0: table2_combined report",
+        )
+    )
     report = _json("table2/report/report.json")
     table = report["table"]
     for case in ("noisy", "filtered", "supervised"):

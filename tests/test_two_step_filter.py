@@ -10,7 +10,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from fixrl import keys
-from fixrl.config.learner import LearnerConfig
+from fixrl.config.learner import PAPER_LEARNER, LearnerConfig
 from fixrl.config.saved import fingerprint
 from fixrl.envs import StereoFixationEnv
 from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
@@ -111,12 +111,16 @@ def test_two_step_without_its_keys_names_the_fix():
 
 
 def test_a_new_option_at_its_default_keeps_old_fingerprints():
-    """Checkpoints made before ``filter_two_step`` existed resume: the default config's
-    fingerprint is the one of the release before the option (pinned)."""
-    assert fingerprint(LearnerConfig()) == "7201d915a1f9c659"
-    assert fingerprint(LearnerConfig(reward="noisy", seed=3)) == "85c5044ae4e2bbdd"
-    on = dataclasses.replace(LearnerConfig(), filter_two_step=True)
-    assert fingerprint(on) != fingerprint(LearnerConfig())
+    """Checkpoints made before ``filter_two_step`` existed resume: the default config
+    of those releases (today's with ``PAPER_LEARNER``, the learner before 0.3.0) has
+    the fingerprint it had before the option (pinned)."""
+    before = LearnerConfig(**PAPER_LEARNER)
+    assert fingerprint(before) == "7201d915a1f9c659"
+    noisy = LearnerConfig(**PAPER_LEARNER, reward="noisy", seed=3)
+    assert fingerprint(noisy) == "85c5044ae4e2bbdd"
+    on = dataclasses.replace(before, filter_two_step=True)
+    assert fingerprint(on) != fingerprint(before)
+    assert fingerprint(LearnerConfig()) != fingerprint(before)  # 0.3.0's defaults
     # adapt_overlap at its default (in line, as before it) keeps them too
     adaptive = dataclasses.replace(LearnerConfig(), adapt_background=True)
     assert fingerprint(adaptive) != fingerprint(
