@@ -36,6 +36,16 @@ def _claims() -> list[tuple[str, str]]:
             "the default learner of 0.3.0: table2_combined report",
         )
     )
+    supervised = _json("table2_030/supervised_s0/evaluation/table.json")
+    out.append(
+        (
+            "seed 0 of three: {:.2f} / {:.2f} / {:.2f} px ({} episodes per set)".format(
+                *(supervised[s]["mean"] for s in ("train", "test", "eval")),
+                supervised["train"]["n"],
+            ),
+            "the 0.3.0 default, supervised seed 0",
+        )
+    )
     report = _json("table2/report/report.json")
     table = report["table"]
     for case in ("noisy", "filtered", "supervised"):
