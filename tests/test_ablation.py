@@ -14,13 +14,14 @@ from fixrl.config.learner import (
     PAPER_LEARNER,
     LearnerConfig,
     parse_learner_args,
+    resolved_values,
     validate,
 )
 from fixrl.config.saved import fingerprint, load_learner_config, save_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.experiments import ablation
 from fixrl.experiments import report as ablation_report
-from fixrl.experiments.cases import IN_DEFAULT_LEVERS, LEVER_SCREEN
+from fixrl.experiments.cases import IN_DEFAULT_LEVERS, LEVER_CASES, LEVER_SCREEN
 from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.reward_median import RewardMedianFilter
@@ -181,6 +182,12 @@ def test_run_action_new_resume_done(tmp_path):
     (tmp_path / "fixation_error.csv").write_text("step,fixation_error_px\n1,3.0\n")
     assert ablation.run_action(tmp_path, cfg) == "done"
     assert ablation.run_action(tmp_path, {**cfg, "eval_episodes": 9}) == "resume"
+    # the noise's decay spelled out as the run's length is the same run
+    assert cfg["exploration_decay_steps"] is None
+    spelled = {**cfg, "exploration_decay_steps": cfg["total_steps"]}
+    assert ablation.run_action(tmp_path, spelled) == "done"
+    with pytest.raises(ValueError, match="exploration_decay_steps"):
+        ablation.run_action(tmp_path, {**cfg, "exploration_decay_steps": 7})
 
 
 def test_cli_passes_unknown_options_to_the_learner_and_checks_cases():
@@ -457,21 +464,22 @@ def test_paper_case_reproduces_the_committed_paper_runs():
 
 
 def test_the_default_learner_holds_the_in_default_levers():
-    """``filtered`` (the default) runs what ``lever_combined`` ran, and each lever
-    the default now holds gives the default's options; every lever of the screen
-    changes them."""
+    """``filtered`` (the default) runs what ``lever_combined`` ran; a lever gives
+    the default's options exactly when the default holds it (``IN_DEFAULT_LEVERS``,
+    none of them screened)."""
 
     def resolved(case):  # the noise decays over the run when no length is given
-        cfg = _case_config(case)
-        steps = cfg.exploration_decay_steps or cfg.total_steps
-        return dataclasses.replace(cfg, exploration_decay_steps=steps)
+        return resolved_values(dataclasses.asdict(_case_config(case)))
 
     default = resolved("filtered")
     assert default == resolved("lever_combined")
-    for case in IN_DEFAULT_LEVERS:
-        assert resolved(case) == default, case
-    for case in LEVER_SCREEN[1:]:
-        assert resolved(case) != default, case
+    # ... so a run of either resumes and is skipped as the other
+    same = fingerprint(_case_config("filtered"))
+    assert same == fingerprint(_case_config("lever_combined"))
+    assert same != fingerprint(_case_config("lever_td3"))
+    for case in LEVER_CASES:
+        assert (resolved(case) == default) == (case in IN_DEFAULT_LEVERS), case
+    assert set(LEVER_SCREEN[1:]).isdisjoint(IN_DEFAULT_LEVERS)
     assert LEVER_SCREEN[0] == "filtered"
 
 

@@ -338,6 +338,23 @@ class LearnerConfig:
     the episode (after ref. [11]; 0: off, else k >= 2)."""
 
 
+def noise_decay_steps(cfg: LearnerConfig) -> int:
+    """Env steps of the exploration noise's decay: ``exploration_decay_steps``, or
+    the whole run (``total_steps``) when it is None."""
+    return cfg.exploration_decay_steps or cfg.total_steps
+
+
+def resolved_values(values: dict) -> dict:
+    """A config's option values (``asdict``, or a saved config's) with each None
+    that stands for another option's value filled in (``exploration_decay_steps``:
+    the run's ``total_steps``), so that two configs that run alike compare and hash
+    alike (the checkpoint fingerprint, a sweep's check of a run folder)."""
+    out = dict(values)
+    if out.get("exploration_decay_steps") is None and "total_steps" in out:
+        out["exploration_decay_steps"] = out["total_steps"]
+    return out
+
+
 PAPER_LEARNER = {
     "batch_size": 16,
     "exploration_std": 0.02,

@@ -10,7 +10,12 @@ import json
 from pathlib import Path
 
 from fixrl.cli import build_config
-from fixrl.config.learner import EVAL_OPTIONS, RUNTIME_OPTIONS, LearnerConfig
+from fixrl.config.learner import (
+    EVAL_OPTIONS,
+    RUNTIME_OPTIONS,
+    LearnerConfig,
+    resolved_values,
+)
 from fixrl.config.migrate import (
     ADDED_AFTER_FINGERPRINT,
     BEFORE,
@@ -25,7 +30,8 @@ def fingerprint(cfg: LearnerConfig) -> str:
     """Hash of the options that must not change across a resume (an option added
     after the hash's format is left out while it has the value runs had before it)."""
     volatile = RUNTIME_OPTIONS | EVAL_OPTIONS
-    values = json.loads(json.dumps(dataclasses.asdict(cfg)))  # tuples as lists
+    # tuples as lists; a None that stands for another option's value filled in
+    values = resolved_values(json.loads(json.dumps(dataclasses.asdict(cfg))))
     stable = {
         k: v
         for k, v in values.items()

@@ -18,7 +18,7 @@ from torchrl.data import TensorSpec
 from torchrl.modules import AdditiveGaussianModule, ValueOperator
 
 from fixrl import keys
-from fixrl.config.learner import LearnerConfig
+from fixrl.config.learner import LearnerConfig, noise_decay_steps
 from fixrl.ddpg.augment import permute_colour_channels
 from fixrl.ddpg.loss import TrunkSharingDDPGLoss
 from fixrl.ddpg.replay import IMAGE_KEYS, POLICY_CHANNELS
@@ -79,7 +79,7 @@ class Agent:
             action_spec,
             sigma_init=1.0,
             sigma_end=float(ratio),
-            annealing_num_steps=cfg.exploration_decay_steps or cfg.total_steps,
+            annealing_num_steps=noise_decay_steps(cfg),
             mean=0.0,
             std=cfg.exploration_std,
             action_key=keys.ACTION,

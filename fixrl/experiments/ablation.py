@@ -22,6 +22,7 @@ from fixrl.config.learner import (
     EVAL_OPTIONS,
     RUNTIME_OPTIONS,
     parse_learner_args,
+    resolved_values,
 )
 from fixrl.config.learner import PRESETS as LEARNER_PRESETS
 from fixrl.experiments.cases import CASES, IMPULSE_STUDY, LEVER_SCREEN, impulse_name
@@ -172,7 +173,9 @@ def run_action(run_dir: Path, expected: dict) -> str:
     run = RunFolder(run_dir)
     if not run.config.exists():
         return "new"
-    saved = run.read_config()  # an older release's run: the options it ran with
+    # an older release's run: the options it ran with; Nones that stand for another
+    # option's value filled in on both sides (a run with them spelled out is the same)
+    saved, expected = resolved_values(run.read_config()), resolved_values(expected)
     changed = {
         k for k in expected if k not in RUNTIME_OPTIONS and saved.get(k) != expected[k]
     }

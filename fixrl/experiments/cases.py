@@ -198,7 +198,9 @@ LEVER_CASES = {
         "true",
     ),
     # for the full budget: the same, with both learning rates and the exploration
-    # noise annealed over the 150,000 steps, for the last pixels of the fixation
+    # noise annealed over the 150,000 steps, for the last pixels of the fixation;
+    # N_b = 16 and the noise from 0.02 rad, so that beside the 0.3.0 default it
+    # tells what those two carry
     "lever_anneal": (
         "--reward",
         "filtered",
@@ -206,6 +208,10 @@ LEVER_CASES = {
         "--policy-normalize",
         "true",
         *ANNEAL,
+        "--batch-size",
+        "16",
+        "--exploration-std",
+        "0.02",
     ),
     # the 10,000-step supervised screens' winners together (docs/gymnasium.md): the
     # warm-up, standardised images, N_b = 32 and a wider noise at first, annealed
@@ -226,8 +232,9 @@ fixation), TD3's three changes (twin heads, target noise 0.01 rad: half the
 exploration noise, a delayed actor d = 2), the last two together, SB3's warm-up
 (uniform actions over the first 1,000 steps, the updates from 1,000), the warm-up
 with standardised images, and those two with both learning rates and the exploration
-noise annealed over 150,000 steps (a lever for the full budget), the last with
-N_b = 32 and the noise decayed from 0.05 rad instead of 0.02, every training object
+noise annealed over 150,000 steps at N_b = 16 from 0.02 rad (a lever for the full
+budget), the last with N_b = 32 and the noise decayed from 0.05 rad instead (the
+default since 0.3.0), every training object
 also at half and 1.5 times its size, and that with the last."""
 FULL_BUDGET_LEVERS = ("lever_anneal", "lever_combined", "lever_combined_scales")
 """Levers whose schedules span 150,000 steps: run with ``--cases``, not screened."""
