@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The Table II and impulse-study experiments, in the order they run, one job at a time, resumable: rerun
 # this script after an interruption and every finished run is skipped, every other
-# run resumes from its last checkpoint (about 11 h of training on 2 CPU cores).
+# run resumes from its last checkpoint (step 1 about 20 h of training on 2 CPU cores,
+# the impulse study about 11 h more).
 #   1. Table II at this release's defaults (the 0.2.0 runs are docs/results/table2/,
 #      the 0.3.0 ones go to OUT): noisy, filtered, supervised x seeds 0-2, 150,000
 #      steps, 2 x 2000 evaluation episodes each, and the paper's own configuration
-#      (case paper) at seed 0;
+#      (case paper) at seed 0, then the paper's gray detector on the same learner
+#      (noisy_gray, filtered_gray x seeds 0-2);
 #   2. the controlled impulse study (--preset impulse: 19 runs, 52,500 steps);
 #   3. the reports, and copies of the run folders for docs/results/.
 # SWEEP and STUDY name the run folders (default runs/table2_030, runs/impulse_study),
@@ -16,16 +18,23 @@ SWEEP="${SWEEP:-runs/table2_030}"
 OUT="${OUT:-docs/results/table2_030}"
 STUDY="${STUDY:-runs/impulse_study}"
 TABLE=(--cases noisy filtered supervised paper --case-seeds paper=0 --eval-sets train test eval)
+GRAY=(--cases noisy_gray filtered_gray --eval-sets train test eval)
 
 python recipes/ablation_noise.py --cases noisy filtered supervised paper --seeds 0 --eval-sets train test eval \
     --sweep-dir "$SWEEP"
 python recipes/ablation_noise.py "${TABLE[@]}" --sweep-dir "$SWEEP"
+# the paper's gray detector on the same learner, like for like (issue 24, item 6)
+python recipes/ablation_noise.py "${GRAY[@]}" --sweep-dir "$SWEEP"
 python recipes/ablation_noise.py --preset impulse --sweep-dir "$STUDY"
 
 python recipes/ablation_noise.py "${TABLE[@]}" --report-only --sweep-dir "$SWEEP" \
     --export-dir "$OUT"
 python recipes/ablation_noise.py "${TABLE[@]}" --report-only \
     --sweep-dir "$OUT" --report-dir "$OUT/report"
+python recipes/ablation_noise.py "${GRAY[@]}" --report-only --sweep-dir "$SWEEP" \
+    --export-dir "$OUT"
+python recipes/ablation_noise.py "${GRAY[@]}" --report-only \
+    --sweep-dir "$OUT" --report-dir "$OUT/report_gray"
 python recipes/ablation_noise.py --preset impulse --report-only --sweep-dir "$STUDY" \
     --export-dir docs/results/impulse_study/runs
 python recipes/ablation_noise.py --preset impulse --report-only \
