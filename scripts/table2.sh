@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The Table II and impulse-study experiments, in the order they run, one job at a time, resumable: rerun
 # this script after an interruption and every finished run is skipped, every other
-# run resumes from its last checkpoint (step 1 about 20 h of training on 2 CPU cores,
-# the impulse study about 11 h more).
+# run resumes from its last checkpoint (step 1: 16 runs of about 70 min each on 2
+# CPU cores, then the impulse study).
 #   1. Table II at this release's defaults (the 0.2.0 runs are docs/results/table2/,
 #      the 0.3.0 ones go to OUT): noisy, filtered, supervised x seeds 0-2, 150,000
 #      steps, 2 x 2000 evaluation episodes each, and the paper's own configuration
