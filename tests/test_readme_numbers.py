@@ -90,15 +90,6 @@ def _claims() -> list[tuple[str, str]]:
     greedy = _json("bench_greedy_eval.json")
     out.append((f"+{100 * greedy['cost']:.1f} % training time", "bench_greedy_eval"))
     out.append((f"{greedy['greedy_s_per_eval']:.1f} s each", "bench_greedy_eval"))
-    normalized = _json("table2_normalize/lever_normalize_s0/evaluation/table.json")
-    default_s0 = _json("table2/filtered_s0/evaluation/table.json")
-    out.append(
-        (
-            f"{normalized['train']['mean']:.2f} / {normalized['test']['mean']:.2f} px "
-            f"against the default's {default_s0['train']['mean']:.2f} /",
-            "table2_normalize seed 0 against table2 filtered_s0",
-        )
-    )
     overlap = _json("bench_adaptive_overlap.json")
     out.append(
         (
@@ -172,6 +163,18 @@ def _claims() -> list[tuple[str, str]]:
     )
     speed = _json("bench_train_lever_combined.json")["case_speed_async"]
     out.append((f"it trains {speed:.2f}× as fast", "bench_train --case"))
+    bench = _json("bench_train_lever_combined.json")
+    out.append(
+        (
+            "async {:.2f}× ({:.1f} against {:.1f} it/s), sync {:.2f}×".format(
+                bench["case_speed_async"],
+                bench["case_async_iter_per_s"],
+                bench["recipe_async_iter_per_s"],
+                bench["case_speed_sync"],
+            ),
+            "bench_train --case lever_combined, the measured table",
+        )
+    )
     sb3 = _json("sb3/fixrl_10k_levers/report.json")["cases"]["wn_batch32"]
     out.append(
         (
@@ -227,16 +230,6 @@ def _claims() -> list[tuple[str, str]]:
             "levers screen: default, test set",
         ),
     ]
-    norm = levers["lever_normalize"]
-    out.append(
-        (
-            f"{norm['final']['train']:.2f} / {norm['final']['test']:.2f} px (train / "
-            f"test) against {base['final']['train']:.2f} / "
-            f"{base['final']['test']:.2f} px, and {norm['greedy_at_step']:.1f} px "
-            f"greedy at 10,000 steps against {base['greedy_at_step']:.1f}",
-            "levers screen: standardised images",
-        )
-    )
     return out
 
 
