@@ -46,6 +46,15 @@ def _claims() -> list[tuple[str, str]]:
             "the 0.3.0 default, supervised seed 0",
         )
     )
+    noisy = _json("table2_030/noisy_s0/evaluation/table.json")
+    out.append(
+        (
+            "the unfiltered one, seed 0: {:.2f} / {:.2f} / {:.2f} px".format(
+                *(noisy[s]["mean"] for s in ("train", "test", "eval"))
+            ),
+            "the 0.3.0 default, noisy seed 0",
+        )
+    )
     report = _json("table2/report/report.json")
     table = report["table"]
     for case in ("noisy", "filtered", "supervised"):
