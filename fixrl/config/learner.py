@@ -338,21 +338,26 @@ class LearnerConfig:
     the episode (after ref. [11]; 0: off, else k >= 2)."""
 
 
-def noise_decay_steps(cfg: LearnerConfig) -> int:
-    """Env steps of the exploration noise's decay: ``exploration_decay_steps``, or
-    the whole run (``total_steps``) when it is None."""
-    return cfg.exploration_decay_steps or cfg.total_steps
+NONE_MEANS = {"exploration_decay_steps": "total_steps"}
+"""Options whose None stands for another option's value: the noise decays over the
+whole run."""
 
 
 def resolved_values(values: dict) -> dict:
-    """A config's option values (``asdict``, or a saved config's) with each None
-    that stands for another option's value filled in (``exploration_decay_steps``:
-    the run's ``total_steps``), so that two configs that run alike compare and hash
-    alike (the checkpoint fingerprint, a sweep's check of a run folder)."""
+    """A config's option values (``vars``, ``asdict`` or a saved config's) with each
+    None of ``NONE_MEANS`` filled in, so that two configs that run alike compare and
+    hash alike (the checkpoint fingerprint, a sweep's check of a run folder)."""
     out = dict(values)
-    if out.get("exploration_decay_steps") is None and "total_steps" in out:
-        out["exploration_decay_steps"] = out["total_steps"]
+    for name, other in NONE_MEANS.items():
+        if out.get(name) is None and other in out:
+            out[name] = out[other]
     return out
+
+
+def noise_decay_steps(cfg: LearnerConfig) -> int:
+    """Env steps of the exploration noise's decay (``exploration_decay_steps``, the
+    whole run when None)."""
+    return resolved_values(vars(cfg))["exploration_decay_steps"]
 
 
 PAPER_LEARNER = {
