@@ -42,10 +42,15 @@ POLICY_COLOR_RIGHT = "policy_color_right"
 # [0, 1], channel 0 the whole frame and channel 1 its central square (FoveatedGray)
 POLICY_FOVEA_LEFT = "policy_fovea_left"
 POLICY_FOVEA_RIGHT = "policy_fovea_right"
+# beyond the paper, pi's anomaly input (--policy-input anomaly / gray_anomaly): float
+# (C, S, S) in [0, 1], the detector's error map above its floor (ErrorMapImages),
+# after the gray image for gray_anomaly (C = 2)
+POLICY_ANOMALY_LEFT = "policy_anomaly_left"
+POLICY_ANOMALY_RIGHT = "policy_anomaly_right"
 DETECTION_LEFT = "detection_left"  # P_O^c, eq. 6, (u, v) in the full-frame pixels
 DETECTION_RIGHT = "detection_right"
 # |I - I_hat| of the autoencoder (Fig. 4), float (H, W) on the gray map; optional,
-# written by AnomalyDetection(keep_error_map=True) for figures
+# written by AnomalyDetection(error_map_keys=...) for figures and pi's anomaly input
 ERROR_MAP_LEFT = "error_map_left"
 ERROR_MAP_RIGHT = "error_map_right"
 # written by AnomalyDetection(raw_error_map_keys=...): the error before the background

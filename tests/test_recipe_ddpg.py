@@ -484,6 +484,36 @@ def test_a_foveated_policy_input_trains_exports_and_evaluates(cache, tmp_path):
     assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
 
 
+def test_an_anomaly_policy_input_trains_exports_and_evaluates(cache, tmp_path):
+    """--policy-input anomaly: pi and Q read each camera's error map (1 channel),
+    also on the supervised reward, which then runs the detector for pi alone;
+    gray_anomaly: the gray image and the map (2 channels) on the weak reward. Both
+    stored as uint8, without the gray images; the policy file records the input and
+    an evaluation of it builds the detector and the same network. Another policy
+    image size, or the adaptive background, is refused."""
+    policy = tmp_path / "pi.pt"
+    opts = dict(eval_episodes=1, video_episodes=0, greedy_eval_every=0)
+    for policy_input, reward, channels in (
+        ("anomaly", "supervised", 1),
+        ("gray_anomaly", "filtered", 2),
+    ):
+        run = tmp_path / policy_input
+        cfg = tiny(run, policy_input=policy_input, reward=reward, **opts)
+        ddpg_filtered.main(dataclasses.replace(cfg, export_policy=str(policy)))
+        images = _stored(run, cfg).get(keys.POLICY_ANOMALY_LEFT)
+        assert images.dtype == torch.uint8 and images.shape[-3:] == (channels, 50, 50)
+        assert keys.GRAY_LEFT not in _stored(run, cfg).keys()
+        assert policy_settings_of(policy)["policy_input"] == policy_input
+    argv = ["--preset", "tiny", "--eval-only", "--checkpoint", str(policy)]
+    argv += ["--run-dir", str(tmp_path / "eval"), "--eval-episodes", "1"]
+    argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]
+    assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
+    with pytest.raises(ValueError, match="pi reads the detector's 50 x 50 error"):
+        validate(dataclasses.replace(cfg, policy_image_size=32, detector_input="rgb"))
+    with pytest.raises(ValueError, match="would not be the adapted one"):
+        validate(dataclasses.replace(cfg, adapt_background=True, collector="sync"))
+
+
 def test_the_delayed_actor_steps_every_d_updates(transitions):
     """TD3's delayed actor (--actor-update-every 2): Q steps on every update, pi on
     every second one (the first included)."""

@@ -4,6 +4,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
@@ -18,6 +19,7 @@ from fixrl.transforms import (
     FoveatedGray,
     VergencePenalty,
 )
+from fixrl.transforms.error_map_images import ErrorMapImages
 from fixrl.transforms.grayscale import to_fovea, to_gray
 
 SIZE, GRAY = 64, 16
@@ -48,17 +50,22 @@ def _env(base, *transforms):
 
 
 @pytest.mark.parametrize(
-    "case", ["gray", "gray+detect", "supervised", "vergence", "fovea"]
+    "case", ["gray", "gray+detect", "supervised", "vergence", "fovea", "anomaly"]
 )
 def test_each_transform_passes_check_env_specs(base_env, case):
     """Each transform alone (with what it needs) keeps the env's specs consistent."""
     gray, detect, _, _ = _stack()
+    maps = AnomalyDetection(
+        list(detect.autoencoders),
+        error_map_keys=(keys.ERROR_MAP_LEFT, keys.ERROR_MAP_RIGHT),
+    )
     transforms = {
         "gray": [gray],
         "gray+detect": [gray, detect],
         "supervised": [FixationReward.supervised()],
         "vergence": [VergencePenalty()],
         "fovea": [FoveatedGray(size=GRAY, fovea=GRAY)],
+        "anomaly": [gray, maps, ErrorMapImages(with_gray=True)],
     }[case]
     env = _env(base_env, *transforms)
     check_env_specs(env, seed=0)
@@ -69,10 +76,37 @@ def test_each_transform_passes_check_env_specs(base_env, case):
         "supervised": keys.REWARD_LEFT,
         "vergence": keys.REWARD_VERGENCE,
         "fovea": keys.POLICY_FOVEA_LEFT,
+        "anomaly": keys.POLICY_ANOMALY_LEFT,
     }[case]
     assert expected in out
-    if case == "fovea":
+    if case in ("fovea", "anomaly"):
         assert env.observation_spec[expected].shape[-3:] == (2, GRAY, GRAY)
+
+
+def test_error_map_images_are_the_clipped_maps_after_the_gray_image():
+    """ErrorMapImages: channel 0 the gray image (gray_anomaly), then the error map
+    clipped to [0, 1]; alone (anomaly) the clipped map; a missing map names the
+    transform that writes it."""
+    gray = torch.rand(3, 1, 8, 8)
+    error = torch.linspace(-0.5, 1.5, 3 * 64).reshape(3, 8, 8)
+    td = TensorDict(
+        {
+            keys.GRAY_LEFT: gray,
+            keys.GRAY_RIGHT: gray,
+            keys.ERROR_MAP_LEFT: error,
+            keys.ERROR_MAP_RIGHT: 2 * error,
+        },
+        batch_size=[3],
+    )
+    both = ErrorMapImages(with_gray=True)(td.clone())
+    image = both.get(keys.POLICY_ANOMALY_LEFT)
+    assert image.shape == (3, 2, 8, 8)
+    assert torch.equal(image[:, 0], gray[:, 0])
+    assert torch.equal(image[:, 1], error.clamp(0, 1))
+    alone = ErrorMapImages()(td.clone()).get(keys.POLICY_ANOMALY_RIGHT)
+    assert torch.equal(alone, (2 * error).clamp(0, 1).unsqueeze(1))
+    with pytest.raises(KeyError, match="AnomalyDetection with error_map_keys"):
+        ErrorMapImages()(td.exclude(keys.ERROR_MAP_LEFT))
 
 
 def test_the_fovea_shows_the_frame_centre_at_its_own_scale():

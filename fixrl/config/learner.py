@@ -163,12 +163,16 @@ class LearnerConfig:
     """Steps an impulse holds its wrong position (1: isolated impulses)."""
     image_size: Annotated[int, Range(16)] = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
-    policy_input: Literal["gray", "rgb", "fovea"] = "gray"
+    policy_input: Literal["gray", "rgb", "fovea", "anomaly", "gray_anomaly"] = "gray"
     """What pi and Q read: 'gray' (two gray images, the paper's SII-C1a), or beyond
     the paper 'rgb' (two colour images, which show objects whose luminance matches
-    the table's) or 'fovea' (per camera two gray channels, the whole frame and its
+    the table's), 'fovea' (per camera two gray channels, the whole frame and its
     central --policy-fovea-px square at the same size: a finer view where
-    fixation is judged; ``fixrl.transforms.FoveatedGray``)."""
+    fixation is judged; ``fixrl.transforms.FoveatedGray``), 'anomaly' (per camera
+    the detector's error map above its floor: what is not the empty table, whatever
+    its colour or size; ``fixrl.transforms.error_map_images``; every run, the
+    supervised one and the evaluation included, then runs the detector) or
+    'gray_anomaly' (the gray image and that map, two channels per camera)."""
     policy_fovea_px: Annotated[int, Range(8, FULL_IMAGE_SIZE)] = GRAY_SIZE
     """Beyond the paper, with --policy-input fovea: side in camera pixels of the
     central square of each frame that pi and Q also read, resized to
@@ -542,6 +546,19 @@ def validate(cfg: LearnerConfig) -> None:
             f"(image_size={cfg.image_size}): the fovea is a square of the frame "
             "(--policy-fovea-px)"
         )
+    if cfg.policy_input in ANOMALY_INPUTS:
+        if cfg.policy_image_size != GRAY_SIZE:
+            raise ValueError(
+                f"policy_image_size={cfg.policy_image_size} with --policy-input "
+                f"{cfg.policy_input}: pi reads the detector's {GRAY_SIZE} x "
+                f"{GRAY_SIZE} error maps (leave --policy-image-size at {GRAY_SIZE})"
+            )
+        if cfg.adapt_background:
+            raise ValueError(
+                f"--policy-input {cfg.policy_input} with --adapt-background: the "
+                "evaluation's detector would not be the adapted one pi learned from "
+                "(use another --policy-input, or leave --adapt-background off)"
+            )
     resized = cfg.policy_image_size != GRAY_SIZE and cfg.policy_input == "gray"
     if resized and reward_spec_needs_gray(cfg):
         raise ValueError(
@@ -593,6 +610,10 @@ def validate(cfg: LearnerConfig) -> None:
         )
     if cfg.eval_only and not Path(cfg.checkpoint).exists():
         raise ValueError(f"--checkpoint {cfg.checkpoint}: no such file or folder")
+
+
+ANOMALY_INPUTS = ("anomaly", "gray_anomaly")
+"""The policy inputs made from the detector's error maps."""
 
 
 def reward_spec_needs_gray(cfg: LearnerConfig) -> bool:

@@ -25,10 +25,13 @@ IMAGE_KEYS = {
     "gray": (keys.GRAY_LEFT, keys.GRAY_RIGHT),
     "rgb": (keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT),
     "fovea": (keys.POLICY_FOVEA_LEFT, keys.POLICY_FOVEA_RIGHT),
+    "anomaly": (keys.POLICY_ANOMALY_LEFT, keys.POLICY_ANOMALY_RIGHT),
+    "gray_anomaly": (keys.POLICY_ANOMALY_LEFT, keys.POLICY_ANOMALY_RIGHT),
 }
-"""pi's images per ``--policy-input``: gray (the paper's), or beyond it colour, or
-gray with a fovea (the whole frame and its centre, two channels per camera)."""
-POLICY_CHANNELS = {"gray": 1, "rgb": 3, "fovea": 2}
+"""pi's images per ``--policy-input``: gray (the paper's), or beyond it colour,
+gray with a fovea (the whole frame and its centre, two channels per camera), the
+detector's error map, or the gray image and that map."""
+POLICY_CHANNELS = {"gray": 1, "rgb": 3, "fovea": 2, "anomaly": 1, "gray_anomaly": 2}
 """Channels of each camera's image in pi's input, per ``--policy-input``."""
 
 
@@ -164,7 +167,7 @@ class QuantizeGray(Transform):
 
     A float32 50x50 stereo pair is 20 kB; as uint8 it is 5 kB, which lets the
     paper-size buffer (and its checkpoints) fit in memory and on disk. ``policy_input``
-    names the images: 'gray' (the paper's), 'rgb' or 'fovea' (``IMAGE_KEYS``).
+    names the images: 'gray' (the paper's) or another input (``IMAGE_KEYS``).
     """
 
     def __init__(self, policy_input: str = "gray"):

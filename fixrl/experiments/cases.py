@@ -219,6 +219,16 @@ LEVER_CASES = {
     # every training object also at half and 1.5 times its size (docs/learner.md)
     "lever_object_scales": ("--reward", "filtered", *OBJECT_SCALES),
     "lever_combined_scales": (*COMBINED, *OBJECT_SCALES),
+    # pi reads the detector's error maps, alone or after the gray images: the
+    # evaluation-only objects' sizes and the small sphere fail pi, not the
+    # detector (docs/results/detection/eval_set/)
+    "lever_anomaly_input": ("--reward", "filtered", "--policy-input", "anomaly"),
+    "lever_gray_anomaly_input": (
+        "--reward",
+        "filtered",
+        "--policy-input",
+        "gray_anomaly",
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
@@ -235,7 +245,8 @@ with standardised images, and those two with both learning rates and the explora
 noise annealed over 150,000 steps at N_b = 16 from 0.02 rad (a lever for the full
 budget), the last with N_b = 32 and the noise decayed from 0.05 rad instead (the
 default since 0.3.0), every training object
-also at half and 1.5 times its size, and that with the last."""
+also at half and 1.5 times its size, and that with the last, and pi reading each
+camera's error map of the detector (alone, or after its gray image)."""
 FULL_BUDGET_LEVERS = ("lever_anneal", "lever_combined", "lever_combined_scales")
 """Levers whose schedules span 150,000 steps: run with ``--cases``, not screened."""
 IN_DEFAULT_LEVERS = (

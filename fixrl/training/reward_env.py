@@ -9,6 +9,7 @@ filter, which runs on the collected batches in the learner's process.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -22,7 +23,7 @@ from torchrl.envs import (
 )
 
 from fixrl import keys
-from fixrl.config.learner import LearnerConfig
+from fixrl.config.learner import ANOMALY_INPUTS, LearnerConfig
 from fixrl.config.scene_options import parse_scene, parse_scene_changes, scene_at
 from fixrl.envs import StereoFixationEnv
 from fixrl.envs.scene_variation import SceneConfig, scene_sequence
@@ -33,6 +34,7 @@ from fixrl.transforms import (
     DownsampleGray,
     FoveatedGray,
 )
+from fixrl.transforms.error_map_images import ErrorMapImages
 from fixrl.transforms.gp_filter import GPOutlierFilter
 from fixrl.transforms.pipeline import (
     RewardSpec,
@@ -59,6 +61,8 @@ def build_env(
     state stays where it is checkpointed. Training envs drop the RGB pixels once the
     gray images are made (nothing downstream reads them). Evaluation envs
     (``training=False``) need only the gray images (and keep the pixels, for videos).
+    With ``--policy-input anomaly`` / ``gray_anomaly`` every env runs the detector,
+    whose error maps ``ErrorMapImages`` turns into pi's images.
 
     The scene (``cfg.scene``): a training env starts in it and applies
     ``cfg.scene_changes`` at their steps; an evaluation env shows the scene at
@@ -79,13 +83,14 @@ def build_env(
     )
     # pi's input: the paper's 50 x 50 gray images, or beyond it another size,
     # colour images or foveated gray ones (the detector, if gray, then makes its own
-    # gray images)
-    gray = cfg.policy_input == "gray"
-    policy_images = policy_transform(cfg)
-    transforms: list[Transform] = [InitTracker(), policy_images]
-    spec = reward_spec(cfg)
+    # gray images), or the detector's error maps (made after the detection)
+    anomaly = cfg.policy_input in ANOMALY_INPUTS
+    gray = cfg.policy_input == "gray" or anomaly
+    transforms: list[Transform] = [InitTracker(), policy_transform(cfg)]
+    spec = dataclasses.replace(reward_spec(cfg), error_maps=anomaly)
     if detect is None:
         detect = training and spec.needs_autoencoders
+    detect = detect or anomaly  # pi reads the detector's maps
     aes = floor = None
     if detect:
         learnt = _starting_scene_hash(cfg, base)
@@ -95,6 +100,9 @@ def build_env(
             if cfg.detector_floor
             else None
         )
+    own_detector = detect and not (training and spec.needs_autoencoders)
+    if own_detector:  # the detections (and maps) without the reward's detector
+        transforms += spec.detector(aes, background=floor, gray_present=gray)
     if training:  # the reward case (fixrl.transforms.pipeline: one builder)
         transforms += reward_transforms(
             spec, autoencoders=aes, background=floor, seed=seed, gray_present=gray
@@ -106,15 +114,15 @@ def build_env(
         if rgb and not cfg.adapt_background:
             dropped += [keys.COLOR_LEFT, keys.COLOR_RIGHT]
         transforms += [RewardSum(), ExcludeTransform(*dropped)]
-    elif detect:  # the detections alone, for the evaluation video
-        transforms += spec.detector(aes, background=floor, gray_present=gray)
+    if anomaly:  # after the detector, whichever made the maps
+        transforms.append(ErrorMapImages(with_gray=cfg.policy_input == "gray_anomaly"))
     return TransformedEnv(base, Compose(*transforms))
 
 
 def policy_transform(cfg: LearnerConfig) -> Transform:
     """The transform that makes pi's images under ``cfg.policy_input``."""
     size = cfg.policy_image_size
-    if cfg.policy_input == "gray":
+    if cfg.policy_input in ("gray", *ANOMALY_INPUTS):  # gray: the maps' companion
         return DownsampleGray(size=size)
     if cfg.policy_input == "fovea":
         return FoveatedGray(size=size, fovea=cfg.policy_fovea_px)

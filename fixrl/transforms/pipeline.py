@@ -56,6 +56,9 @@ class RewardSpec:
     raw_error_maps: bool = False
     """Also write the detector's error maps before the floor (``RAW_ERROR_MAP_*``),
     for the adaptive background model."""
+    error_maps: bool = False
+    """Also write the detector's error maps above the floor (``ERROR_MAP_*``), for
+    pi's anomaly input (``ErrorMapImages``)."""
 
     @property
     def weak(self) -> bool:
@@ -76,6 +79,7 @@ class RewardSpec:
             background=background,
             gray_present=gray_present,
             raw_error_maps=self.raw_error_maps,
+            error_maps=self.error_maps,
         )
 
 
@@ -87,11 +91,13 @@ def detector_transforms(
     background=None,
     gray_present: bool = False,
     raw_error_maps: bool = False,
+    error_maps: bool = False,
 ) -> list[Transform]:
     """The detector's small images and the detection (eqs. 5-6). ``gray_present``:
     the env already makes the 50 x 50 gray images (the policy's), which a gray
     detector of that size reads as they are. ``raw_error_maps``: also write the
-    error maps before the background floor (``RAW_ERROR_MAP_LEFT/RIGHT``)."""
+    error maps before the background floor (``RAW_ERROR_MAP_LEFT/RIGHT``);
+    ``error_maps``: the maps above it (``ERROR_MAP_LEFT/RIGHT``)."""
     size = autoencoders[0].config.image_size
     if detector_input == "rgb":
         small = [DownsampleColor(size=size)]
@@ -113,6 +119,9 @@ def detector_transforms(
         center=center,
         background=background,
         raw_error_map_keys=raw,
+        error_map_keys=(
+            (keys.ERROR_MAP_LEFT, keys.ERROR_MAP_RIGHT) if error_maps else None
+        ),
     )
     return [*small, detect]
 
