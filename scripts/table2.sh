@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # The Table II and impulse-study experiments, in the order they run, one job at a time, resumable: rerun
 # this script after an interruption and every finished run is skipped, every other
-# run resumes from its last checkpoint (step 1: 16 runs of about 70 min each on 2
+# run resumes from its last checkpoint (step 1: 15 runs of about 75 min each on 2
 # CPU cores, then the impulse study).
 #   1. Table II at this release's defaults (the 0.2.0 runs are docs/results/table2/,
 #      the 0.3.0 ones go to OUT): noisy, filtered, supervised x seeds 0-2, 150,000
-#      steps, 2 x 2000 evaluation episodes each, and the paper's own configuration
-#      (case paper) at seed 0, then the paper's gray detector on the same learner
-#      (noisy_gray, filtered_gray x seeds 0-2);
+#      steps, 3 x 2000 evaluation episodes each (train, test, eval), then the
+#      paper's gray detector on the same learner (noisy_gray, filtered_gray x seeds
+#      0-2). The paper's own configuration (case paper) is not rerun: its options
+#      are those of docs/results/table2/paper_s0 (tests/test_ablation.py);
 #   2. the controlled impulse study (--preset impulse: 19 runs, 52,500 steps);
 #   3. the reports, and copies of the run folders for docs/results/.
 # SWEEP and STUDY name the run folders (default runs/table2_030, runs/impulse_study),
@@ -17,11 +18,10 @@ cd "$(dirname "$0")/.."
 SWEEP="${SWEEP:-runs/table2_030}"
 OUT="${OUT:-docs/results/table2_030}"
 STUDY="${STUDY:-runs/impulse_study}"
-TABLE=(--cases noisy filtered supervised paper --case-seeds paper=0 --eval-sets train test eval)
+TABLE=(--cases noisy filtered supervised --eval-sets train test eval)
 GRAY=(--cases noisy_gray filtered_gray --eval-sets train test eval)
 
-python recipes/ablation_noise.py --cases noisy filtered supervised paper --seeds 0 --eval-sets train test eval \
-    --sweep-dir "$SWEEP"
+python recipes/ablation_noise.py "${TABLE[@]}" --seeds 0 --sweep-dir "$SWEEP"
 python recipes/ablation_noise.py "${TABLE[@]}" --sweep-dir "$SWEEP"
 # the paper's gray detector on the same learner, like for like (issue 24, item 6)
 python recipes/ablation_noise.py "${GRAY[@]}" --sweep-dir "$SWEEP"
