@@ -239,6 +239,19 @@ def _claims() -> list[tuple[str, str]]:
             "levers screen: default, test set",
         ),
     ]
+    screen = _json("levers_030/report.json")["cases"]
+    anomaly, default = screen["lever_anomaly_input"], screen["filtered"]
+    sets = ("train", "test", "eval")
+    out.append(
+        (
+            "ends at {:.2f} / {:.2f} / {:.2f} px against the default's {:.2f} / "
+            "{:.2f} / {:.2f}".format(
+                *(anomaly["final"][s] for s in sets),
+                *(default["final"][s] for s in sets),
+            ),
+            "levers screen at 0.3.0: the anomaly input",
+        )
+    )
     return out
 
 
