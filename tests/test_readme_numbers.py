@@ -252,6 +252,15 @@ def _claims() -> list[tuple[str, str]]:
             "levers screen at 0.3.0: the anomaly input",
         )
     )
+    full = _json("table2_anomaly/lever_anomaly_input_s0/evaluation/table.json")
+    out.append(
+        (
+            "seed 0 of three, {:.2f} / {:.2f} / {:.2f} px".format(
+                *(full[s]["mean"] for s in sets)
+            ),
+            "the anomaly input at the full budget, seed 0",
+        )
+    )
     return out
 
 
