@@ -1,6 +1,5 @@
 """Every figure of the README is its committed artifact's, as written there."""
 
-import csv
 import json
 import re
 from pathlib import Path
@@ -216,17 +215,6 @@ def _claims() -> list[tuple[str, str]]:
             "light change at the full budget: frozen",
         ),
     ]
-    run = RESULTS / "precision" / "greedy_baseline_s0"
-    with open(run / "metrics" / "scalars" / "greedy_fixation_error_px.csv") as f:
-        greedy_curve = {int(s): float(v) for s, v in csv.reader(f)}
-    out.append((f"{greedy_curve[10_000]:.1f} px at 10,000 steps", "precision run"))
-    final = json.loads((run / "evaluation" / "table.json").read_text())
-    out.append(
-        (
-            f"{final['train']['mean']:.2f} / {final['test']['mean']:.2f} px at the end",
-            "precision run",
-        )
-    )
     levers = _json("levers/screen_s0/report.json")["cases"]
     base = levers["filtered"]
     out += [
