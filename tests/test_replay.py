@@ -84,15 +84,17 @@ def test_gray_images_are_stored_as_uint8_and_sampled_as_float():
     assert (out[keys.GRAY_LEFT] - gray[keys.GRAY_LEFT]).abs().max() <= 0.5 / 255 + 1e-6
 
 
-def test_a_float_gray_checkpoint_buffer_is_refused_on_resume():
-    """A buffer holding float32 gray images (the old checkpoints) fails clearly."""
-    from fixrl.ddpg.replay import QuantizeGray, check_quantized_storage
+@pytest.mark.parametrize("policy_input", ["gray", "anomaly"])
+def test_a_float_gray_checkpoint_buffer_is_refused_on_resume(policy_input):
+    """A buffer holding float32 images (the old checkpoints) fails clearly, whatever
+    images pi reads."""
+    from fixrl.ddpg.replay import IMAGE_KEYS, QuantizeGray, check_quantized_storage
 
     def filled(transform: bool):
         rb = make_filtered_buffer(20, batch_size=4)
         if transform:
-            rb.append_transform(QuantizeGray())
-        gray = {k: torch.rand(3, 1, 50, 50) for k in (keys.GRAY_LEFT, keys.GRAY_RIGHT)}
+            rb.append_transform(QuantizeGray(policy_input))
+        gray = {k: torch.rand(3, 1, 50, 50) for k in IMAGE_KEYS[policy_input]}
         nxt = {**gray, keys.INLIER: torch.ones(3, 1, dtype=torch.bool)}
         rb.extend(TensorDict({**gray, "next": TensorDict(nxt, [3])}, [3]))
         return rb

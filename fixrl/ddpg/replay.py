@@ -197,7 +197,7 @@ def check_quantized_storage(buffer, path) -> None:
     unscaled. Raises ValueError naming the checkpoint and what to do.
     """
     storage = getattr(buffer.storage, "_storage", None)
-    images = (keys.GRAY_LEFT, keys.POLICY_COLOR_LEFT, keys.POLICY_FOVEA_LEFT)
+    images = {left for left, _ in IMAGE_KEYS.values()}  # every policy input's
     stored = [] if storage is None else [k for k in images if k in storage.keys()]
     if not stored:
         return  # an empty buffer: nothing stored yet

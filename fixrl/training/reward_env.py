@@ -85,8 +85,8 @@ def build_env(
     # colour images or foveated gray ones (the detector, if gray, then makes its own
     # gray images), or the detector's error maps (made after the detection)
     anomaly = cfg.policy_input in ANOMALY_INPUTS
-    gray = cfg.policy_input == "gray" or anomaly
-    transforms: list[Transform] = [InitTracker(), policy_transform(cfg)]
+    gray = cfg.policy_input in ("gray", "gray_anomaly")
+    transforms: list[Transform] = [InitTracker(), *policy_transforms(cfg)]
     spec = dataclasses.replace(reward_spec(cfg), error_maps=anomaly)
     if detect is None:
         detect = training and spec.needs_autoencoders
@@ -119,16 +119,21 @@ def build_env(
     return TransformedEnv(base, Compose(*transforms))
 
 
-def policy_transform(cfg: LearnerConfig) -> Transform:
-    """The transform that makes pi's images under ``cfg.policy_input``."""
+def policy_transforms(cfg: LearnerConfig) -> list[Transform]:
+    """The transforms that make pi's images under ``cfg.policy_input`` before the
+    detection (none for 'anomaly': its images are the detector's maps)."""
     size = cfg.policy_image_size
-    if cfg.policy_input in ("gray", *ANOMALY_INPUTS):  # gray: the maps' companion
-        return DownsampleGray(size=size)
+    if cfg.policy_input == "anomaly":
+        return []
+    if cfg.policy_input in ("gray", "gray_anomaly"):  # the maps' companion
+        return [DownsampleGray(size=size)]
     if cfg.policy_input == "fovea":
-        return FoveatedGray(size=size, fovea=cfg.policy_fovea_px)
-    return DownsampleColor(
-        size=size, out_keys=(keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT)
-    )
+        return [FoveatedGray(size=size, fovea=cfg.policy_fovea_px)]
+    return [
+        DownsampleColor(
+            size=size, out_keys=(keys.POLICY_COLOR_LEFT, keys.POLICY_COLOR_RIGHT)
+        )
+    ]
 
 
 def reward_spec(cfg: LearnerConfig) -> RewardSpec:
