@@ -47,6 +47,7 @@ from fixrl.evaluation.parallel import evaluate_and_report
 from fixrl.training.adaptation import BackgroundAdaptation, RepretrainedDetectors
 from fixrl.training.logs import Logs, near_fixation_detection
 from fixrl.training.policy_file import (
+    detector_of,
     export_policy,
     load_policy,
     policy_settings_of,
@@ -57,6 +58,7 @@ from fixrl.training.reward_env import (
     TrainEnvMaker,
     autoencoders_of,
     build_env,
+    detector_state,
     make_gp_filter,
 )
 from fixrl.training.run_folder import RunFolder
@@ -98,9 +100,10 @@ def main(cfg: LearnerConfig) -> dict:
     env.close()  # the collector builds its own (here or in its worker process)
     if cfg.eval_only:
         load_policy(agent, Path(cfg.checkpoint))
+        detector = detector_of(Path(cfg.checkpoint))  # the run's, if it changed
         if cfg.export_policy:
-            export_policy(agent, Path(cfg.export_policy))
-        return evaluate_and_report(cfg, agent.actor, run_dir, cfg.eval_sets)
+            export_policy(agent, Path(cfg.export_policy), detector)
+        return evaluate_and_report(cfg, agent.actor, run_dir, cfg.eval_sets, detector)
 
     # 4. Algorithm 1
     logs = Logs(run_dir, wandb=cfg.wandb)
@@ -113,12 +116,16 @@ def main(cfg: LearnerConfig) -> dict:
         )
         return {}
     print(f"training done in {time.time() - start:.0f} s")
+    # beyond the paper: the detector the run ended with, if it adapted or was
+    # re-pretrained (pi's error maps must come from it)
+    detector = detector_of(folder.checkpoint) if changes_detector(cfg) else None
     if cfg.export_policy:
-        print(f"policy written to {export_policy(agent, Path(cfg.export_policy))}")
+        path = export_policy(agent, Path(cfg.export_policy), detector)
+        print(f"policy written to {path}")
 
     # 5. Algorithm 2: greedy episodes on each object set
     agent.eval_mode()
-    return evaluate_and_report(cfg, agent.actor, run_dir, cfg.eval_sets)
+    return evaluate_and_report(cfg, agent.actor, run_dir, cfg.eval_sets, detector)
 
 
 def train(
@@ -238,7 +245,8 @@ def train(
             logs.scalars(metrics, state.step)
             updates = []
         if greedy.due(state.step, n):  # restores the RNG streams it touches
-            logs.scalars(greedy(agent.actor, state.step), state.step)
+            detector = detector_state(env) if changes_detector(cfg) else None
+            logs.scalars(greedy(agent.actor, state.step, detector), state.step)
 
         # checkpoint (and this run's Fig. 8) every checkpoint_every steps
         if state.step % cfg.checkpoint_every == 0 or state.step >= cfg.total_steps:
@@ -246,6 +254,7 @@ def train(
                 env_rng=env.base_env.episode_rng_state if env is not None else None,
                 env_scene=env.base_env.episode_scene_state if env is not None else None,
                 adaptation=adaptation.state_dict() if adaptation is not None else None,
+                detector=detector_state(env) if changes_detector(cfg) else None,
             )
             logs.learning_curve(cfg.episode_steps, title=run_dir.name)
             if cfg.stop_after and state.step >= cfg.stop_after:
@@ -258,6 +267,12 @@ def train(
     if env is not None:
         env.close()
     return state.step >= cfg.total_steps
+
+
+def changes_detector(cfg: LearnerConfig) -> bool:
+    """Whether the training env's detector changes during the run (a synchronous
+    one, in this process): its state is checkpointed and handed to evaluations."""
+    return cfg.adapt_background or cfg.repretrain_on_change
 
 
 def make_collector(

@@ -25,7 +25,12 @@ from fixrl.envs.objects import at_scales, load_object_set
 from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.adaptation import RepretrainedDetectors
 from fixrl.training.checkpoint import read_manifest
-from fixrl.training.policy_file import agent_for, load_policy, policy_settings_of
+from fixrl.training.policy_file import (
+    agent_for,
+    detector_of,
+    load_policy,
+    policy_settings_of,
+)
 from fixrl.training.provenance import read_provenance
 from fixrl.training.reward_env import (
     autoencoders_of,
@@ -490,7 +495,7 @@ def test_an_anomaly_policy_input_trains_exports_and_evaluates(cache, tmp_path):
     gray_anomaly: the gray image and the map (2 channels) on the weak reward. Both
     stored as uint8, without the gray images; the policy file records the input and
     an evaluation of it builds the detector and the same network. Another policy
-    image size, or the adaptive background, is refused."""
+    image size is refused."""
     policy = tmp_path / "pi.pt"
     opts = dict(eval_episodes=1, video_episodes=0, greedy_eval_every=0)
     for policy_input, reward, channels in (
@@ -510,8 +515,74 @@ def test_an_anomaly_policy_input_trains_exports_and_evaluates(cache, tmp_path):
     assert ddpg_filtered.main(parse_learner_args(argv))["train"]["n"] == 1
     with pytest.raises(ValueError, match="pi reads the detector's 50 x 50 error"):
         validate(dataclasses.replace(cfg, policy_image_size=32, detector_input="rgb"))
-    with pytest.raises(ValueError, match="would not be the adapted one"):
-        validate(dataclasses.replace(cfg, adapt_background=True, collector="sync"))
+
+
+def test_an_anomaly_policy_is_evaluated_with_the_detector_it_adapted(cache, tmp_path):
+    """--policy-input anomaly with --adapt-background: the checkpoint and the policy
+    file carry the adapted detector (its autoencoders, away from the pretrained
+    ones, and its floor maps); an evaluation env built with it has those weights and
+    floor, and its error maps (pi's images) differ from the pretrained detector's on
+    the same episode; an evaluation of the policy file or of the checkpoint gives
+    the run's own table."""
+    policy = tmp_path / "pi.pt"
+    opts = dict(
+        policy_input="anomaly",
+        collector="sync",
+        adapt_background=True,
+        adapt_floor_rate=0.05,
+        adapt_every=35,
+        adapt_updates=2,
+        adapt_batch=8,
+        adapt_lr=1e-2,
+        eval_episodes=2,
+        video_episodes=0,
+        greedy_eval_every=175,
+    )
+    run = tmp_path / "run"
+    table = ddpg_filtered.main(tiny(run, export_policy=str(policy), **opts))
+    cfg = tiny(run, **opts)
+    detector = detector_of(run / "checkpoint")
+    assert detector is not None and detector["floor"] is not None
+    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
+    adapted = state["adaptation"]["adapter"]["autoencoders"]
+    pretrained = autoencoders_of(
+        build_env(cfg, object_set="train", seed=0, training=False)
+    )
+    for mine, theirs, before in zip(
+        detector["autoencoders"], adapted, pretrained, strict=True
+    ):
+        assert all(torch.equal(mine[k], theirs[k]) for k in theirs)
+        assert any(not torch.equal(mine[k], v) for k, v in before.state_dict().items())
+    shared = detector_of(policy)
+    for mine, theirs in zip(
+        detector["autoencoders"], shared["autoencoders"], strict=True
+    ):
+        assert all(torch.equal(mine[k], theirs[k]) for k in theirs)
+
+    def first_map(env) -> torch.Tensor:
+        env.set_seed(3, static_seed=True)
+        return env.reset().get(keys.POLICY_ANOMALY_LEFT)
+
+    env = build_env(cfg, object_set="test", seed=0, training=False, detector=detector)
+    assert torch.equal(detection_of(env).background.maps_0, detector["floor"][0])
+    own = first_map(env)
+    plain = first_map(build_env(cfg, object_set="test", seed=0, training=False))
+    assert not torch.equal(own, plain)
+    argv = ["--preset", "tiny", "--eval-only", "--eval-episodes", "2"]
+    argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]
+    for i, source in enumerate((policy, run / "checkpoint")):
+        more = ["--checkpoint", str(source), "--run-dir", str(tmp_path / f"eval{i}")]
+        assert ddpg_filtered.main(parse_learner_args(argv + more)) == table
+    payload = torch.load(policy, weights_only=True)  # the same pi, pretrained maps
+    del payload["detector"]
+    torch.save(payload, tmp_path / "plain.pt")
+    more = [
+        "--checkpoint",
+        str(tmp_path / "plain.pt"),
+        "--run-dir",
+        str(tmp_path / "p"),
+    ]
+    assert ddpg_filtered.main(parse_learner_args(argv + more)) != table
 
 
 def test_the_delayed_actor_steps_every_d_updates(transitions):

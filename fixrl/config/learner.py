@@ -553,12 +553,6 @@ def validate(cfg: LearnerConfig) -> None:
                 f"{cfg.policy_input}: pi reads the detector's {GRAY_SIZE} x "
                 f"{GRAY_SIZE} error maps (leave --policy-image-size at {GRAY_SIZE})"
             )
-        if cfg.adapt_background:
-            raise ValueError(
-                f"--policy-input {cfg.policy_input} with --adapt-background: the "
-                "evaluation's detector would not be the adapted one pi learned from "
-                "(use another --policy-input, or leave --adapt-background off)"
-            )
     resized = cfg.policy_image_size != GRAY_SIZE and cfg.policy_input == "gray"
     if resized and reward_spec_needs_gray(cfg):
         raise ValueError(

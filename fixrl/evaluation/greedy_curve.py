@@ -27,7 +27,7 @@ from fixrl.evaluation.episodes import episode_seeds, run_test_episodes
 from fixrl.training.checkpoint import rng_state, set_rng_state
 from fixrl.training.learning_curve import read_scalar_csv
 from fixrl.training.logs import GREEDY_KEY
-from fixrl.training.reward_env import build_env
+from fixrl.training.reward_env import build_env, load_detector_state
 from fixrl.training.run_folder import RunFolder
 
 GREEDY_SEED_OFFSET = 30_000
@@ -54,10 +54,15 @@ class GreedyCurve:
         return bool(every) and (step % every < n or step >= self.cfg.total_steps)
 
     def __call__(
-        self, actor: TensorDictModuleBase, step: int | None = None
+        self,
+        actor: TensorDictModuleBase,
+        step: int | None = None,
+        detector: dict | None = None,
     ) -> dict[str, float]:
         """The greedy e_p of ``actor`` on the fixed episodes (mean, median, seconds),
-        in the scene of training step ``step`` (None: after its last change)."""
+        in the scene of training step ``step`` (None: after its last change), with
+        the training env's ``detector`` when it changes during the run
+        (``detector_state``; None: the pretrained one)."""
         saved, start = rng_state(), time.perf_counter()
         scene = self._scene(step)
         if self.env is not None and self.env.base_env.sim.scene != scene:
@@ -66,6 +71,8 @@ class GreedyCurve:
             self.env = build_env(
                 self.cfg, object_set="train", seed=0, training=False, scene_step=step
             )
+        if detector is not None:
+            load_detector_state(self.env, detector)
         errors = run_test_episodes(
             self.env,
             actor,

@@ -47,10 +47,15 @@ def evaluate_and_report(
     actor: TensorDictModuleBase,
     run_dir: Path,
     object_sets: Sequence[str] = ("train", "test"),
+    detector: dict | None = None,
 ) -> dict:
-    """Algorithm 2 on each object set; its Table II row, Fig. 9 CDF and GIF."""
+    """Algorithm 2 on each object set; its Table II row, Fig. 9 CDF and GIF.
+    ``detector``: the run's own detector (``detector_state``), for a policy that
+    reads its error maps after it adapted; None: the pretrained one."""
     results, per_object = {}, {}
-    episodes = evaluate_policy(cfg, actor, object_sets, workers=eval_workers(cfg))
+    episodes = evaluate_policy(
+        cfg, actor, object_sets, workers=eval_workers(cfg), detector=detector
+    )
     for object_set, (errors, names) in episodes.items():
         label = Path(object_set).stem
         results[label] = errors
@@ -66,6 +71,7 @@ def evaluate_and_report(
             seed=cfg.seed + 2 * EVAL_SEED_OFFSET,
             training=False,
             detect=cfg.reward != "supervised",
+            detector=detector,
         )
         record_episodes(
             env, actor, cfg.video_episodes, cfg.episode_steps, out / "evaluation.gif"
@@ -85,9 +91,11 @@ def evaluate_policy(
     object_sets: Sequence[str],
     *,
     workers: int = 1,
+    detector: dict | None = None,
 ) -> dict[str, tuple[np.ndarray, list[str]]]:
     """Per object set: e_p(t_eps) of each of ``cfg.eval_episodes`` greedy episodes
-    and the name of its object, in episode order, whatever ``workers`` is."""
+    and the name of its object, in episode order, whatever ``workers`` is (envs
+    with the run's ``detector`` when given)."""
     seeds = {
         s: episode_seeds(cfg.seed + EVAL_SEED_OFFSET + i, cfg.eval_episodes)
         for i, s in enumerate(object_sets)
@@ -95,7 +103,9 @@ def evaluate_policy(
     if workers <= 1:
         out = {}
         for object_set in object_sets:
-            env = build_env(cfg, object_set=object_set, seed=0, training=False)
+            env = build_env(
+                cfg, object_set=object_set, seed=0, training=False, detector=detector
+            )
             names: list[str] = []
             errors = run_test_episodes(
                 env,
@@ -110,10 +120,12 @@ def evaluate_policy(
             env.close()
             out[object_set] = (errors, names)
         return out
-    return _evaluate_in_workers(cfg, actor, seeds, workers)
+    return _evaluate_in_workers(cfg, actor, seeds, workers, detector)
 
 
-def _evaluate_in_workers(cfg, actor, seeds: dict[str, list[int]], workers: int):
+def _evaluate_in_workers(
+    cfg, actor, seeds: dict[str, list[int]], workers: int, detector: dict | None
+):
     """Chunks of episodes on a pool of spawned processes (one env per object set in
     each, built on first use; one torch and one render thread per process)."""
     tasks = [
@@ -134,7 +146,7 @@ def _evaluate_in_workers(cfg, actor, seeds: dict[str, list[int]], workers: int):
         max_workers=min(workers, len(tasks)),
         mp_context=context,
         initializer=_init_worker,
-        initargs=(cfg, actor),
+        initargs=(cfg, actor, detector),
     ) as pool:
         futures = {
             pool.submit(_run_chunk, s, chunk): (s, i, chunk) for s, i, chunk in tasks
@@ -152,16 +164,24 @@ def _evaluate_in_workers(cfg, actor, seeds: dict[str, list[int]], workers: int):
 _WORKER: dict = {}
 
 
-def _init_worker(cfg: LearnerConfig, actor: TensorDictModuleBase) -> None:
+def _init_worker(
+    cfg: LearnerConfig, actor: TensorDictModuleBase, detector: dict | None
+) -> None:
     os.environ["LP_NUM_THREADS"] = "1"  # before the first GL context
     torch.set_num_threads(1)
-    _WORKER.update(cfg=cfg, actor=actor, envs={})
+    _WORKER.update(cfg=cfg, actor=actor, detector=detector, envs={})
 
 
 def _run_chunk(object_set: str, seeds: list[int]):
     cfg, envs = _WORKER["cfg"], _WORKER["envs"]
     if object_set not in envs:
-        envs[object_set] = build_env(cfg, object_set=object_set, seed=0, training=False)
+        envs[object_set] = build_env(
+            cfg,
+            object_set=object_set,
+            seed=0,
+            training=False,
+            detector=_WORKER["detector"],
+        )
     names: list[str] = []
     errors = run_test_episodes(
         envs[object_set],

@@ -36,7 +36,11 @@ from fixrl.pretrain.adaptive import (
     blob_keep,
     trim_keep,
 )
-from fixrl.training.reward_env import detection_of, scene_detectors
+from fixrl.training.reward_env import (
+    detection_of,
+    load_detector_state,
+    scene_detectors,
+)
 
 IMAGES = {
     "gray": (keys.GRAY_LEFT, keys.GRAY_RIGHT),
@@ -200,12 +204,16 @@ class RepretrainedDetectors:
     change by at most one batch."""
 
     def __init__(self, cfg: LearnerConfig, env: TransformedEnv, version: int = 0):
-        detection = detection_of(env)
-        if detection is None:
+        if detection_of(env) is None:
             raise ValueError("repretrain_on_change: the training env has no detector")
-        self.detection = detection
+        self.env = env
         self.versions = [
-            ([ae.state_dict() for ae in aes], floor)
+            {
+                "autoencoders": [ae.state_dict() for ae in aes],
+                "floor": None
+                if floor is None
+                else [getattr(floor, f"maps_{c}") for c in range(floor.n_cameras)],
+            }
             for aes, floor in scene_detectors(cfg)
         ]
         self.version = 0
@@ -215,13 +223,6 @@ class RepretrainedDetectors:
         """Swap to the detector of scene ``version``; True when it changed."""
         if version == self.version:
             return False
-        weights, floor = self.versions[version]
-        for ae, state in zip(self.detection.autoencoders, weights, strict=True):
-            ae.load_state_dict(state)
-        background = self.detection.background
-        if background is not None:
-            for c in range(background.n_cameras):
-                maps = getattr(background, f"maps_{c}")
-                maps.copy_(getattr(floor, f"maps_{c}"))
+        load_detector_state(self.env, self.versions[version])
         self.version = version
         return True

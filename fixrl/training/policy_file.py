@@ -5,6 +5,11 @@ shape pi's network and what it observes (``POLICY_OPTIONS``) and the actor's
 ``state_dict``: no critic, optimizer, buffer or RNG state. It is read with
 ``torch.load(weights_only=True)``, so loading it runs no code from it.
 
+A policy trained with a detector that changed during its run
+(``--adapt-background``, ``--repretrain-on-change``) and that reads the detector's
+error maps (``--policy-input anomaly``) carries that detector too (``detector_of``):
+its autoencoders' weights and floor maps, tensors only.
+
 ``policy_settings_of`` reads those options from a policy file or from a run's
 checkpoint folder (its manifest; a converted checkpoint of fixrl 0.1 falls back on
 the run's ``config.json``), and ``load_policy`` loads either into an ``Agent`` whose
@@ -24,7 +29,7 @@ import torch
 from torchrl.data import Bounded
 
 from fixrl.cli import POSITIONAL, parse
-from fixrl.config.learner import LearnerConfig
+from fixrl.config.learner import ANOMALY_INPUTS, LearnerConfig
 from fixrl.config.saved import load_learner_config
 from fixrl.ddpg.agent import Agent
 from fixrl.training.checkpoint import (
@@ -104,8 +109,9 @@ def with_policy_settings(cfg: LearnerConfig, settings: dict) -> LearnerConfig:
     return dataclasses.replace(cfg, **changed)
 
 
-def export_policy(agent: Agent, path: Path) -> Path:
-    """Write the actor's weights and network settings of ``agent`` to ``path``."""
+def export_policy(agent: Agent, path: Path, detector: dict | None = None) -> Path:
+    """Write the actor's weights and network settings of ``agent`` to ``path``, and
+    the run's ``detector`` when pi reads its maps (``detector_of``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -114,6 +120,8 @@ def export_policy(agent: Agent, path: Path) -> Path:
         "settings": policy_settings(agent.cfg),
         "actor": agent.actor_net.state_dict(),
     }
+    if detector is not None and agent.cfg.policy_input in ANOMALY_INPUTS:
+        payload["detector"] = detector
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
     tmp.replace(path)
@@ -147,6 +155,15 @@ def load_policy(agent: Agent, path: Path) -> None:
             f"the weights at {path} do not fit the network of its settings "
             f"{settings}: {str(err).splitlines()[0]}"
         ) from None
+
+
+def detector_of(path: Path) -> dict | None:
+    """The detector a policy file or a run's checkpoint folder records
+    (``detector_state``: a run whose detector changed); None: the pretrained one."""
+    path = Path(path)
+    if path.is_file():
+        return _read_policy_file(path).get("detector")
+    return load_checkpoint(path, buffer=None).get("detector")
 
 
 def agent_for(path: Path, cfg: LearnerConfig | None = None) -> Agent:
@@ -193,7 +210,8 @@ def main(argv: list[str] | None = None) -> Path:
         description="Export the policy of a run's checkpoint folder as a small file\n"
         "that is safe to share (actor weights and network settings only).",
     )
-    out = export_policy(agent_for(args.checkpoint), args.out)
+    agent = agent_for(args.checkpoint)
+    out = export_policy(agent, args.out, detector_of(args.checkpoint))
     print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB)")
     return out
 

@@ -51,6 +51,7 @@ def build_env(
     detect: bool | None = None,
     autoencoders=None,
     scene_step: int | None = None,
+    detector: dict | None = None,
 ) -> TransformedEnv:
     """The env and the transforms of the reward case, in one ``Compose``.
 
@@ -67,7 +68,8 @@ def build_env(
     The scene (``cfg.scene``): a training env starts in it and applies
     ``cfg.scene_changes`` at their steps; an evaluation env shows the scene at
     training step ``scene_step`` (None: after the last change). The autoencoders
-    are always the starting scene's.
+    are the starting scene's, unless ``detector`` (``detector_state`` of a run whose
+    detector adapted or was re-pretrained) gives the run's own.
     """
     start = parse_scene(cfg.scene)
     changes = parse_scene_changes(cfg.scene_changes)
@@ -116,7 +118,10 @@ def build_env(
         transforms += [RewardSum(), ExcludeTransform(*dropped)]
     if anomaly:  # after the detector, whichever made the maps
         transforms.append(ErrorMapImages(with_gray=cfg.policy_input == "gray_anomaly"))
-    return TransformedEnv(base, Compose(*transforms))
+    env = TransformedEnv(base, Compose(*transforms))
+    if detector is not None:
+        load_detector_state(env, detector)
+    return env
 
 
 def policy_transforms(cfg: LearnerConfig) -> list[Transform]:
@@ -269,6 +274,50 @@ def detection_of(env: TransformedEnv) -> AnomalyDetection | None:
     """An env's ``AnomalyDetection`` transform (None without one)."""
     found = [t for t in env.transform if isinstance(t, AnomalyDetection)]
     return found[0] if found else None
+
+
+def detector_state(env: TransformedEnv) -> dict | None:
+    """A copy of what an env's detector has learnt: its autoencoders' weights and
+    its background floor's maps (None without a detector). What a run whose
+    detector changes (``--adapt-background``, ``--repretrain-on-change``) hands to
+    its evaluations, so that pi's error maps come from the detector it learnt with."""
+    detection = detection_of(env)
+    if detection is None:
+        return None
+    background = detection.background
+    return {
+        "autoencoders": [
+            {k: v.detach().clone() for k, v in ae.state_dict().items()}
+            for ae in detection.autoencoders
+        ],
+        "floor": None
+        if background is None
+        else [
+            getattr(background, f"maps_{c}").clone()
+            for c in range(background.n_cameras)
+        ],
+    }
+
+
+def load_detector_state(env: TransformedEnv, state: dict) -> None:
+    """Copy ``detector_state`` into an env's detector in place (nothing happens to
+    an env without one: its policy reads no error map)."""
+    detection = detection_of(env)
+    if detection is None:
+        return
+    for ae, weights in zip(detection.autoencoders, state["autoencoders"], strict=True):
+        ae.load_state_dict(weights)
+    background, floor = detection.background, state["floor"]
+    if (background is None) != (floor is None):
+        raise ValueError(
+            "the detector state and the env disagree on the background floor "
+            f"(state: {'none' if floor is None else 'maps'}, env: "
+            f"{'none' if background is None else 'maps'}): build the env with the "
+            "run's --detector-floor"
+        )
+    if background is not None:
+        for c, maps in enumerate(floor):
+            getattr(background, f"maps_{c}").copy_(maps)
 
 
 def autoencoders_of(env: TransformedEnv):

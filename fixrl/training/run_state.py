@@ -71,10 +71,13 @@ class RunState:
         env_rng: dict | None = None,
         env_scene: dict | None = None,
         adaptation: dict | None = None,
+        detector: dict | None = None,
     ) -> None:
         """Write a checkpoint of this step (``env_rng``, ``env_scene``: a sync env's
         episode generator and scene state at its current episode's reset;
-        ``adaptation``: the adaptive background model's state)."""
+        ``adaptation``: the adaptive background model's state; ``detector``: the
+        env's detector, for a run whose detector changes, which its evaluations
+        read: ``detector_of``)."""
         state = {
             "agent": self.agent.state_dict(),
             "rng": rng_state(),
@@ -82,6 +85,7 @@ class RunState:
             "env_rng": env_rng,
             "env_scene": env_scene,
             "adaptation": adaptation,
+            "detector": detector,
             "filter": self.gp_filter.state_dict() if self.gp_filter else None,
         }
         save_checkpoint(
