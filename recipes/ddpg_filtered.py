@@ -116,8 +116,8 @@ def main(cfg: LearnerConfig) -> dict:
         )
         return {}
     print(f"training done in {time.time() - start:.0f} s")
-    # beyond the paper: the detector the run ended with, if it adapted or was
-    # re-pretrained (pi's error maps must come from it)
+    # beyond the paper: the run's detector, if it adapted or was re-pretrained
+    # (pi's error maps must come from it): the one of its last observation
     detector = detector_of(folder.checkpoint) if changes_detector(cfg) else None
     if cfg.export_policy:
         path = export_policy(agent, Path(cfg.export_policy), detector)
@@ -175,8 +175,16 @@ def train(
     t0, first_step, updates, smoothed = time.time(), state.step, [], None
     scene_version = None  # beyond the paper: the scene changes (--scene-changes)
     adapted: dict[str, float] = {}  # and the adaptive background's last metrics
+    pending_detector = None  # the detector of the next observation, at a checkpoint
     for batch in collector:  # lines 5-10: frames_per_batch steps of pi + noise
         n = batch.numel()
+        # beyond the paper: a detector that changes is checkpointed as it made the
+        # collector's next observation (before this batch's updates and swaps), so
+        # that a resumed env starts from the same error maps
+        checkpoint_due = (state.step + n) % cfg.checkpoint_every == 0
+        checkpoint_due = checkpoint_due or state.step + n >= cfg.total_steps
+        if changes_detector(cfg) and checkpoint_due:
+            pending_detector = detector_state(env)
         errors = batch.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1).numpy()
         logs.fixation_errors(state.step + 1, errors)
         if cfg.scene_changes:  # say when the scene changed, in the log and CSVs
@@ -254,7 +262,7 @@ def train(
                 env_rng=env.base_env.episode_rng_state if env is not None else None,
                 env_scene=env.base_env.episode_scene_state if env is not None else None,
                 adaptation=adaptation.state_dict() if adaptation is not None else None,
-                detector=detector_state(env) if changes_detector(cfg) else None,
+                detector=pending_detector if changes_detector(cfg) else None,
             )
             logs.learning_curve(cfg.episode_steps, title=run_dir.name)
             if cfg.stop_after and state.step >= cfg.stop_after:
@@ -297,6 +305,7 @@ def make_collector(
             make_env,
             generator_state=state.env_rng,
             scene_state=state.env_scene,
+            detector=state.detector,
             start_step=state.step,
         )
         env = make_env()

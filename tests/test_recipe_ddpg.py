@@ -520,10 +520,10 @@ def test_an_anomaly_policy_input_trains_exports_and_evaluates(cache, tmp_path):
 def test_an_anomaly_policy_is_evaluated_with_the_detector_it_adapted(cache, tmp_path):
     """--policy-input anomaly with --adapt-background: the checkpoint and the policy
     file carry the adapted detector (its autoencoders, away from the pretrained
-    ones, and its floor maps); an evaluation env built with it has those weights and
-    floor, and its error maps (pi's images) differ from the pretrained detector's on
-    the same episode; an evaluation of the policy file or of the checkpoint gives
-    the run's own table."""
+    ones, and its floor maps: the one of the run's last observation); an evaluation
+    env built with it has that floor, and its error maps (pi's images) differ from
+    the pretrained detector's on the same episode; an evaluation of the policy file
+    or of the checkpoint gives the run's own table."""
     policy = tmp_path / "pi.pt"
     opts = dict(
         policy_input="anomaly",
@@ -543,16 +543,12 @@ def test_an_anomaly_policy_is_evaluated_with_the_detector_it_adapted(cache, tmp_
     cfg = tiny(run, **opts)
     detector = detector_of(run / "checkpoint")
     assert detector is not None and detector["floor"] is not None
-    state = torch.load(run / "checkpoint" / "state.pt", weights_only=True)
-    adapted = state["adaptation"]["adapter"]["autoencoders"]
-    pretrained = autoencoders_of(
-        build_env(cfg, object_set="train", seed=0, training=False)
-    )
-    for mine, theirs, before in zip(
-        detector["autoencoders"], adapted, pretrained, strict=True
+    env = build_env(cfg, object_set="train", seed=0, training=False)
+    for mine, before in zip(
+        detector["autoencoders"], autoencoders_of(env), strict=True
     ):
-        assert all(torch.equal(mine[k], theirs[k]) for k in theirs)
         assert any(not torch.equal(mine[k], v) for k, v in before.state_dict().items())
+    env.close()
     shared = detector_of(policy)
     for mine, theirs in zip(
         detector["autoencoders"], shared["autoencoders"], strict=True
@@ -751,9 +747,13 @@ def test_learner_levers_are_restored_exactly_on_resume(cache, tmp_path):
     assert set(steps.reshape(-1).tolist()) == {1.0, 2.0, 3.0}
 
 
-@pytest.mark.parametrize("overlap", [False, True], ids=["in_line", "overlap"])
+@pytest.mark.parametrize(
+    ("overlap", "policy_input"),
+    [(False, "gray"), (True, "gray"), (False, "anomaly")],
+    ids=["in_line", "overlap", "anomaly_maps"],
+)
 def test_scene_changes_and_the_adaptive_background_across_a_resume(
-    cache, tmp_path, overlap
+    cache, tmp_path, overlap, policy_input
 ):
     """A cluttered run whose light and table change at steps 140 and 245, its
     autoencoders adapting online (each frame's 5 % most anomalous pixels trimmed
@@ -764,8 +764,12 @@ def test_scene_changes_and_the_adaptive_background_across_a_resume(
     ends with the uninterrupted run's logs, weights and adapted autoencoders; the
     evaluation runs in the last scene; the floor follows the adapted models and
     resumes with them. The adaptation refuses the async collector. The same with
-    the rounds overlapped on a thread (--adapt-overlap)."""
+    the rounds overlapped on a thread (--adapt-overlap), and with pi reading the
+    adapted detector's error maps (--policy-input anomaly: the resumed env starts
+    with the checkpoint's detector, so its first maps are the uninterrupted
+    run's)."""
     opts = dict(
+        policy_input=policy_input,
         adapt_overlap=overlap,
         scene=("distractors=2",),
         scene_changes=("140:light_intensity=0.5", "245:table=dark_wood"),

@@ -184,13 +184,18 @@ def make_gp_filter(
 class TrainEnvMaker:
     """Picklable ``build_env`` for a training env: what an asynchronous collector
     calls in its worker process. ``generator_state`` and ``scene_state`` (the env's
-    episode generator and scene state, from a checkpoint) make a resumed
-    synchronous run replay the same episodes in the same scenes; ``start_step`` has
-    an asynchronous one's fresh env count the scene's steps from the checkpoint's."""
+    episode generator and scene state, from a checkpoint) and ``detector`` make a
+    resumed synchronous run replay the same episodes in the same scenes;
+    ``start_step`` has an asynchronous one's fresh env count the scene's steps from
+    the checkpoint's."""
 
     cfg: LearnerConfig
     seed: int
     autoencoders: object = None
+    detector: dict | None = None
+    """The run's detector at a checkpoint (``detector_state``) when it changes during
+    the run: a resumed env starts with it, so its first observation (pi's error
+    maps) is the uninterrupted run's."""
     generator_state: object = None
     scene_state: object = None
     start_step: int = 0
@@ -209,6 +214,7 @@ class TrainEnvMaker:
             seed=self.seed,
             training=True,
             autoencoders=self.autoencoders,
+            detector=self.detector,
         )
         if self.generator_state is not None:
             env.base_env.set_generator_state(self.generator_state)

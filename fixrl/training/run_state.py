@@ -42,6 +42,9 @@ class RunState:
     env_scene: dict | None = None
     """The sync env's scene state at ``step`` (None: async, a fresh run, or a
     checkpoint written before scenes could change)."""
+    detector: dict | None = None
+    """The sync env's detector at ``step``, for a run whose detector changes (None:
+    otherwise, or a checkpoint written before it was saved)."""
     _rng: dict | None = None
 
     def restore(self) -> bool:
@@ -58,6 +61,7 @@ class RunState:
         self.step, self.env_rng = state["step"], state["env_rng"]
         self.env_scene = state.get("env_scene")
         self.adaptation = state.get("adaptation")
+        self.detector = state.get("detector")
         self._rng = state["rng"]
         return True
 
