@@ -234,7 +234,9 @@ def test_extra_cases_wire_the_learner(sweep):
 
 def test_paper_and_impulse_cases_wire_the_learner():
     """'paper' is the paper's configuration; an impulse case replaces the detector by
-    the exact projection with ImpulseNoise at the case's rate and run length."""
+    the exact projection with ImpulseNoise at the case's rate and run length in the
+    reward (the detector runs before it for pi's error maps alone; on the gray
+    images, not at all)."""
 
     def learner(case):
         argv = ablation.learner_argv(tiny(Path("unused")), case, 0, Path("x"))
@@ -250,7 +252,17 @@ def test_paper_and_impulse_cases_wire_the_learner():
     assert (cfg.impulse_rate, cfg.impulse_run_length) == (0.1, 5)
     env = build_env(cfg, object_set="train", seed=0, training=True)
     kinds = [type(t).__name__ for t in env.transform]
+    assert kinds.index("AnomalyDetection") < kinds.index("ImpulseNoise")
+    assert kinds[-1] == "ErrorMapImages"
+    gray = build_env(
+        dataclasses.replace(cfg, policy_input="gray"),
+        object_set="train",
+        seed=0,
+        training=True,
+    )
+    kinds = [type(t).__name__ for t in gray.transform]
     assert "AnomalyDetection" not in kinds and "ImpulseNoise" in kinds
+    gray.close()
     noise = next(t for t in env.transform if type(t).__name__ == "ImpulseNoise")
     assert (noise.rate, noise.run_length) == (0.1, 5)
     assert env.rollout(3)["next", "reward"].shape == (3, 1)
@@ -464,18 +476,20 @@ def test_paper_case_reproduces_the_committed_paper_runs():
 
 
 def test_the_default_learner_holds_the_in_default_levers():
-    """``filtered`` (the default) runs what ``lever_combined`` ran; a lever gives
-    the default's options exactly when the default holds it (``IN_DEFAULT_LEVERS``,
-    none of them screened)."""
+    """``filtered`` (the default) runs what ``lever_anomaly_input`` ran, and
+    ``lever_combined`` the same on the gray images; a lever gives the default's
+    options exactly when the default holds it (``IN_DEFAULT_LEVERS``, none of them
+    screened)."""
 
     def resolved(case):  # the noise decays over the run when no length is given
         return resolved_values(dataclasses.asdict(_case_config(case)))
 
     default = resolved("filtered")
-    assert default == resolved("lever_combined")
+    assert default == resolved("lever_anomaly_input")
+    assert {**default, "policy_input": "gray"} == resolved("lever_combined")
     # ... so a run of either resumes and is skipped as the other
     same = fingerprint(_case_config("filtered"))
-    assert same == fingerprint(_case_config("lever_combined"))
+    assert same == fingerprint(_case_config("lever_anomaly_input"))
     assert same != fingerprint(_case_config("lever_td3"))
     for case in LEVER_CASES:
         assert (resolved(case) == default) == (case in IN_DEFAULT_LEVERS), case

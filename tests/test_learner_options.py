@@ -167,7 +167,11 @@ def test_options_that_need_another_option_name_it():
     with pytest.raises(ValueError, match="needs --policy-input rgb"):
         validate(dataclasses.replace(base, policy_color_augment=True))
     with pytest.raises(ValueError, match="needs the colour detector"):
-        validate(dataclasses.replace(base, policy_image_size=64, detector_input="gray"))
+        validate(
+            dataclasses.replace(
+                base, policy_input="gray", policy_image_size=64, detector_input="gray"
+            )
+        )
     validate(dataclasses.replace(base, policy_input="rgb", policy_color_augment=True))
     with pytest.raises(ValueError, match="needs --policy-input fovea"):
         validate(dataclasses.replace(base, policy_fovea_px=24))

@@ -163,16 +163,16 @@ class LearnerConfig:
     """Steps an impulse holds its wrong position (1: isolated impulses)."""
     image_size: Annotated[int, Range(16)] = FULL_IMAGE_SIZE
     """Camera image side (200 in the paper; small for tests)."""
-    policy_input: Literal["gray", "rgb", "fovea", "anomaly", "gray_anomaly"] = "gray"
+    policy_input: Literal["gray", "rgb", "fovea", "anomaly", "gray_anomaly"] = "anomaly"
     """What pi and Q read: 'gray' (two gray images, the paper's SII-C1a), or beyond
-    the paper 'rgb' (two colour images, which show objects whose luminance matches
-    the table's), 'fovea' (per camera two gray channels, the whole frame and its
-    central --policy-fovea-px square at the same size: a finer view where
-    fixation is judged; ``fixrl.transforms.FoveatedGray``), 'anomaly' (per camera
-    the detector's error map above its floor: what is not the empty table, whatever
-    its colour or size; ``fixrl.transforms.error_map_images``; every run, the
-    supervised one and the evaluation included, then runs the detector) or
-    'gray_anomaly' (the gray image and that map, two channels per camera)."""
+    the paper 'anomaly' (the default since 0.3.0: per camera the detector's error
+    map above its floor, what is not the empty table, whatever its colour or size;
+    ``fixrl.transforms.error_map_images``; every run, the supervised one and the
+    evaluation included, then runs the detector), 'rgb' (two colour images, which
+    show objects whose luminance matches the table's), 'fovea' (per camera two gray
+    channels, the whole frame and its central --policy-fovea-px square at the same
+    size: a finer view where fixation is judged; ``fixrl.transforms.FoveatedGray``)
+    or 'gray_anomaly' (the gray image and the error map, two channels per camera)."""
     policy_fovea_px: Annotated[int, Range(8, FULL_IMAGE_SIZE)] = GRAY_SIZE
     """Beyond the paper, with --policy-input fovea: side in camera pixels of the
     central square of each frame that pi and Q also read, resized to
@@ -373,11 +373,12 @@ PAPER_LEARNER = {
     "learning_starts": 500,
     "random_steps": 0,
     "policy_normalize": False,
+    "policy_input": "gray",
 }
 """The learner before 0.3.0, on the options whose defaults changed then: Table I's
 N_b = 16 and constant epsilon = 0.02, constant learning rates, pi and its noise from
-the first step, raw intensities (the paper's), and updates from 500 transitions
-(the paper gives none): part of the ``paper`` case of the sweep
+the first step, the gray images at their raw intensities (the paper's), and updates
+from 500 transitions (the paper gives none): part of the ``paper`` case of the sweep
 (``fixrl.experiments.cases``)."""
 
 PRESETS = {

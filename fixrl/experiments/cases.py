@@ -153,6 +153,8 @@ COMBINED = (
     *ANNEAL,
     "--exploration-std",
     "0.05",
+    "--policy-input",
+    "gray",  # the paper's gray images: the 0.3.0 default before the error maps
 )
 OBJECT_SCALES = ("--object-scales", "0.5", "1", "1.5")
 LEVER_CASES = {
@@ -169,7 +171,14 @@ LEVER_CASES = {
     "lever_batch64": ("--reward", "filtered", "--batch-size", "64"),
     "lever_nstep3": ("--reward", "filtered", "--n-step", "3"),
     "lever_utd2": ("--reward", "filtered", "--updates-per-step", "2"),
-    "lever_input100": ("--reward", "filtered", "--policy-image-size", "100"),
+    "lever_input100": (
+        "--reward",
+        "filtered",
+        "--policy-input",
+        "gray",  # the error maps have the detector's size
+        "--policy-image-size",
+        "100",
+    ),
     "lever_lr_decay": ("--reward", "filtered", "--lr-end-factor", "0.1"),
     "lever_rgb_input": ("--reward", "filtered", "--policy-input", "rgb"),
     "lever_rgb_augment": (
@@ -254,11 +263,14 @@ IN_DEFAULT_LEVERS = (
     "lever_normalize",
     "lever_warmup",
     "lever_warmup_normalize",
-    "lever_combined",
+    "lever_anomaly_input",
 )
 """Levers that the default learner holds since 0.3.0: the same options as the
-``filtered`` case (tested). Their screens ran on the learner before 0.3.0, whose
-values every run's ``config.json`` records (docs/results/levers/)."""
+``filtered`` case (tested). Their screens ran on the learner before 0.3.0 (before
+the error maps, for ``lever_anomaly_input``'s), whose values every run's
+``config.json`` records (docs/results/levers/, docs/results/levers_030/).
+``lever_combined`` is those levers on the paper's gray images: the 0.3.0 default
+before the error maps (docs/results/table2_combined/)."""
 LEVER_SCREEN = (
     "filtered",
     *(
