@@ -88,9 +88,10 @@ def test_a_benchmark_command_line(capsys):
     case = train.case_overrides("paper")
     assert case["batch_size"] == 16 and case["policy_normalize"] is False
     assert "learning_starts" not in case and "random_steps" not in case
-    # the default since 0.3.0, whose noise decays over the run's 150,000 steps
+    # the 0.3.0 levers on the gray images, whose noise decays over 150,000 steps
     combined = train.case_overrides("lever_combined")
-    assert combined == {"exploration_decay_steps": 150_000}
+    assert combined == {"exploration_decay_steps": 150_000, "policy_input": "gray"}
+    assert train.case_overrides("lever_anomaly_input") == {}  # the default
     assert train.case_overrides("filtered") == {}
     assert "--case" in _refused(capsys, train.case_overrides, "lever_nope")
 

@@ -351,7 +351,10 @@ def test_the_task_steps_the_learners_env(case, weak_task, monkeypatch):
     in ``info`` are equal, for each learner reward case."""
     _, cache = weak_task
     monkeypatch.setenv("FIXRL_CACHE", str(cache))  # build_env's autoencoders
+    # the reward stacks compared; pi's own input (the learner's error maps, which the
+    # supervised task has no detector for) aside
     options = dict(image_size=SIZE, episode_steps=STEPS, detector_floor=False)
+    options["policy_input"] = "gray"
     cfg = learner_config(**options, **LEARNER_CASES[case])
     learner = build_env(cfg, object_set="train", seed=5, training=True)
     task = StereoFixationTask(

@@ -19,8 +19,8 @@ from tensordict.nn import TensorDictModule
 
 from fixrl import keys
 from fixrl.config.learner import learner_config, parse_learner_args, validate
-from fixrl.ddpg.agent import OBS_KEYS, Agent
-from fixrl.ddpg.replay import STORED_KEYS, make_filtered_buffer
+from fixrl.ddpg.agent import Agent, obs_keys
+from fixrl.ddpg.replay import make_filtered_buffer, stored_keys
 from fixrl.envs.objects import at_scales, load_object_set
 from fixrl.evaluation.parallel import evaluate_policy
 from fixrl.training.adaptation import RepretrainedDetectors
@@ -268,7 +268,7 @@ def transitions(cache):
     spec = env.action_spec
     env.close()
     rollout.set(("next", keys.INLIER), torch.ones(*rollout.shape, 1, dtype=torch.bool))
-    return rollout.select(*STORED_KEYS, strict=False), spec
+    return rollout.select(*stored_keys(cfg.policy_input), strict=False), spec
 
 
 def test_object_scales_reach_the_training_env_only(cache):
@@ -333,14 +333,14 @@ def test_no_truth_reaches_the_actor_or_the_buffer(cache):
         rollout = env.rollout(5, agent.explore)
         env.close()
         rollout.set(("next", keys.INLIER), torch.ones(5, 1, dtype=torch.bool))
-        stored = rollout.select(*STORED_KEYS, strict=False)
+        stored = rollout.select(*stored_keys(cfg.policy_input), strict=False)
         assert (keys.TRUTH,) not in [(k[0],) for k in stored.keys(True, True)]
         assert keys.TRUTH in rollout["next"].keys()  # it was there to be dropped
         assert not any(
             keys.TRUTH in (k if isinstance(k, tuple) else (k,))
             for k in agent.actor.in_keys
         )
-        assert set(agent.actor.in_keys) == set(OBS_KEYS)
+        assert set(agent.actor.in_keys) == set(obs_keys(cfg))
 
 
 @pytest.mark.parametrize("per_step", [1, 2])
@@ -406,8 +406,8 @@ def test_random_steps_act_uniformly_then_the_policy_takes_over(cache, tmp_path):
     stored = _stored(run, cfg)
     assert stored.shape[0] == cfg.total_steps  # supervised: nothing filtered out
     agent = agent_for(run / "checkpoint", cfg)
-    obs = stored.select(*OBS_KEYS).clone()
-    for key in (keys.GRAY_LEFT, keys.GRAY_RIGHT):  # stored as uint8 (QuantizeGray)
+    obs = stored.select(*obs_keys(cfg)).clone()
+    for key in obs_keys(cfg)[:2]:  # the images, stored as uint8 (QuantizeGray)
         obs.set(key, obs.get(key).float() / 255.0)
     with torch.no_grad():
         again = agent.actor(obs).get(keys.ACTION)
