@@ -7,20 +7,28 @@
 #      the 0.3.0 ones go to OUT): noisy, filtered, supervised x seeds 0-2, 150,000
 #      steps, 3 x 2000 evaluation episodes each (train, test, eval), then the
 #      paper's gray detector on the same learner (noisy_gray, filtered_gray x seeds
-#      0-2). The paper's own configuration (case paper) is not rerun: its options
-#      are those of docs/results/table2/paper_s0 (tests/test_ablation.py);
+#      0-2). The filtered runs are the lever_anomaly_input runs of SWEEP (the same
+#      options: tests/test_ablation.py), linked, not rerun; the paper's own
+#      configuration (case paper) is not rerun either: its options are those of
+#      docs/results/table2/paper_s0 (tests/test_ablation.py);
 #   2. the controlled impulse study (--preset impulse: 19 runs, 52,500 steps);
 #   3. the reports, and copies of the run folders for docs/results/.
-# SWEEP and STUDY name the run folders (default runs/table2_030, runs/impulse_study),
-# OUT the copies for the docs (default docs/results/table2_030).
+# SWEEP and STUDY name the run folders (default runs/table2_anomaly, runs/impulse_study),
+# OUT the copies for the docs (default docs/results/table2_maps).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-SWEEP="${SWEEP:-runs/table2_030}"
-OUT="${OUT:-docs/results/table2_030}"
+SWEEP="${SWEEP:-runs/table2_anomaly}"
+OUT="${OUT:-docs/results/table2_maps}"
 STUDY="${STUDY:-runs/impulse_study}"
 TABLE=(--cases noisy filtered supervised --eval-sets train test eval)
 GRAY=(--cases noisy_gray filtered_gray --eval-sets train test eval)
 
+mkdir -p "$SWEEP"
+for seed in 0 1 2; do  # the default's filtered runs, made as the lever's
+    if [ -d "$SWEEP/lever_anomaly_input_s$seed" ] && [ ! -e "$SWEEP/filtered_s$seed" ]; then
+        ln -s "lever_anomaly_input_s$seed" "$SWEEP/filtered_s$seed"
+    fi
+done
 python recipes/ablation_noise.py "${TABLE[@]}" --seeds 0 --sweep-dir "$SWEEP"
 python recipes/ablation_noise.py "${TABLE[@]}" --sweep-dir "$SWEEP"
 # the paper's gray detector on the same learner, like for like (issue 24, item 6)
