@@ -20,19 +20,44 @@ def _json(path: str) -> dict:
 def _claims() -> list[tuple[str, str]]:
     """(README text, where it comes from) for every figure the README quotes."""
     out = []
-    combined = _json("table2_combined/report/report.json")["table"]
+    default = _json("table2_anomaly/report/report.json")["table"]
     out.append(
         (
             "{:.2f} ± {:.2f} px on the training objects and {:.2f} ± {:.2f} px on the "
             "test objects [the paper: 4.95 / 5.92], {:.2f} ± {:.2f} px on the "
             "evaluation-only set (3 seeds".format(
                 *(
-                    combined[s]["lever_combined"][k]
+                    default[s]["lever_anomaly_input"][k]
                     for s in ("train", "test", "eval")
                     for k in ("mean", "mean_sd")
                 )
             ),
-            "the default learner of 0.3.0: table2_combined report",
+            "the default learner of 0.3.0: table2_anomaly report",
+        )
+    )
+    combined = _json("table2_combined/report/report.json")["table"]
+    out.append(
+        (
+            "ends at {:.2f} / {:.2f} / {:.2f} px: the maps give".format(
+                *(
+                    combined[s]["lever_combined"]["mean"]
+                    for s in ("train", "test", "eval")
+                )
+            ),
+            "the gray 0.3.0 learner: table2_combined report",
+        )
+    )
+    maps = _json("table2_anomaly/vs_default/report.json")["groups"]["anomaly"]
+    out.append(
+        (
+            " / ".join(
+                "{:.2f} [{:.2f}, {:.2f}]".format(
+                    maps["ratio"][s], *maps["ratio_ci95"][s]
+                )
+                for s in ("train", "test", "eval")
+            )
+            + " of its error",
+            "the maps over the gray images, three seeds each",
         )
     )
     supervised = _json("table2_030/supervised_s0/evaluation/table.json")
@@ -238,15 +263,6 @@ def _claims() -> list[tuple[str, str]]:
                 *(default["final"][s] for s in sets),
             ),
             "levers screen at 0.3.0: the anomaly input",
-        )
-    )
-    full = _json("table2_anomaly/lever_anomaly_input_s0/evaluation/table.json")
-    out.append(
-        (
-            "seed 0 of three, {:.2f} / {:.2f} / {:.2f} px".format(
-                *(full[s]["mean"] for s in sets)
-            ),
-            "the anomaly input at the full budget, seed 0",
         )
     )
     return out
