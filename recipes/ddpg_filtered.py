@@ -181,9 +181,7 @@ def train(
         # beyond the paper: a detector that changes is checkpointed as it made the
         # collector's next observation (before this batch's updates and swaps), so
         # that a resumed env starts from the same error maps
-        checkpoint_due = (state.step + n) % cfg.checkpoint_every == 0
-        checkpoint_due = checkpoint_due or state.step + n >= cfg.total_steps
-        if changes_detector(cfg) and checkpoint_due:
+        if changes_detector(cfg) and checkpoint_due(cfg, state.step + n):
             pending_detector = detector_state(env)
         errors = batch.get(("next", *keys.FIXATION_ERROR_PX)).reshape(-1).numpy()
         logs.fixation_errors(state.step + 1, errors)
@@ -257,7 +255,7 @@ def train(
             logs.scalars(greedy(agent.actor, state.step, detector), state.step)
 
         # checkpoint (and this run's Fig. 8) every checkpoint_every steps
-        if state.step % cfg.checkpoint_every == 0 or state.step >= cfg.total_steps:
+        if checkpoint_due(cfg, state.step):
             state.save(
                 env_rng=env.base_env.episode_rng_state if env is not None else None,
                 env_scene=env.base_env.episode_scene_state if env is not None else None,
@@ -275,6 +273,11 @@ def train(
     if env is not None:
         env.close()
     return state.step >= cfg.total_steps
+
+
+def checkpoint_due(cfg: LearnerConfig, step: int) -> bool:
+    """Whether the run writes a checkpoint once it has taken ``step`` env steps."""
+    return step % cfg.checkpoint_every == 0 or step >= cfg.total_steps
 
 
 def changes_detector(cfg: LearnerConfig) -> bool:
