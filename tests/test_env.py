@@ -193,6 +193,31 @@ def test_closing_one_env_leaves_another_rendering(env):
     third.close()
 
 
+
+@pytest.mark.parametrize("collect", ["refcount", "cycle"])
+def test_an_env_dropped_unclosed_leaves_another_rendering(env, collect):
+    """An env that is never closed frees its GL resources in its own context when
+    the garbage collector takes it, whenever that is (CI once saw a training run's
+    images freeze when a previous test's unclosed env was collected during it): the
+    env that rendered last still renders what its cameras see, and its context
+    is the current one again."""
+    import gc
+
+    def moved(e):
+        e.set_joints(np.zeros(3))
+        first = e.sim.render()[0].copy()
+        e.set_joints(np.array([0.2, 0.2, 0.1]))
+        return not np.array_equal(first, e.sim.render()[0])
+
+    other = StereoFixationEnv("train", seed=1, image_size=SIZE)
+    other.reset()
+    if collect == "cycle":  # as a TorchRL env inside transforms: freed by gc only
+        other.cycle = other
+    env.reset()  # env renders last: its GL context is the current one
+    del other
+    gc.collect()
+    assert moved(env)
+
 def test_parked_objects_leave_the_empty_table(env):
     """park_objects takes the object off the table: at fixation the object covers
     part of the image (studies/object_footprint.py's measure), and after parking the

@@ -562,7 +562,10 @@ def test_an_anomaly_policy_is_evaluated_with_the_detector_it_adapted(cache, tmp_
     env = build_env(cfg, object_set="test", seed=0, training=False, detector=detector)
     assert torch.equal(detection_of(env).background.maps_0, detector["floor"][0])
     own = first_map(env)
-    plain = first_map(build_env(cfg, object_set="test", seed=0, training=False))
+    env.close()
+    env = build_env(cfg, object_set="test", seed=0, training=False)
+    plain = first_map(env)
+    env.close()
     assert not torch.equal(own, plain)
     argv = ["--preset", "tiny", "--eval-only", "--eval-episodes", "2"]
     argv += ["--video-episodes", "0", "--progress", "false", "--wandb", "false"]

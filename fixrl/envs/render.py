@@ -8,6 +8,7 @@ drawn side by side in one offscreen buffer and read back with a single
 from __future__ import annotations
 
 import os
+import weakref
 from collections.abc import Sequence
 
 import mujoco
@@ -31,6 +32,24 @@ def gl_context(width: int, height: int):
     else:
         GLContext = mujoco.GLContext  # noqa: N806
     return GLContext(width, height)
+
+
+def _free_gl(gl, context: mujoco.MjrContext) -> None:
+    """Free ``context``'s GL objects in their own GL context ``gl``, then ``gl``.
+
+    ``MjrContext.free`` deletes its objects by name in whichever context is current:
+    in another renderer's it deletes that renderer's framebuffer, whose images then
+    freeze. ``as_current`` (EGL, OSMesa) gives back the context that was current, so
+    this is safe at any moment, from the garbage collector in the middle of another
+    renderer's frame too."""
+    as_current = getattr(gl, "as_current", None)
+    if as_current is None:  # GLFW: a window's context, current where it is used
+        gl.make_current()
+        context.free()
+    else:
+        with as_current():
+            context.free()
+    gl.free()
 
 
 class MultiCameraRenderer:
@@ -69,9 +88,13 @@ class MultiCameraRenderer:
         self._viewports = [mujoco.MjrRect(i * size, 0, size, size) for i in range(n)]
         self._full = mujoco.MjrRect(0, 0, size * n, size)
         self._buffer = np.empty((size, size * n, 3), dtype=np.uint8)
+        # freed in its own context when closed or, if never closed, when collected
+        self._free = weakref.finalize(self, _free_gl, self._gl, self._context)
 
     def render(self, data: mujoco.MjData) -> list[np.ndarray]:
         """One uint8 (size, size, 3) RGB image per camera (row 0 at the top)."""
+        if not self._free.alive:
+            raise RuntimeError("this renderer is closed: build another")
         self._gl.make_current()
         for cam, viewport in zip(self._cameras, self._viewports, strict=True):
             mujoco.mjv_updateScene(
@@ -93,12 +116,7 @@ class MultiCameraRenderer:
         ]
 
     def close(self) -> None:
-        """Free this renderer's GL resources in its own context: ``MjrContext.free``
-        frees those of whichever context is current, and another renderer of the
-        process (the training env's, beside a greedy-curve env) may have rendered
-        last, whose framebuffer would go and whose images would freeze."""
-        if self._gl is not None:
-            self._gl.make_current()
-            self._context.free()
-            self._gl.free()
-            self._gl = None
+        """Free this renderer's GL resources in its own context (``_free_gl``): the
+        greedy curve's env, rebuilt at a scene change beside the training env, or an
+        env nobody closed, must not take the other's framebuffer with it."""
+        self._free()
