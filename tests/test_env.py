@@ -193,7 +193,6 @@ def test_closing_one_env_leaves_another_rendering(env):
     third.close()
 
 
-
 @pytest.mark.parametrize("collect", ["refcount", "cycle"])
 def test_an_env_dropped_unclosed_leaves_another_rendering(env, collect):
     """An env that is never closed frees its GL resources in its own context when
@@ -217,6 +216,7 @@ def test_an_env_dropped_unclosed_leaves_another_rendering(env, collect):
     del other
     gc.collect()
     assert moved(env)
+
 
 def test_parked_objects_leave_the_empty_table(env):
     """park_objects takes the object off the table: at fixation the object covers
