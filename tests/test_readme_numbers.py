@@ -220,6 +220,21 @@ def _claims() -> list[tuple[str, str]]:
             "SB3 side by side, the levers at three seeds",
         )
     )
+    maps = _json("sb3/fixrl_10k_maps/report.json")["cases"]["default"]
+    out.append(
+        (
+            "the default ends at {:.2f} / {:.2f} px over three seeds, "
+            "{:.2f} [{:.2f}, {:.2f}] / {:.2f} [{:.2f}, {:.2f}] of SAC's error".format(
+                maps["train"]["mean"],
+                maps["test"]["mean"],
+                maps["train"]["ratio_to_reference"],
+                *maps["train"]["ratio_ci"],
+                maps["test"]["ratio_to_reference"],
+                *maps["test"]["ratio_ci"],
+            ),
+            "SB3 side by side, the error-map default at three seeds",
+        )
+    )
     full = _json("changing_scene/light_full/report.json")["arms"]
     adaptive, frozen = full["adaptive"], full["frozen"]
     ratio = adaptive["ratio_to_reference"]
