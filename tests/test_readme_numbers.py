@@ -208,6 +208,21 @@ def _claims() -> list[tuple[str, str]]:
             "bench_train --case lever_combined, the measured table",
         )
     )
+    vs020 = _json("bench_train_default_vs_020.json")
+    out.append(
+        (
+            "async {:.2f}× ({:.1f} against {:.1f} it/s), sync {:.2f}×: the batch of 32 "
+            "doubles an update ({:.1f} against {:.1f} ms)".format(
+                vs020["speedup_async"],
+                vs020["recipe_async_iter_per_s"],
+                vs020["baseline_async_iter_per_s"],
+                vs020["speedup_sync"],
+                vs020["update_ms"]["recipe_async"],
+                vs020["update_ms"]["baseline_async"],
+            ),
+            "bench_train --baseline-root 8e14e6b, the measured table",
+        )
+    )
     sb3 = _json("sb3/fixrl_10k_levers/report.json")["cases"]["wn_batch32"]
     out.append(
         (
