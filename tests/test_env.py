@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import gc
+import os
 import xml.etree.ElementTree as ET
 
 import mujoco
@@ -171,17 +173,18 @@ def test_empty_table_has_no_object():
     assert td[keys.PIXELS_LEFT].float().std() > 5.0
 
 
+def moved(e: StereoFixationEnv) -> bool:
+    """The env's left image changes when its joints move (a frozen one does not)."""
+    e.set_joints(np.zeros(3))
+    first = e.sim.render()[0].copy()
+    e.set_joints(np.array([0.2, 0.2, 0.1]))
+    return not np.array_equal(first, e.sim.render()[0])
+
+
 def test_closing_one_env_leaves_another_rendering(env):
     """An env closed beside another (the greedy curve's, rebuilt at a scene change,
     beside the training env) frees its own GL resources only: the other still
     renders what its cameras see (before the fix its images froze)."""
-
-    def moved(e):
-        e.set_joints(np.zeros(3))
-        first = e.sim.render()[0].copy()
-        e.set_joints(np.array([0.2, 0.2, 0.1]))
-        return not np.array_equal(first, e.sim.render()[0])
-
     other = StereoFixationEnv("train", seed=1, image_size=SIZE)
     other.reset()
     env.reset()  # env renders last: its GL context is the current one
@@ -199,15 +202,7 @@ def test_an_env_dropped_unclosed_leaves_another_rendering(env, collect):
     the garbage collector takes it, whenever that is (CI once saw a training run's
     images freeze when a previous test's unclosed env was collected during it): the
     env that rendered last still renders what its cameras see, and its context
-    is the current one again."""
-    import gc
-
-    def moved(e):
-        e.set_joints(np.zeros(3))
-        first = e.sim.render()[0].copy()
-        e.set_joints(np.array([0.2, 0.2, 0.1]))
-        return not np.array_equal(first, e.sim.render()[0])
-
+    is the current one again (EGL)."""
     other = StereoFixationEnv("train", seed=1, image_size=SIZE)
     other.reset()
     if collect == "cycle":  # as a TorchRL env inside transforms: freed by gc only
@@ -215,6 +210,11 @@ def test_an_env_dropped_unclosed_leaves_another_rendering(env, collect):
     env.reset()  # env renders last: its GL context is the current one
     del other
     gc.collect()
+    if os.environ.get("MUJOCO_GL") == "egl":
+        from mujoco.egl import EGL
+
+        current = EGL.eglGetCurrentContext()
+        assert current and current.address == env.sim._renderer._gl._context.address
     assert moved(env)
 
 
