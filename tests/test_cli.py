@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import pytest
+import torch
 from conftest import ROOT
 
 from fixrl.cli import POSITIONAL, parse
@@ -94,6 +95,14 @@ def test_a_benchmark_command_line(capsys):
     assert train.case_overrides("lever_anomaly_input") == {}  # the default
     assert train.case_overrides("filtered") == {}
     assert "--case" in _refused(capsys, train.case_overrides, "lever_nope")
+    update = _load_script("benchmarks/bench_update.py")  # fp32 as the recipe, bf16
+    layer, x = torch.nn.Linear(4, 2), torch.ones(3, 4)
+    with update.precision("fp32"):
+        assert layer(x).dtype == torch.float32
+    with update.precision("bf16"):
+        assert layer(x).dtype == torch.bfloat16
+    read = lambda argv: parse(update.Options, argv)  # noqa: E731
+    assert "--updates" in _refused(capsys, read, ["--updates", "0"])
 
 
 def test_the_show_command_line(capsys):
