@@ -195,7 +195,13 @@ def _claims() -> list[tuple[str, str]]:
         (f"greedy at or below 5 px from {stays.pop():,} steps", "table2_combined")
     )
     speed = _json("bench_train_lever_combined.json")["case_speed_async"]
-    out.append((f"it trains {speed:.2f}× as fast", "bench_train --case"))
+    out.append(
+        (f"{speed:.2f}× in an earlier bench in one checkout", "bench_train --case")
+    )
+    vs = _json("bench_train_default_vs_020.json")["speedup_async"]
+    out.append(
+        (f"today's default trains at {vs:.2f}× its", "bench_train --baseline-root")
+    )
     bench = _json("bench_train_lever_combined.json")
     out.append(
         (
