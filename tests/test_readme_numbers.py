@@ -194,25 +194,9 @@ def _claims() -> list[tuple[str, str]]:
     out.append(
         (f"greedy at or below 5 px from {stays.pop():,} steps", "table2_combined")
     )
-    speed = _json("bench_train_lever_combined.json")["case_speed_async"]
-    out.append(
-        (f"{speed:.2f}× in an earlier bench in one checkout", "bench_train --case")
-    )
     vs = _json("bench_train_default_vs_020.json")["speedup_async"]
     out.append(
         (f"today's default trains at {vs:.2f}× its", "bench_train --baseline-root")
-    )
-    bench = _json("bench_train_lever_combined.json")
-    out.append(
-        (
-            "async {:.2f}× ({:.1f} against {:.1f} it/s), sync {:.2f}×".format(
-                bench["case_speed_async"],
-                bench["case_async_iter_per_s"],
-                bench["recipe_async_iter_per_s"],
-                bench["case_speed_sync"],
-            ),
-            "bench_train --case lever_combined, the measured table",
-        )
     )
     vs020 = _json("bench_train_default_vs_020.json")
     out.append(
@@ -227,18 +211,6 @@ def _claims() -> list[tuple[str, str]]:
                 vs020["update_ms"]["baseline_async"],
             ),
             "bench_train --baseline-root 8e14e6b, the measured table",
-        )
-    )
-    sb3 = _json("sb3/fixrl_10k_levers/report.json")["cases"]["wn_batch32"]
-    out.append(
-        (
-            "{:.2f} / {:.2f} px over three seeds, {:.2f}× / {:.2f}× SAC's".format(
-                sb3["train"]["mean"],
-                sb3["test"]["mean"],
-                sb3["train"]["ratio_to_reference"],
-                sb3["test"]["ratio_to_reference"],
-            ),
-            "SB3 side by side, the levers at three seeds",
         )
     )
     maps = _json("sb3/fixrl_10k_maps/report.json")["cases"]["default"]
@@ -276,31 +248,6 @@ def _claims() -> list[tuple[str, str]]:
             "light change at the full budget: frozen",
         ),
     ]
-    levers = _json("levers/screen_s0/report.json")["cases"]
-    base = levers["filtered"]
-    out += [
-        (
-            f"ends at {base['final']['eval']:.2f} px on the evaluation-only objects",
-            "levers screen: default, eval set",
-        ),
-        (
-            f"against {base['final']['test']:.2f} px on the test set",
-            "levers screen: default, test set",
-        ),
-    ]
-    screen = _json("levers_030/report.json")["cases"]
-    anomaly, default = screen["lever_anomaly_input"], screen["filtered"]
-    sets = ("train", "test", "eval")
-    out.append(
-        (
-            "ends at {:.2f} / {:.2f} / {:.2f} px against the default's {:.2f} / "
-            "{:.2f} / {:.2f}".format(
-                *(anomaly["final"][s] for s in sets),
-                *(default["final"][s] for s in sets),
-            ),
-            "levers screen at 0.3.0: the anomaly input",
-        )
-    )
     return out
 
 
