@@ -66,11 +66,8 @@ def main(cfg: AblationConfig) -> dict:
 
     # 4. copy the finished runs' report inputs and logs, e.g. into docs/results/
     if cfg.export_dir:
-        for run in runs:
-            if (
-                RunFolder(run.run_dir).finished()
-                and run.run_dir.parent != Path(cfg.export_dir).resolve()
-            ):
+        for run in runs:  # a run that is its own copy (or linked to it) stays
+            if RunFolder(run.run_dir).finished():
                 export_run(run.run_dir, Path(cfg.export_dir))
     print(
         f"[ablation] report: {report_dir / 'report.md'}"

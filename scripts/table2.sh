@@ -12,7 +12,8 @@
 #      configuration (case paper) is not rerun either: its options are those of
 #      docs/results/table2/paper_s0 (tests/test_ablation.py);
 #   2. the controlled impulse study (--preset impulse: 19 runs, 52,500 steps);
-#   3. the reports, and copies of the run folders for docs/results/.
+#   3. the reports, and copies of the run folders for docs/results/ (a run linked
+#      from there is not copied onto itself).
 # SWEEP and STUDY name the run folders (default runs/table2_anomaly, runs/impulse_study),
 # OUT the copies for the docs (default docs/results/table2_maps).
 set -euo pipefail
@@ -24,10 +25,19 @@ TABLE=(--cases noisy filtered supervised --eval-sets train test eval)
 GRAY=(--cases noisy_gray filtered_gray --eval-sets train test eval)
 
 mkdir -p "$SWEEP"
-for seed in 0 1 2; do  # the default's filtered runs, made as the lever's
+# In a new checkout the finished runs are only in docs/results/: link their committed
+# copies into the sweep, which then skips them (a copy has no checkpoint, so the sweep
+# refuses to re-evaluate one rather than retrain it). OUT/filtered_s<seed> are
+# committed links to the lever's runs (docs/results/table2_anomaly/).
+for seed in 0 1 2; do
     if [ -d "$SWEEP/lever_anomaly_input_s$seed" ] && [ ! -e "$SWEEP/filtered_s$seed" ]; then
-        ln -s "lever_anomaly_input_s$seed" "$SWEEP/filtered_s$seed"
+        ln -s "lever_anomaly_input_s$seed" "$SWEEP/filtered_s$seed"  # made as the lever's
     fi
+    for case in noisy filtered supervised noisy_gray filtered_gray; do
+        if [ -d "$OUT/${case}_s$seed" ] && [ ! -e "$SWEEP/${case}_s$seed" ]; then
+            ln -s "$(realpath "$OUT/${case}_s$seed")" "$SWEEP/${case}_s$seed"
+        fi
+    done
 done
 python recipes/ablation_noise.py "${TABLE[@]}" --seeds 0 --sweep-dir "$SWEEP"
 python recipes/ablation_noise.py "${TABLE[@]}" --sweep-dir "$SWEEP"

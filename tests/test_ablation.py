@@ -416,6 +416,37 @@ def test_export_copies_what_the_report_reads(sweep, tmp_path):
         ablation_report.export_run(tmp_path / "empty", tmp_path / "out")
 
 
+def test_a_linked_copy_is_reported_and_exported_under_its_link(sweep, tmp_path):
+    """A committed copy linked into a sweep (scripts/table2.sh) is a finished run under
+    the link's name, is never retrained or re-evaluated in place, and exporting a run
+    onto itself or onto a link to it copies nothing."""
+    root, _ = sweep
+    copy = ablation_report.export_run(root / f"{CASES[0]}_s0", tmp_path / "docs")
+    other = tmp_path / "sweep"
+    other.mkdir()
+    (other / f"{CASES[1]}_s0").symlink_to(copy)  # another case's run, linked
+    cfg = tiny(other, cases=(CASES[1],), seeds=(0,))
+    argv = ablation.learner_argv(tiny(root), CASES[0], 0, copy)
+    expected = json.loads(json.dumps(parse_learner_args(argv).__dict__))
+    # the linked copy's options are CASES[0]'s: the sweep's own check refuses them
+    with pytest.raises(ValueError, match="other options"):
+        ablation.plan(cfg)
+    (run,) = ablation.plan(tiny(other, cases=(CASES[1],), seeds=(0,), report_only=True))
+    assert run.run_dir.name == f"{CASES[1]}_s0" and run.action == "done"
+    # an exported copy has no checkpoint: a changed evaluation is refused, not rerun
+    assert ablation.run_action(copy, expected) == "done"
+    with pytest.raises(ValueError, match="without its checkpoint"):
+        ablation.run_action(copy, {**expected, "eval_episodes": 9})
+    before = _mtimes(tmp_path / "docs")
+    assert ablation_report.export_run(copy, copy.parent) == copy
+    linked = other / f"{CASES[1]}_s0"
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / linked.name).symlink_to(copy)
+    assert ablation_report.export_run(linked, out) == out / linked.name
+    assert _mtimes(tmp_path / "docs") == before and (out / linked.name).is_symlink()
+
+
 def test_case_seeds_give_one_case_its_own_seeds(tmp_path):
     """--case-seeds paper=0: the paper's configuration at one seed beside 3-seed cases;
     a malformed entry names the form."""

@@ -191,6 +191,16 @@ def run_action(run_dir: Path, expected: dict) -> str:
         return "done"
     if run.has_checkpoint():
         return "resume"  # also re-evaluates a finished run whose evaluation changed
+    if run.finished():  # an exported copy: "new" would retrain it in place
+        diff = ", ".join(
+            f"{k}: {saved.get(k)!r} -> {expected[k]!r}" for k in sorted(changed)
+        )
+        raise ValueError(
+            f"{run_dir} is a finished run without its checkpoint (an exported copy) "
+            f"and its evaluation differs ({diff}): it cannot be re-evaluated; run "
+            "the sweep with the options it was evaluated with, or use another "
+            "--sweep-dir"
+        )
     return "new"
 
 
@@ -228,7 +238,9 @@ def plan(cfg: AblationConfig) -> list[Run]:
     runs = []
     for case in cfg.cases:
         for seed in seeds_of(cfg, case):
-            run_dir = (Path(cfg.sweep_dir) / f"{case}_s{seed}").resolve()
+            # absolute, links kept: a linked run (a committed copy, another case's
+            # run) keeps its <case>_s<seed> name in the report and the export
+            run_dir = Path(cfg.sweep_dir).absolute() / f"{case}_s{seed}"
             argv = learner_argv(cfg, case, seed, run_dir)
             learner = parse_learner_args(argv)  # bad learner options fail here
             expected = json.loads(json.dumps(asdict(learner)))

@@ -93,6 +93,8 @@ def export_run(run_dir: Path, dest: Path) -> Path:
     if not finished(run_dir):
         raise ValueError(f"{run_dir} has no finished evaluation: nothing to export")
     out = dest / run_dir.name
+    if out.exists() and out.resolve() == run_dir.resolve():
+        return out  # already there: the sweep reads the copy itself, or a link to it
     out.mkdir(parents=True, exist_ok=True)
     for name in EXPORTED:
         if (run_dir / name).exists():
