@@ -118,7 +118,8 @@ class StereoFixationTask(gymnasium.Env):
         render_mode: ``None`` or ``"rgb_array"``.
         detector_input: what the weak reward's detector reads, ``"gray"`` (the
             paper's) or ``"rgb"``; forwarded to the autoencoders' loading.
-        detector_center: ``"kde"`` (the paper's argmax, refined) or ``"blob"``.
+        detector_center: ``"kde"`` (the paper's argmax, refined), ``"blob"`` or
+            ``"silhouette"`` (``fixrl.transforms.centre``).
         detector_floor: detect above the empty scene's per-pose error (the cached
             ``BackgroundErrors`` of the scene's autoencoders). The recipe's default
             detector is ``detector_input="rgb", detector_center="blob",

@@ -20,7 +20,7 @@ from fixrl.transforms import (
     DownsampleGray,
     FixationReward,
 )
-from fixrl.transforms.centre import blob_centroid
+from fixrl.transforms.centre import blob_centroid, silhouette_centroid
 from fixrl.transforms.grayscale import to_small
 
 IMAGE, SMALL = 100, 25  # a tiny scene: 100 px renders, 25 x 25 detector maps
@@ -68,6 +68,72 @@ def test_blob_centroid_checks_its_arguments():
         blob_centroid(_ring_map(), torch.zeros(2), rel_threshold=0.0)
     with pytest.raises(ValueError, match="seeds"):
         blob_centroid(_ring_map(), torch.zeros(3))
+
+
+def _two_tone_disc(weak=0.5, centre=(25.0, 25.0), radius=8.0, size=50, noise=0.0):
+    """A disc whose upper half differs strongly from the table (error 1) and whose
+    lower half weakly (``weak``), as a lit white sphere above its shaded side, on a
+    background of uniform noise in [0, noise)."""
+    rows, cols = np.mgrid[0:size, 0:size] + 0.5
+    inside = np.hypot(cols - centre[0], rows - centre[1]) <= radius
+    emap = np.random.default_rng(0).uniform(0, noise, (size, size)) if noise else 0
+    emap = np.where(inside, np.where(rows < centre[1], 1.0, weak), emap)
+    return torch.tensor(emap, dtype=torch.float32)
+
+
+def test_silhouette_centroid_is_not_pulled_by_the_objects_contrast():
+    """On a disc lit above and shaded below, the blob estimate is pulled into the lit
+    half; the silhouette estimate is at the disc's centre while the shaded half's
+    error is above the weights' cap (0.5 x peak), and much nearer to it than the
+    blob's when that half is below the blob's threshold; over background noise too.
+    On a ring it still finds the centre."""
+    seed, centre = torch.tensor([25.5, 21.5]), torch.tensor([25.0, 25.0])
+    for noise in (0.0, 0.08):
+        half = _two_tone_disc(weak=0.5, noise=noise)
+        assert (blob_centroid(half, seed) - centre).norm() > 1.0
+        assert silhouette_centroid(half, seed).tolist() == pytest.approx(
+            centre.tolist(), abs=0.3
+        )
+        faint = _two_tone_disc(weak=0.2, noise=noise)  # below 0.3 x peak
+        blob = (blob_centroid(faint, seed) - centre).norm()
+        silhouette = (silhouette_centroid(faint, seed) - centre).norm()
+        assert blob > 3.0 and silhouette < blob - 1.5, (noise, blob, silhouette)
+    ring = silhouette_centroid(_ring_map(), torch.tensor([26.5, 30.5]))
+    assert ring.tolist() == pytest.approx([20.0, 30.0], abs=0.05)
+    # where the background's noise is as strong as the faint half, neither is grown
+    # into: the estimate stays on the lit half, as the blob's
+    loud = _two_tone_disc(weak=0.2, noise=0.12)
+    assert silhouette_centroid(loud, seed).tolist() == pytest.approx(
+        blob_centroid(loud, seed).tolist(), abs=0.3
+    )
+    assert blob_centroid(loud, seed)[1] < 22.0
+
+
+def test_silhouette_centroid_through_the_transform_and_its_arguments():
+    """center='silhouette' reaches the estimate (full-frame pixels); bad parameters
+    name the value."""
+
+    class Zero(torch.nn.Module):
+        config = AutoencoderConfig(image_size=50)
+
+        def forward(self, x):
+            return torch.zeros_like(x)
+
+    disc = _two_tone_disc().unsqueeze(0)
+    td = TensorDict({keys.GRAY_LEFT: disc, keys.GRAY_RIGHT: disc.clone()}, [])
+    out = AnomalyDetection([Zero(), Zero()], center="silhouette", stacked=False)(td)
+    assert out[keys.DETECTION_LEFT].tolist() == pytest.approx([100.0, 100.0], abs=1.2)
+    for kwargs, name in (
+        ({"low": 0.0}, "low"),
+        ({"cap": 1.5}, "cap"),
+        ({"noise_factor": -1.0}, "noise_factor"),
+        ({"ring": 1.5}, "ring"),
+        ({"rel_threshold": 0.0}, "rel_threshold"),
+    ):
+        with pytest.raises(ValueError, match=name):
+            silhouette_centroid(_ring_map(), torch.zeros(2), **kwargs)
+    with pytest.raises(ValueError, match="center must be one of"):
+        AnomalyDetection([Zero(), Zero()], center="silhuette")
 
 
 def _tiny_pretrain(cache, mode: str) -> dict:
@@ -378,5 +444,7 @@ def test_all_zero_map_gives_a_finite_detection():
     pos = kde_detect(zero, refine_steps=3, refine_bandwidth=3.0)
     assert torch.isfinite(pos).all()
     assert torch.isfinite(blob_centroid(zero, pos)).all()
+    assert torch.isfinite(silhouette_centroid(zero, pos)).all()
     nan_seed = blob_centroid(_ring_map(), torch.tensor([float("nan"), 1.0]))
     assert torch.isnan(nan_seed[0])
+    assert torch.isnan(silhouette_centroid(_ring_map(), nan_seed)[0])

@@ -338,6 +338,9 @@ LEARNER_CASES = {
     "weak, gray detector": dict(
         reward="filtered", detector_input="gray", detector_center="kde"
     ),
+    "weak, silhouette centre": dict(
+        reward="filtered", detector_input="gray", detector_center="silhouette"
+    ),
     "exact detection, impulses, median": dict(
         reward="noisy", detection="exact", impulse_rate=0.3, reward_median_window=3
     ),

@@ -127,8 +127,10 @@ class LearnerConfig:
     SII-C1a); docs/reward.md. The policy reads gray images either way."""
     detector_center: DetectorCenter = "blob"
     """The detection P_O: 'blob' (the error-weighted centroid of the blob around the
-    KDE argmax: the object's centre also where its surface is not, e.g. a torus) or
-    'kde' (the refined argmax of eqs. 5-6)."""
+    KDE argmax: the object's centre also where its surface is not, e.g. a torus),
+    'kde' (the refined argmax of eqs. 5-6) or, beyond them, 'silhouette' (the blob
+    grown to the background's level with saturating weights, so that the object's
+    colour contrast does not pull its centre; ``fixrl.transforms.centre``)."""
     detector_floor: bool = True
     """Beyond the paper: detect on the error above the empty scene's own error at
     the camera's pose (``BackgroundErrors``), which removes the table edges, legs and

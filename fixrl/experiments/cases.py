@@ -238,6 +238,15 @@ LEVER_CASES = {
         "--policy-input",
         "gray_anomaly",
     ),
+    # the detector's centre from the object's silhouette, not its colour contrast
+    # (docs/results/detection/silhouette/): the weak reward's biases, e.g. the white
+    # sphere's and the yellow cylinder's, bound the filtered policy's precision
+    "lever_silhouette": (
+        "--reward",
+        "filtered",
+        "--detector-center",
+        "silhouette",
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate

@@ -18,8 +18,9 @@ transform refines P_k by a few mean-shift steps over the same weighted points, a
 sub-pixel position instead of the argmax cell's centre; ``center="blob"`` replaces it
 by the error-weighted centroid of the connected blob around P_k (``fixrl.transforms.
 centre``), the projection of the object's centre also where its surface is not (a
-torus). Both cameras' autoencoders run in one batched call (``StackedAutoencoders``)
-when they share a config. See docs/reward.md.
+torus); ``center="silhouette"`` by the centroid of the object's silhouette, which the
+object's colour contrast does not pull. Both cameras' autoencoders run in one batched
+call (``StackedAutoencoders``) when they share a config. See docs/reward.md.
 """
 
 from __future__ import annotations
@@ -37,7 +38,12 @@ from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.models.stacked import StackedAutoencoders
 from fixrl.transforms._observation import ObservationTransform
 from fixrl.transforms.background import BackgroundErrors
-from fixrl.transforms.centre import BLOB_THRESHOLD, blob_centroid, peak_error
+from fixrl.transforms.centre import (
+    BLOB_THRESHOLD,
+    blob_centroid,
+    peak_error,
+    silhouette_centroid,
+)
 from fixrl.transforms.kde import N_TOP, kde_detect
 
 __all__ = ["AnomalyDetection", "channel_error", "kde_detect"]
@@ -45,9 +51,10 @@ __all__ = ["AnomalyDetection", "channel_error", "kde_detect"]
 REFINE_STEPS = 3  # mean-shift steps after the argmax (0: eq. 6 literally)
 REFINE_BANDWIDTH = 3.0  # their kernel sd, gray-map pixels
 STACKED_MAX_BATCH = 16  # per-camera batch up to which the stacked forward is used
-# P_O: refined KDE argmax (eq. 6), or the blob's centroid
-DetectorCenter = Literal["kde", "blob"]
+# P_O: refined KDE argmax (eq. 6), the blob's centroid, or its silhouette's
+DetectorCenter = Literal["kde", "blob", "silhouette"]
 CENTERS: tuple[str, ...] = get_args(DetectorCenter)
+CENTROIDS = {"blob": blob_centroid, "silhouette": silhouette_centroid}
 
 
 class AnomalyDetection(ObservationTransform):
@@ -76,9 +83,10 @@ class AnomalyDetection(ObservationTransform):
         refine_steps: mean-shift steps from the argmax P_k (``kde_detect``), a
             sub-pixel refinement beyond eq. 6; 0 is the paper's bare argmax.
         refine_bandwidth: sd of the refinement's Gaussian, gray-map pixels.
-        center: ``"kde"`` (the refined argmax of eqs. 5-6) or ``"blob"`` (the
+        center: ``"kde"`` (the refined argmax of eqs. 5-6), ``"blob"`` (the
             error-weighted centroid of the connected region around it,
-            ``blob_centroid``).
+            ``blob_centroid``) or ``"silhouette"`` (that region grown to the
+            background's level, saturating weights: ``silhouette_centroid``).
         blob_threshold: the blob's threshold as a share of its peak error.
         peak_keys: if given, also write there each camera's peak error (the largest
             error within one map pixel of the KDE argmax), a confidence signal.
@@ -199,8 +207,10 @@ class AnomalyDetection(ObservationTransform):
             refine_bandwidth=self.refine_bandwidth,
         )
         peak = peak_error(error, position) if self.peak_keys else None
-        if self.center == "blob":
-            position = blob_centroid(error, position, rel_threshold=self.blob_threshold)
+        if self.center in CENTROIDS:
+            position = CENTROIDS[self.center](
+                error, position, rel_threshold=self.blob_threshold
+            )
         return position * (self.frame_size / error.shape[-1]), peak
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:

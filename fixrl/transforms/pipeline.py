@@ -25,7 +25,7 @@ from torchrl.envs import Transform
 
 from fixrl import keys
 from fixrl.constants import GRAY_SIZE
-from fixrl.transforms.anomaly import AnomalyDetection
+from fixrl.transforms.anomaly import AnomalyDetection, DetectorCenter
 from fixrl.transforms.detection_change import CAMERA_JOINTS, DetectionChange
 from fixrl.transforms.grayscale import DownsampleColor, DownsampleGray
 from fixrl.transforms.impulse_noise import ImpulseNoise
@@ -41,7 +41,7 @@ class RewardSpec:
     detection: Literal["autoencoder", "exact"] = "autoencoder"
     """The weak reward's P_O: the autoencoders' detection, or the true projection."""
     detector_input: Literal["gray", "rgb"] = "gray"
-    detector_center: Literal["kde", "blob"] = "kde"
+    detector_center: DetectorCenter = "kde"
     impulse_rate: float = 0.0
     """Per camera, the share of steps whose detection is an impulse (0: none)."""
     impulse_run_length: int = 1
