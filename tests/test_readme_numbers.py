@@ -155,6 +155,23 @@ def _claims() -> list[tuple[str, str]]:
             "detection study",
         )
     )
+    silhouette = _json("detection/silhouette/all/study.json")["variants"]
+    blob, outline = (
+        silhouette[f"rgb-{c}-floor"]["near"] for c in ("blob", "silhouette")
+    )
+    out.append(
+        (
+            "{:.2f} against {:.2f} px, the white sphere {:.2f} against {:.2f} "
+            "px".format(
+                *(v["all"]["median_px"] for v in (outline, blob)),
+                *(
+                    v["per_object"]["white_sphere"]["median_px"]
+                    for v in (outline, blob)
+                ),
+            ),
+            "the silhouette's detection study",
+        )
+    )
     clutter = _json("clutter/comparison.json")["rgb-blob-floor"]
     worst = clutter["objects"][clutter["worst"]]
     out.append(
