@@ -179,10 +179,10 @@ def run_action(run_dir: Path, expected: dict) -> str:
     changed = {
         k for k in expected if k not in RUNTIME_OPTIONS and saved.get(k) != expected[k]
     }
+    diff = ", ".join(
+        f"{k}: {saved.get(k)!r} -> {expected[k]!r}" for k in sorted(changed)
+    )
     if changed - EVAL_OPTIONS:
-        diff = ", ".join(
-            f"{k}: {saved.get(k)!r} -> {expected[k]!r}" for k in sorted(changed)
-        )
         raise ValueError(
             f"{run_dir} was run with other options ({diff}); use another "
             "--sweep-dir or delete that run folder"
@@ -192,9 +192,6 @@ def run_action(run_dir: Path, expected: dict) -> str:
     if run.has_checkpoint():
         return "resume"  # also re-evaluates a finished run whose evaluation changed
     if run.finished():  # an exported copy: "new" would retrain it in place
-        diff = ", ".join(
-            f"{k}: {saved.get(k)!r} -> {expected[k]!r}" for k in sorted(changed)
-        )
         raise ValueError(
             f"{run_dir} is a finished run without its checkpoint (an exported copy) "
             f"and its evaluation differs ({diff}): it cannot be re-evaluated; run "

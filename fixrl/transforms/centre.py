@@ -165,8 +165,11 @@ def silhouette_centroid(
         if background.size:  # its 95th percentile (the order statistic: 14x faster)
             k = int(SILHOUETTE_QUANTILE * (background.size - 1))
             level = float(np.partition(background, k)[k])
-        grow = min(max(low * peak, noise_factor * level), rel_threshold * peak)
-        region = _component(emap >= grow, r, c)
+        grow = max(low * peak, noise_factor * level)
+        # at or above the blob's own threshold, the region is the blob itself
+        region = (
+            mask if grow >= rel_threshold * peak else _component(emap >= grow, r, c)
+        )
         return _weighted_mean(np.minimum(emap, cap * peak), region, rows, cols)
 
     return _centroids(error_map, seeds, rel_threshold, estimate)
