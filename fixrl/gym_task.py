@@ -74,6 +74,7 @@ from fixrl.pretrain import (
     load_or_pretrain_autoencoders,
 )
 from fixrl.pretrain.data import GRID
+from fixrl.pretrain.occluders import MIN_OCCLUDER_SIZE, OCCLUDER_SIZE
 from fixrl.transforms import GPOutlierFilter
 from fixrl.transforms.gp_filter import N_GP
 from fixrl.transforms.grayscale import DETECTOR_INPUTS
@@ -128,6 +129,10 @@ class StereoFixationTask(gymnasium.Env):
         cache: fixrl cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``).
         ae_grid, ae_epochs: pretraining grid side and epochs when the autoencoders
             must be pretrained first (``None``: the pretraining default).
+        ae_occluders, ae_occluder_size: beyond the paper, read the denoising
+            autoencoders pretrained with that share of occluded inputs and that
+            largest occluder (the learner's options of the same names; 0: the
+            paper's).
         gp_filter: judge transitions with the GP filter (weak reward only).
         n_gp: N_gp, transitions before the GP is fitted (Table I: 1000).
         filter_per_camera: regress each camera's Delta Det on its own joints' step
@@ -169,6 +174,8 @@ class StereoFixationTask(gymnasium.Env):
         cache: str | Path | None = None,
         ae_grid: int = GRID,
         ae_epochs: int | None = None,
+        ae_occluders: float = 0.0,
+        ae_occluder_size: float = OCCLUDER_SIZE,
         gp_filter: bool = True,
         n_gp: int = N_GP,
         filter_per_camera: bool = True,
@@ -196,6 +203,12 @@ class StereoFixationTask(gymnasium.Env):
             ("max_step_rad", max_step_rad, Annotated[float, Range(0, np.pi, True)]),
             ("ae_grid", ae_grid, Annotated[int, Range(2)]),
             ("ae_epochs", ae_epochs, PositiveInt | None),
+            ("ae_occluders", ae_occluders, Annotated[float, Range(0, 1)]),
+            (
+                "ae_occluder_size",
+                ae_occluder_size,
+                Annotated[float, Range(MIN_OCCLUDER_SIZE, 1)],
+            ),
             ("n_gp", n_gp, PositiveInt),
             ("detection", detection, Literal["autoencoder", "exact"]),
             ("impulse_rate", impulse_rate, Annotated[float, Range(0, 1, False, True)]),
@@ -220,18 +233,23 @@ class StereoFixationTask(gymnasium.Env):
             object_scales=tuple(object_scales),
         )
         self.sim, self.config = base.sim, base.config
+        variant = dict(
+            detector_input=detector_input,
+            occluders=ae_occluders,
+            occluder_size=ae_occluder_size,
+        )
         if reward == "weak" and detection == "autoencoder" and autoencoders is None:
             autoencoders = load_or_pretrain_autoencoders(
                 base.sim.scene_hash(),
                 image_size,
-                detector_input=detector_input,
+                **variant,
                 cache=cache,
                 ae_grid=ae_grid,
                 ae_epochs=ae_epochs,
                 scene=base.sim.scene,
             )
         background = (
-            load_background(base.sim.scene_hash(), cache, detector_input=detector_input)
+            load_background(base.sim.scene_hash(), cache, **variant)
             if reward == "weak" and detection == "autoencoder" and detector_floor
             else None
         )

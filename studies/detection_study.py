@@ -6,10 +6,11 @@ peak tells a seen object from an empty view (a confidence signal).
 
     python studies/detection_study.py [--inputs gray rgb] [--centers kde blob] \
         [--placements 30] [--episodes 40] [--empty-views 400] [--seed 0] \
-        [--out docs/results/detection]
+        [--occluders 0 0.5] [--out docs/results/detection]
 
 Needs the pretrained autoencoders of each input (``python -m fixrl.pretrain`` and
-``python -m fixrl.pretrain --detector-input rgb``). Every variant sees the same
+``python -m fixrl.pretrain --detector-input rgb``; with ``--occluders``, the
+denoising ones too, ``... --occluders 0.5``). Every variant sees the same
 renders. Three sets of camera views:
 
 - near fixation: per object of the training and test sets (or of ``--object-set``),
@@ -55,16 +56,20 @@ CAMS = ("left", "right")
 
 
 def make_detectors(
-    scene: str, inputs, centers, floors, cache
+    scene: str, inputs, centers, floors, cache, occluders=(0.0,)
 ) -> dict[str, AnomalyDetection]:
-    """One ``AnomalyDetection`` per (input, centre, floor), each with its own keys."""
+    """One ``AnomalyDetection`` per (input, centre, floor, occluders), each with its
+    own keys; the denoising autoencoders' variants end in ``-occluders<share>``."""
     out = {}
-    for mode, center, floor in itertools.product(inputs, centers, floors):
+    grid = itertools.product(inputs, centers, floors, occluders)
+    for mode, center, floor, share in grid:
         name = f"{mode}-{center}" + ("-floor" if floor == "on" else "")
+        name += f"-occluders{share:g}" if share else ""
         out[name] = load_detector(
             scene,
             cache,
             detector_input=mode,
+            occluders=share,
             center=center,
             floor=floor == "on",
             out_keys=[("det", name, c) for c in CAMS],
@@ -289,6 +294,10 @@ class Options(SceneConfig):
     """The objects placed: 'all' (the training and the test set, reported
     apart), or one set: 'train', 'test', 'eval' (evaluation only) or an object-set
     JSON file (``fixrl.envs.objects``)."""
+    occluders: Annotated[tuple[float, ...], NON_EMPTY] = (0.0,)
+    """The autoencoders compared, by the share of occluded inputs they were
+    pretrained with: 0 the paper's, above 0 the denoising ones (``python -m
+    fixrl.pretrain --occluders``)."""
     cache: str | None = None
     """fixrl cache with the autoencoders (None: $FIXRL_CACHE or ~/.cache/fixrl)."""
     out: str = "docs/results/detection"
@@ -302,7 +311,9 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     scene = SceneConfig(**{name: getattr(a, name) for name in SCENE_FIELDS})
     sim = StereoHeadSim(a.object_set, scene=scene)
-    detectors = make_detectors(sim.scene_hash(), a.inputs, a.centers, a.floors, a.cache)
+    detectors = make_detectors(
+        sim.scene_hash(), a.inputs, a.centers, a.floors, a.cache, a.occluders
+    )
     rng = np.random.default_rng(a.seed)
     near = near_fixation(sim, detectors, a.placements, rng)
     explore, seconds = exploration(sim, detectors, a.episodes, rng)

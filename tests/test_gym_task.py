@@ -341,6 +341,9 @@ LEARNER_CASES = {
     "weak, silhouette centre": dict(
         reward="filtered", detector_input="gray", detector_center="silhouette"
     ),
+    "weak, denoising autoencoders": dict(
+        reward="filtered", detector_input="gray", ae_occluders=0.5
+    ),
     "exact detection, impulses, median": dict(
         reward="noisy", detection="exact", impulse_rate=0.3, reward_median_window=3
     ),
@@ -357,7 +360,7 @@ def test_the_task_steps_the_learners_env(case, weak_task, monkeypatch):
     # the reward stacks compared; pi's own input (the learner's error maps, which the
     # supervised task has no detector for) aside
     options = dict(image_size=SIZE, episode_steps=STEPS, detector_floor=False)
-    options["policy_input"] = "gray"
+    options.update(policy_input="gray", ae_grid=6, ae_epochs=2)  # as weak_task's
     cfg = learner_config(**options, **LEARNER_CASES[case])
     learner = build_env(cfg, object_set="train", seed=5, training=True)
     task = StereoFixationTask(
@@ -370,6 +373,7 @@ def test_the_task_steps_the_learners_env(case, weak_task, monkeypatch):
         detection=cfg.detection,
         detector_input=cfg.detector_input,
         detector_center=cfg.detector_center,
+        ae_occluders=cfg.ae_occluders,
         impulse_rate=cfg.impulse_rate,
         reward_median_window=cfg.reward_median_window,
     )

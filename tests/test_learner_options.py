@@ -100,6 +100,8 @@ BAD = {
     "progress": 0,
     "ae_grid": 1,
     "ae_epochs": -1,
+    "ae_occluders": -0.5,
+    "ae_occluder_size": 2.0,
     "stop_after": -1,
     "filter_trim": -1,
     "gp_likelihood": "laplace",

@@ -42,6 +42,8 @@ PRETRAIN_BAD = {
     "warmup_steps": -1,
     "val_fraction": 1.0,
     "seed": -1,
+    "occluders": 1.5,
+    "occluder_size": 0.01,
     "threads": 0,
     "cache": 5,
     "progress": "no",

@@ -34,6 +34,7 @@ from fixrl.options import (
     Range,
     check_fields,
 )
+from fixrl.pretrain.occluders import MIN_OCCLUDER_SIZE, OCCLUDER_SIZE
 from fixrl.transforms.anomaly import DetectorCenter
 from fixrl.transforms.gp_fit import GPLikelihood
 from fixrl.transforms.grayscale import DetectorInput
@@ -135,6 +136,14 @@ class LearnerConfig:
     """Beyond the paper: detect on the error above the empty scene's own error at
     the camera's pose (``BackgroundErrors``), which removes the table edges, legs and
     floor squares the autoencoder never reconstructs well. False: the paper's E."""
+    ae_occluders: Annotated[float, Range(0, 1)] = 0.0
+    """Beyond the paper: read the denoising autoencoders, pretrained with this share
+    of their inputs carrying a random occluder and the clean render as the target
+    (``python -m fixrl.pretrain --occluders``; ``fixrl.pretrain.occluders``), which
+    reconstruct the empty table through an object, so that a large one does not
+    degrade the whole view's error. 0: the paper's plain reconstruction loss."""
+    ae_occluder_size: Annotated[float, Range(MIN_OCCLUDER_SIZE, 1)] = OCCLUDER_SIZE
+    """With ae_occluders: the largest occluder's diameter, a share of the image side."""
     filter_threshold_px: PositiveFloat = 10.0
     """th: removal threshold on |Delta Det - f(||Delta q||)| in 200x200 pixels."""
     filter_per_camera: bool = True

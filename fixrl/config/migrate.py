@@ -69,6 +69,8 @@ BEFORE: dict[str, object] = {
     "adapt_drift_reference": "first_frames",
     "adapt_floor_rate": 0.0,  # the floor stayed the pretrained one
     "repretrain_on_change": False,
+    "ae_occluders": 0.0,  # the paper's plain reconstruction loss
+    "ae_occluder_size": 0.5,
 }
 """Each option some saved config may lack, and the value its run used."""
 
@@ -81,7 +83,7 @@ ADDED_AFTER_FINGERPRINT = frozenset(
     | {"lr_end_factor", "policy_input", "policy_color_augment", "policy_normalize"}
     | {"adapt_trim", "adapt_pause_drift", "adapt_overlap", "adapt_drift_reference"}
     | {"adapt_hold", "policy_fovea_px", "reward_exponent", "random_steps"}
-    | {"object_scales"}
+    | {"object_scales", "ae_occluders", "ae_occluder_size"}
 )
 """Options that checkpoint fingerprints written before them did not hash."""
 

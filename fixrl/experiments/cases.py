@@ -247,6 +247,15 @@ LEVER_CASES = {
         "--detector-center",
         "silhouette",
     ),
+    # the denoising autoencoders (fixrl.pretrain.occluders): pretrained to give the
+    # empty table back through a random occluder, they keep a large object from
+    # degrading the whole view's error (docs/results/detection/denoising/)
+    "lever_denoising": (
+        "--reward",
+        "filtered",
+        "--ae-occluders",
+        "0.5",
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate

@@ -6,6 +6,7 @@ Examples::
     python -m fixrl.pretrain --detector-input rgb   # colour autoencoders
     python -m fixrl.pretrain --grid 10 --image-size 64 --gray-size 16 --epochs 2
     python -m fixrl.pretrain --out /tmp/cache --progress false  # another cache
+    python -m fixrl.pretrain --detector-input rgb --occluders 0.5 --out /tmp/denoising
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from fixrl.envs.scene_variation import SCENE_FIELDS, SceneConfig
 from fixrl.models.autoencoder import AutoencoderConfig
 from fixrl.options import NonNegativeInt, PositiveFloat, PositiveInt, Range
 from fixrl.pretrain.data import GridSpec
+from fixrl.pretrain.occluders import MIN_OCCLUDER_SIZE
 from fixrl.pretrain.train import INPUT_DEFAULTS, PretrainConfig, pretrain
 from fixrl.transforms.grayscale import CHANNELS, DetectorInput
 
@@ -62,6 +64,11 @@ class PretrainOptions(SceneConfig):
     """Held-out share of each database."""
     seed: Annotated[int, Range(0, 2**32 - 1)] = _TRAIN.seed
     """Seeds the split, the initialisation and the batch order."""
+    occluders: Annotated[float, Range(0, 1)] = _TRAIN.occluders
+    """Share of the training images whose input carries a random occluder, the
+    target staying the clean render (a denoising autoencoder; 0: the paper's)."""
+    occluder_size: Annotated[float, Range(MIN_OCCLUDER_SIZE, 1)] = _TRAIN.occluder_size
+    """The largest occluder's diameter, as a share of the image side."""
     threads: PositiveInt = _TRAIN.threads
     """torch intra-op threads."""
     out: str | None = None
@@ -89,6 +96,8 @@ def pretrain_config(options: PretrainOptions) -> PretrainConfig:
         lr=o.lr,
         val_fraction=o.val_fraction,
         seed=o.seed,
+        occluders=o.occluders,
+        occluder_size=o.occluder_size,
         threads=o.threads,
         cache=o.out,
         progress=o.progress,

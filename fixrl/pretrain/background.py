@@ -13,6 +13,7 @@ import os
 import torch
 
 from fixrl.pretrain.data import CAMERAS, GridSpec, load_or_build_database
+from fixrl.pretrain.occluders import OCCLUDER_SIZE
 from fixrl.pretrain.train import background_errors, checkpoint_dir, load_autoencoders
 from fixrl.transforms.anomaly import AnomalyDetection
 from fixrl.transforms.background import FILE, BackgroundErrors
@@ -23,14 +24,22 @@ def load_background(
     cache: str | os.PathLike | None = None,
     *,
     detector_input: str = "gray",
+    occluders: float = 0.0,
+    occluder_size: float = OCCLUDER_SIZE,
     progress: bool = False,
 ) -> BackgroundErrors:
-    """The cached ``BackgroundErrors`` of a scene's autoencoders; computed from the
-    pretraining database (rendered again if it was deleted) when missing."""
-    folder = checkpoint_dir(scene_hash, cache, detector_input)
+    """The cached ``BackgroundErrors`` of a scene's autoencoders (``occluders`` > 0:
+    the denoising ones); computed from the pretraining database (rendered again if it
+    was deleted) when missing."""
+    variant = dict(
+        detector_input=detector_input,
+        occluders=occluders,
+        occluder_size=occluder_size,
+    )
+    folder = checkpoint_dir(scene_hash, cache, **variant)
     if (folder / FILE).is_file():
         return BackgroundErrors.load(folder)
-    models = load_autoencoders(scene_hash, cache, detector_input=detector_input)
+    models = load_autoencoders(scene_hash, cache, **variant)
     ckpt = torch.load(folder / f"{CAMERAS[0]}.pt", weights_only=True)
     spec = GridSpec(**{**ckpt["grid"], "detector_input": detector_input})
     data, _ = load_or_build_database(spec, cache=cache, progress=progress)
@@ -44,15 +53,21 @@ def load_detector(
     cache: str | os.PathLike | None = None,
     *,
     detector_input: str = "gray",
+    occluders: float = 0.0,
+    occluder_size: float = OCCLUDER_SIZE,
     floor: bool = False,
     **kwargs,
 ) -> AnomalyDetection:
     """An ``AnomalyDetection`` on a scene's cached autoencoders (``python -m
-    fixrl.pretrain``, with ``--detector-input rgb`` for colour ones) and, with
-    ``floor``, their ``BackgroundErrors``; ``kwargs`` go to ``AnomalyDetection``."""
-    models = load_autoencoders(scene_hash, cache, detector_input=detector_input)
+    fixrl.pretrain``, with ``--detector-input rgb`` for colour ones, ``--occluders``
+    for denoising ones) and, with ``floor``, their ``BackgroundErrors``; ``kwargs``
+    go to ``AnomalyDetection``."""
+    variant = dict(
+        detector_input=detector_input,
+        occluders=occluders,
+        occluder_size=occluder_size,
+    )
+    models = load_autoencoders(scene_hash, cache, **variant)
     if floor:
-        kwargs["background"] = load_background(
-            scene_hash, cache, detector_input=detector_input
-        )
+        kwargs["background"] = load_background(scene_hash, cache, **variant)
     return AnomalyDetection(models, **kwargs)

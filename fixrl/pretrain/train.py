@@ -38,6 +38,7 @@ from fixrl.pretrain.data import (
     cache_dir,
     load_or_build_database,
 )
+from fixrl.pretrain.occluders import MIN_OCCLUDER_SIZE, OCCLUDER_SIZE, occlude
 from fixrl.transforms.anomaly import channel_error
 from fixrl.transforms.background import BackgroundErrors
 from fixrl.transforms.grayscale import CHANNELS, check_detector_input
@@ -66,6 +67,13 @@ class PretrainConfig:
     """Held-out share of each database (random views, not a grid block)."""
     seed: Annotated[int, Range(0, 2**32 - 1)] = 0
     """Seeds the split, the initialisation and the batch order."""
+    occluders: Annotated[float, Range(0, 1)] = 0.0
+    """Share of the training images whose input carries a random occluder while the
+    target stays the clean render: a denoising autoencoder that reconstructs the
+    empty table through an object (``fixrl.pretrain.occluders``; beyond the paper).
+    0: the paper's plain reconstruction loss."""
+    occluder_size: Annotated[float, Range(MIN_OCCLUDER_SIZE, 1)] = OCCLUDER_SIZE
+    """The largest occluder's diameter, as a share of the image side."""
     threads: PositiveInt = 1
     """torch intra-op threads. 1: on a shared 2-core machine two threads collapse
     when another job holds a core (docs/reward.md)."""
@@ -98,15 +106,29 @@ def checkpoint_dir(
     scene_hash: str,
     cache: str | os.PathLike | None = None,
     detector_input: str = "gray",
+    occluders: float = 0.0,
+    occluder_size: float = OCCLUDER_SIZE,
 ) -> Path:
-    """Folder of a scene's autoencoders; colour ones in its ``rgb/`` subfolder."""
+    """Folder of a scene's autoencoders: the gray ones in it, colour ones in its
+    ``rgb/`` subfolder, denoising ones (``occluders`` > 0, ``PretrainConfig``) in
+    ``<input>-occluders<share>-<size>/``."""
     folder = cache_dir(cache) / "autoencoders" / scene_hash
-    return folder if check_detector_input(detector_input) == "gray" else folder / "rgb"
+    gray = check_detector_input(detector_input) == "gray"
+    if occluders:
+        return folder / f"{detector_input}-occluders{occluders:g}-{occluder_size:g}"
+    return folder if gray else folder / "rgb"
 
 
-def pretrain_command(detector_input: str = "gray") -> str:
-    """The command that makes a scene's autoencoders of that input."""
-    return COMMAND if detector_input == "gray" else f"{COMMAND} --detector-input rgb"
+def pretrain_command(
+    detector_input: str = "gray",
+    occluders: float = 0.0,
+    occluder_size: float = OCCLUDER_SIZE,
+) -> str:
+    """The command that makes a scene's autoencoders of that input and training."""
+    command = COMMAND if detector_input == "gray" else f"{COMMAND} --detector-input rgb"
+    if occluders:
+        command += f" --occluders {occluders:g} --occluder-size {occluder_size:g}"
+    return command
 
 
 @torch.no_grad()
@@ -146,6 +168,8 @@ def train_autoencoder(
         return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * t))
 
     sched = torch.optim.lr_scheduler.LambdaLR(optim, schedule)
+    # the occluders' own stream: the batch order stays that of occluders=0
+    occluder_gen = torch.Generator().manual_seed(cfg.seed + 1)
     bar = tqdm(range(cfg.epochs), desc=desc, disable=not cfg.progress, unit="epoch")
     start, history = time.perf_counter(), []
     for _ in bar:
@@ -153,7 +177,8 @@ def train_autoencoder(
         running = 0.0
         for idx in torch.randperm(len(train), generator=gen).split(cfg.batch_size):
             batch = train[idx]
-            loss = torch.nn.functional.mse_loss(model(batch), batch)
+            inputs = occlude(batch, cfg.occluders, cfg.occluder_size, occluder_gen)
+            loss = torch.nn.functional.mse_loss(model(inputs), batch)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             optim.step()
@@ -198,12 +223,16 @@ def _pretrain(cfg: PretrainConfig) -> dict:
         cfg.grid, cache=cfg.cache, progress=cfg.progress
     )
     data_seconds = time.perf_counter() - start
-    folder = checkpoint_dir(scene, cfg.cache, cfg.grid.detector_input)
+    folder = checkpoint_dir(
+        scene, cfg.cache, cfg.grid.detector_input, cfg.occluders, cfg.occluder_size
+    )
     folder.mkdir(parents=True, exist_ok=True)
     report = {
         "scene_hash": scene,
         "checkpoint_dir": str(folder),
         "data_seconds": data_seconds,
+        "occluders": cfg.occluders,
+        "occluder_size": cfg.occluder_size,
         "cameras": {},
     }
     models = []
@@ -222,6 +251,8 @@ def _pretrain(cfg: PretrainConfig) -> dict:
                 "train_mse": metrics["train_mse"],
                 "val_mse": metrics["val_mse"],
                 "epochs": cfg.epochs,
+                "occluders": cfg.occluders,
+                "occluder_size": cfg.occluder_size,
             },
             folder / f"{camera}.pt",
         )
@@ -257,17 +288,20 @@ def load_autoencoders(
     cache: str | os.PathLike | None = None,
     *,
     detector_input: str = "gray",
+    occluders: float = 0.0,
+    occluder_size: float = OCCLUDER_SIZE,
     map_location: str | torch.device = "cpu",
 ) -> tuple[TiedAutoencoder, TiedAutoencoder]:
     """The (left, right) pretrained autoencoders of a scene, in eval mode.
 
-    ``detector_input``: 'gray' (the paper's) or 'rgb' (colour). Raises
-    FileNotFoundError naming ``python -m fixrl.pretrain [--detector-input rgb]`` when a
-    checkpoint is missing, and ValueError when one was made for another scene (stale)
-    or for the other input.
+    ``detector_input``: 'gray' (the paper's) or 'rgb' (colour); ``occluders`` > 0:
+    the denoising ones pretrained with that share of occluded inputs. Raises
+    FileNotFoundError naming ``python -m fixrl.pretrain [--detector-input rgb]
+    [--occluders ...]`` when a checkpoint is missing, and ValueError when one was made
+    for another scene (stale), for the other input or with other occluders.
     """
-    command = pretrain_command(detector_input)
-    folder = checkpoint_dir(scene_hash, cache, detector_input)
+    command = pretrain_command(detector_input, occluders, occluder_size)
+    folder = checkpoint_dir(scene_hash, cache, detector_input, occluders, occluder_size)
     root = checkpoint_dir(scene_hash, cache)
     models = []
     for camera in CAMERAS:
@@ -298,6 +332,13 @@ def load_autoencoders(
                 f"{detector_input} detector needs {CHANNELS[detector_input]}; make "
                 f"the right one with `{command}`"
             )
+        made = (ckpt.get("occluders", 0.0), ckpt.get("occluder_size", OCCLUDER_SIZE))
+        if made[0] != occluders or (occluders and made[1] != occluder_size):
+            raise ValueError(
+                f"{path} was pretrained with occluders={made[0]:g}, occluder_size="
+                f"{made[1]:g}; asked for occluders={occluders:g}, occluder_size="
+                f"{occluder_size:g}: make the right one with `{command}`"
+            )
         model = TiedAutoencoder(config)
         model.load_state_dict(ckpt["state_dict"])
         models.append(model.eval())
@@ -314,18 +355,26 @@ def load_or_pretrain_autoencoders(
     ae_epochs: int | None = None,
     progress: bool = False,
     scene: SceneConfig | None = None,
+    occluders: float = 0.0,
+    occluder_size: float = OCCLUDER_SIZE,
 ) -> tuple[TiedAutoencoder, TiedAutoencoder]:
     """The scene's pretrained (left, right) autoencoders; pretrained first if none
     match (SII-C1a), for the learner and the gymnasium task alike: on the empty
-    table of ``scene`` (None: the paper's), whose ``scene_hash`` the caller gives.
+    table of ``scene`` (None: the paper's), whose ``scene_hash`` the caller gives;
+    ``occluders`` > 0: the denoising ones (``PretrainConfig.occluders``).
     A file lock in the cache makes concurrent envs (vector workers, async
     collectors) pretrain once and the others wait."""
     folder = cache_dir(cache)
     folder.mkdir(parents=True, exist_ok=True)
+    variant = dict(
+        detector_input=detector_input,
+        occluders=occluders,
+        occluder_size=occluder_size,
+    )
     with open(folder / "pretrain.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
         try:
-            return load_autoencoders(scene_hash, cache, detector_input=detector_input)
+            return load_autoencoders(scene_hash, cache, **variant)
         except FileNotFoundError as missing:
             warnings.warn(
                 f"{missing}\n-> pretraining them now ({ae_grid} x {ae_grid} grid)",
@@ -339,5 +388,14 @@ def load_or_pretrain_autoencoders(
             scene=scene,
         )
         epochs = {"epochs": ae_epochs} if ae_epochs else {}
-        pretrain(PretrainConfig(grid=grid, cache=cache, progress=progress, **epochs))
-        return load_autoencoders(scene_hash, cache, detector_input=detector_input)
+        pretrain(
+            PretrainConfig(
+                grid=grid,
+                cache=cache,
+                progress=progress,
+                occluders=occluders,
+                occluder_size=occluder_size,
+                **epochs,
+            )
+        )
+        return load_autoencoders(scene_hash, cache, **variant)

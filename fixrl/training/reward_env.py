@@ -98,7 +98,7 @@ def build_env(
         learnt = _starting_scene_hash(cfg, base)
         aes = autoencoders or _autoencoders(cfg, learnt)
         floor = (
-            load_background(learnt, detector_input=cfg.detector_input)
+            load_background(learnt, **autoencoder_variant(cfg))
             if cfg.detector_floor
             else None
         )
@@ -242,13 +242,23 @@ def scene_hash(cfg: LearnerConfig, scene: SceneConfig) -> str:
     return learnt
 
 
+def autoencoder_variant(cfg: LearnerConfig) -> dict:
+    """Which of a scene's cached autoencoders the run reads: their input and, for
+    denoising ones, their occluders (the keywords of ``load_autoencoders``)."""
+    return dict(
+        detector_input=cfg.detector_input,
+        occluders=cfg.ae_occluders,
+        occluder_size=cfg.ae_occluder_size,
+    )
+
+
 def _autoencoders(cfg: LearnerConfig, learnt: str, scene: SceneConfig | None = None):
     """The pretrained per-camera autoencoders of the scene hashed ``learnt`` (the
     run's starting scene, or ``scene``); trains them first if none match."""
     return load_or_pretrain_autoencoders(
         learnt,
         cfg.image_size,
-        detector_input=cfg.detector_input,
+        **autoencoder_variant(cfg),
         ae_grid=cfg.ae_grid,
         ae_epochs=cfg.ae_epochs or None,
         progress=cfg.progress,
@@ -268,7 +278,7 @@ def scene_detectors(cfg: LearnerConfig) -> list[tuple[list, object]]:
         learnt = scene_hash(cfg, scene)
         aes = list(_autoencoders(cfg, learnt, scene))
         floor = (
-            load_background(learnt, detector_input=cfg.detector_input)
+            load_background(learnt, **autoencoder_variant(cfg))
             if cfg.detector_floor
             else None
         )
