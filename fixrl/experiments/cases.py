@@ -256,6 +256,16 @@ LEVER_CASES = {
         "--ae-occluders",
         "0.5",
     ),
+    # both: the detector that meets the detection study's targets on the most
+    # objects (docs/results/detection/denoising/)
+    "lever_denoising_silhouette": (
+        "--reward",
+        "filtered",
+        "--ae-occluders",
+        "0.5",
+        "--detector-center",
+        "silhouette",
+    ),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
