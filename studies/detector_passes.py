@@ -14,6 +14,11 @@ map), with crosses at the object's true position (green) and the detection (red)
 
     python studies/detector_passes.py --object-set eval \
         --variants 1:0 2:0.1 2:0.2 3:0.1 --out docs/results/detection/passes
+    python studies/detector_passes.py --object-set eval --variants 1:0 \
+        --occluders 0 0.5 --out docs/results/detection/denoising/maps
+
+``--occluders`` runs every variant on each pair of autoencoders named (0: the
+paper's; 0.5: the denoising ones of ``python -m fixrl.pretrain --occluders 0.5``).
 
 Near fixation (the detection study's placements: q = oracle + U(-0.05, 0.05) rad per
 joint, both cameras), per object and variant: the median error and the share of
@@ -106,6 +111,10 @@ class Options:
     """Objects placed: 'train', 'test', 'eval', 'all' or an object-set JSON file."""
     variants: Annotated[tuple[str, ...], NON_EMPTY] = ("1:0", "2:0.1", "2:0.2", "3:0.1")
     """Detector variants as passes:fraction (1:0 is the default detector)."""
+    occluders: Annotated[tuple[float, ...], NON_EMPTY] = (0.0,)
+    """The autoencoders, by the share of occluded inputs they were pretrained with
+    (0: the paper's; above 0: the denoising ones, ``fixrl.pretrain.occluders``);
+    every variant runs on each."""
     placements: PositiveInt = 20
     """Near-fixation placements per object (x 2 cameras)."""
     seed: NonNegativeInt = 0
@@ -116,14 +125,25 @@ class Options:
 
 def main() -> None:
     a = parse(Options, description=__doc__.splitlines()[0])
-    variants = [parse_variant(v) for v in a.variants]
     torch.set_num_threads(1)
     sim = StereoHeadSim(a.object_set)
-    det = load_detector(
-        sim.scene_hash(), detector_input="rgb", center="blob", floor=True
-    )
+    detectors = {
+        share: load_detector(
+            sim.scene_hash(),
+            detector_input="rgb",
+            occluders=share,
+            center="blob",
+            floor=True,
+        )
+        for share in a.occluders
+    }
+    variants = {  # name -> (autoencoders, passes, fraction)
+        v + (f" occluders {share:g}" if share else ""): (share, *parse_variant(v))
+        for share in a.occluders
+        for v in a.variants
+    }
     rng = np.random.default_rng(a.seed)
-    errors = {o.name: {v: [] for v in a.variants} for o in sim.objects}
+    errors = {o.name: {v: [] for v in variants} for o in sim.objects}
     rows = []  # the figure: one row per object, its first placement
     for k, obj in enumerate(tqdm(sim.objects, desc="objects", unit="object")):
         for n in range(a.placements):
@@ -135,7 +155,8 @@ def main() -> None:
             uv_l, uv_r, seen = sim.projections_px()
             truth = np.stack([uv_l, uv_r])
             row = [left.copy()]
-            for name, (passes, f) in zip(a.variants, variants, strict=True):
+            for name, (share, passes, f) in variants.items():
+                det = detectors[share]
                 error = error_after_passes(det, images, td[keys.JOINTS], passes, f)
                 found = det.locate(error).numpy()
                 row.append(_panel(error[0], truth[0], found[0], left.shape[0]))
@@ -162,13 +183,13 @@ def main() -> None:
     (a.out / "study.json").write_text(
         json.dumps({"config": config, "objects": table}, indent=1) + "\n"
     )
-    head = "| object | " + " | ".join(f"passes:fraction {v}" for v in a.variants)
+    head = "| object | " + " | ".join(f"passes:fraction {v}" for v in variants)
     lines = [
         "Near fixation: median error (px) / impulses (> "
         f"{DETECTION_IMPULSE_PX:g} px), {a.placements} placements x 2 cameras.",
         "",
         head + " |",
-        "|---" * (len(a.variants) + 1) + "|",
+        "|---" * (len(variants) + 1) + "|",
     ]
     for obj, per in table.items():
         cells = [
