@@ -172,6 +172,35 @@ def _claims() -> list[tuple[str, str]]:
             "the silhouette's detection study",
         )
     )
+    denoising = {
+        group: _json(f"detection/denoising/{group}/study.json")["variants"]
+        for group in ("all", "eval")
+    }
+    impulses = [
+        o["impulse_rate"]
+        for variants in denoising.values()
+        for o in variants["rgb-blob-floor-occluders0.5"]["near"]["per_object"].values()
+    ]
+    objects = len(impulses)
+    none = "no impulses on" if max(impulses) == 0 else "impulses on some of"
+    plain = denoising["all"]["rgb-blob-floor"]["near"]["all"]["impulse_rate"]
+    out.append(
+        (
+            f"{none} any of the {objects} objects ({100 * plain:.1f} % before)",
+            "denoising",
+        )
+    )
+    box = [
+        denoising["eval"][v]["near"]["per_object"]["violet_large_box"]
+        for v in ("rgb-blob-floor-occluders0.5", "rgb-blob-floor")
+    ]
+    out.append(
+        (
+            f"found at {box[0]['median_px']:.2f} px instead of lost in "
+            f"{100 * box[1]['impulse_rate']:.1f} % of its views",
+            "denoising",
+        )
+    )
     clutter = _json("clutter/comparison.json")["rgb-blob-floor"]
     worst = clutter["objects"][clutter["worst"]]
     out.append(
