@@ -11,19 +11,10 @@ cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 OUT="${OUT:-docs/results/detection/denoising}"
 SHARE="${SHARE:-0.5}"
-python - "$SHARE" <<'PY'  # both pairs of autoencoders, pretrained where missing
-import sys
-
-from fixrl.constants import FULL_IMAGE_SIZE
-from fixrl.envs.simulator import StereoHeadSim
-from fixrl.pretrain import load_or_pretrain_autoencoders
-
-scene = StereoHeadSim("train").scene_hash()
-for share in (0.0, float(sys.argv[1])):
-    load_or_pretrain_autoencoders(
-        scene, FULL_IMAGE_SIZE, detector_input="rgb", occluders=share
-    )
-PY
+for share in 0 "$SHARE"; do  # both pairs, pretrained where missing
+    python -m fixrl.pretrain --detector-input rgb --occluders "$share" --if-missing \
+        --progress false
+done
 STUDY=(--inputs rgb --centers blob silhouette --floors on --occluders 0 "$SHARE"
        --placements 100 --episodes 100)
 for set in eval all; do

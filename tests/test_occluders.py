@@ -1,5 +1,6 @@
 """Tests of the random occluders of the denoising autoencoder (beyond the paper)."""
 
+import dataclasses
 import shutil
 
 import numpy as np
@@ -103,6 +104,9 @@ def test_denoising_autoencoders_have_their_own_cache_folder(tmp_path):
     scene = pretrain(cfg)["scene_hash"]
     folder = checkpoint_dir(scene, tmp_path, "rgb", 0.5, OCCLUDER_SIZE)
     assert folder.name == "rgb-occluders0.5-0.5" and (folder / "left.pt").is_file()
+    made = (folder / "left.pt").stat().st_mtime_ns
+    kept = pretrain(dataclasses.replace(cfg, if_missing=True))  # --if-missing
+    assert kept["kept"] and (folder / "left.pt").stat().st_mtime_ns == made
     load_autoencoders(scene, tmp_path, detector_input="rgb", occluders=0.5)
     assert load_background(scene, tmp_path, detector_input="rgb", occluders=0.5)
     with pytest.raises(FileNotFoundError, match="--detector-input rgb`"):

@@ -47,6 +47,7 @@ PRETRAIN_BAD = {
     "threads": 0,
     "cache": 5,
     "progress": "no",
+    "if_missing": "maybe",
 }
 NESTED_BAD = {
     "grid": lambda: GridSpec(n_pan=0),

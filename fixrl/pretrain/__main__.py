@@ -75,6 +75,9 @@ class PretrainOptions(SceneConfig):
     """Cache folder (default $FIXRL_CACHE or ~/.cache/fixrl)."""
     progress: bool = True
     """Show tqdm progress bars."""
+    if_missing: bool = _TRAIN.if_missing
+    """Pretrain only when these autoencoders are missing from the cache (keep them
+    otherwise)."""
 
 
 def pretrain_config(options: PretrainOptions) -> PretrainConfig:
@@ -101,6 +104,7 @@ def pretrain_config(options: PretrainOptions) -> PretrainConfig:
         threads=o.threads,
         cache=o.out,
         progress=o.progress,
+        if_missing=o.if_missing,
     )
 
 

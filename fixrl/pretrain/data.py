@@ -117,6 +117,21 @@ def render_database(
     return out
 
 
+def empty_scene_hash(spec: GridSpec) -> str:
+    """The hash of the empty table ``spec`` renders (``StereoHeadSim.scene_hash()``),
+    which names its databases and autoencoders; renders nothing."""
+    sim = StereoHeadSim(
+        "train",
+        HeadConfig(image_size=spec.image_size),
+        empty_table=True,
+        scene=spec.scene,
+    )
+    try:
+        return sim.scene_hash()
+    finally:
+        sim.close()
+
+
 def load_or_build_database(
     spec: GridSpec | None = None,
     *,

@@ -36,6 +36,7 @@ from fixrl.pretrain.data import (
     GRID,
     GridSpec,
     cache_dir,
+    empty_scene_hash,
     load_or_build_database,
 )
 from fixrl.pretrain.occluders import MIN_OCCLUDER_SIZE, OCCLUDER_SIZE, occlude
@@ -81,6 +82,9 @@ class PretrainConfig:
     """Cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``)."""
     progress: bool = True
     """tqdm progress bars."""
+    if_missing: bool = False
+    """Pretrain only when the scene's autoencoders of this input and these occluders
+    are missing from the cache; otherwise keep them and report their training."""
 
     def __post_init__(self) -> None:
         check_fields(self)  # grid and model check themselves
@@ -275,6 +279,22 @@ def pretrain(cfg: PretrainConfig | None = None) -> dict:
     camera); the full report with the per-epoch history goes to ``report.json``.
     """
     cfg = cfg or PretrainConfig()
+    if cfg.if_missing:
+        scene = empty_scene_hash(cfg.grid)
+        folder = checkpoint_dir(
+            scene, cfg.cache, cfg.grid.detector_input, cfg.occluders, cfg.occluder_size
+        )
+        variant = dict(
+            detector_input=cfg.grid.detector_input,
+            occluders=cfg.occluders,
+            occluder_size=cfg.occluder_size,
+        )
+        try:
+            load_autoencoders(scene, cfg.cache, **variant)
+        except FileNotFoundError:
+            pass
+        else:
+            return {"scene_hash": scene, "checkpoint_dir": str(folder), "kept": True}
     previous = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
