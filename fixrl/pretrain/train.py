@@ -84,7 +84,8 @@ class PretrainConfig:
     """tqdm progress bars."""
     if_missing: bool = False
     """Pretrain only when the scene's autoencoders of this input and these occluders
-    are missing from the cache; otherwise keep them and report their training."""
+    are missing from the cache; otherwise keep them (``pretrain`` returns their
+    folder with ``"kept": True``)."""
 
     def __post_init__(self) -> None:
         check_fields(self)  # grid and model check themselves
