@@ -201,6 +201,14 @@ def _claims() -> list[tuple[str, str]]:
             "denoising",
         )
     )
+    both = _json("table2_denoising/lever_denoising_silhouette_s0/evaluation/table.json")
+    out.append(
+        (
+            "ends at {:.2f} / {:.2f} / {:.2f} px (train / test / eval) at one "
+            "seed".format(*(both[s]["mean"] for s in ("train", "test", "eval"))),
+            "denoising learner",
+        )
+    )
     clutter = _json("clutter/comparison.json")["rgb-blob-floor"]
     worst = clutter["objects"][clutter["worst"]]
     out.append(
