@@ -117,15 +117,20 @@ def render_database(
     return out
 
 
-def empty_scene_hash(spec: GridSpec) -> str:
-    """The hash of the empty table ``spec`` renders (``StereoHeadSim.scene_hash()``),
-    which names its databases and autoencoders; renders nothing."""
-    sim = StereoHeadSim(
+def _empty_table(spec: GridSpec) -> StereoHeadSim:
+    """The simulator of the empty table ``spec`` renders (its scene, its image size)."""
+    return StereoHeadSim(
         "train",
         HeadConfig(image_size=spec.image_size),
         empty_table=True,
         scene=spec.scene,
     )
+
+
+def empty_scene_hash(spec: GridSpec) -> str:
+    """The hash of the empty table ``spec`` renders (``StereoHeadSim.scene_hash()``),
+    which names its databases and autoencoders; renders nothing."""
+    sim = _empty_table(spec)
     try:
         return sim.scene_hash()
     finally:
@@ -143,12 +148,7 @@ def load_or_build_database(
     Returns ({"left", "right": uint8 (N, C, S, S), "joints": (N, 3)}, scene_hash).
     """
     spec = spec or GridSpec()
-    sim = StereoHeadSim(
-        "train",
-        HeadConfig(image_size=spec.image_size),
-        empty_table=True,
-        scene=spec.scene,
-    )
+    sim = _empty_table(spec)
     try:
         scene = sim.scene_hash()
         folder = cache_dir(cache) / "data" / database_key(scene, spec)

@@ -37,7 +37,8 @@ def occlude(
 ) -> torch.Tensor:
     """(B, C, S, S) images in [0, 1] -> a copy in which each image, with probability
     ``fraction``, carries one random occluder of diameter at most ``max_size`` of the
-    side; the others are returned unchanged (the input itself when none is drawn).
+    side; the others are returned unchanged (the input itself when none is drawn, and
+    without a draw from ``generator`` when ``fraction`` is 0).
 
     An occluder is an ellipse or a box (one in two), its diameters uniform in
     [MIN_OCCLUDER_SIZE, max_size] of the side, rotated uniformly, centred uniformly
@@ -51,6 +52,8 @@ def occlude(
             f"max_size must be in [{MIN_OCCLUDER_SIZE}, 1] (a share of the image "
             f"side), got {max_size}"
         )
+    if fraction == 0:  # the paper's loss: no draw, the batch itself
+        return images
     b, c, s = images.shape[0], images.shape[1], images.shape[-1]
     picked = torch.rand(b, generator=generator) < fraction
     n = int(picked.sum())

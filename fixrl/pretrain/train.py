@@ -282,9 +282,6 @@ def pretrain(cfg: PretrainConfig | None = None) -> dict:
     cfg = cfg or PretrainConfig()
     if cfg.if_missing:
         scene = empty_scene_hash(cfg.grid)
-        folder = checkpoint_dir(
-            scene, cfg.cache, cfg.grid.detector_input, cfg.occluders, cfg.occluder_size
-        )
         variant = dict(
             detector_input=cfg.grid.detector_input,
             occluders=cfg.occluders,
@@ -295,6 +292,7 @@ def pretrain(cfg: PretrainConfig | None = None) -> dict:
         except FileNotFoundError:
             pass
         else:
+            folder = checkpoint_dir(scene, cfg.cache, **variant)
             return {"scene_hash": scene, "checkpoint_dir": str(folder), "kept": True}
     previous = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
