@@ -7,7 +7,9 @@ per camera, both cameras in one ``StackedAutoencoders`` call).
 Times, alternating within one process: the whole stacked forward; the same forward
 stopped before the decoder's output layer (``fc_out``, hidden -> C x S x S); and
 ``fc_out`` alone, called again and again on one input, so that its weights stay in
-the CPU's caches. The forward's ``fc_out`` share is the difference of the first two.
+the CPU's caches; and that ``fc_out`` product with bf16 weights and input (issue 24's
+lever: half the bytes read, on a CPU with AVX512-BF16 or AMX). The forward's
+``fc_out`` share is the difference of the first two.
 Prints one JSON line with each median (ms), the fully connected weights' bytes per
 step and the rate at which the forward reads them (GB/s): a layer that reads
 more bytes than the caches keep between steps is bound by memory bandwidth, not by
@@ -71,6 +73,17 @@ def _hidden(stack: StackedAutoencoders, x: torch.Tensor) -> torch.Tensor:
     return F.relu(torch.baddbmm(w["hidden_bias"].unsqueeze(1), z, tied))
 
 
+def _with_onednn(fn, *args):
+    """``fn(*args)`` with oneDNN on: PyTorch's bf16 products on CPU run through
+    oneDNN (the fp32 ones through MKL, whatever the flag); off, they fall back to a
+    reference kernel an order of magnitude slower."""
+    torch.backends.mkldnn.enabled = True
+    try:
+        return fn(*args)
+    finally:
+        torch.backends.mkldnn.enabled = False
+
+
 def main() -> None:
     a = parse(Options, description=__doc__)
     torch.set_num_threads(a.threads)
@@ -83,11 +96,19 @@ def main() -> None:
     x = torch.rand(2, 1, channels, s, s, generator=torch.Generator().manual_seed(0))
     hidden = _hidden(stack, x[:, 0])
     w = stack.stacked
+    bf16 = {
+        "bias": w["fc_out.bias"].bfloat16(),
+        "hidden": hidden.bfloat16(),
+        "weight": w["fc_out.weight"].bfloat16(),
+    }
     ways = {
         "forward": lambda: stack(x),
         "forward_before_fc_out": lambda: _hidden(stack, x[:, 0]),
         "fc_out_alone": lambda: torch.baddbmm(
             w["fc_out.bias"].unsqueeze(1), hidden, w["fc_out.weight"]
+        ),
+        "fc_out_alone_bf16": lambda: _with_onednn(
+            torch.baddbmm, bf16["bias"].unsqueeze(1), bf16["hidden"], bf16["weight"]
         ),
     }
     with torch.no_grad():
@@ -116,6 +137,9 @@ def main() -> None:
             "fc_out_weight_mb": round(out_bytes / 1e6, 2),
             "fc_read_gb_per_s_in_forward": round(fc_bytes / ms["forward"] / 1e6, 2),
             "fc_out_gb_per_s_alone": round(out_bytes / ms["fc_out_alone"] / 1e6, 2),
+            "fc_out_bf16_over_fp32_alone": round(
+                ms["fc_out_alone_bf16"] / ms["fc_out_alone"], 3
+            ),
             "threads": a.threads,
             "repeats": a.repeats,
             "steps": a.steps,
