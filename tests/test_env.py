@@ -234,6 +234,26 @@ def test_parked_objects_leave_the_empty_table(env):
     empty.close()
 
 
+def test_a_silhouette_centres_where_its_outline_is_symmetric():
+    """studies/mask_centroid.py's offset, at exact fixation in the 200 x 200 frame: a
+    sphere's covered pixels centre on its centre's projection; a standing cylinder's
+    lie above it in the image (its top face shows, its foot is hidden), the bias a
+    label-free detector cannot remove."""
+    offsets = load_study("mask_centroid").mask_offsets
+    env = StereoFixationEnv("train", seed=0)
+    names = [obj.name for obj in env.sim.objects]
+    found = {}
+    for name in ("orange_sphere", "yellow_cylinder"):
+        env.reset()
+        env.sim.place_object(np.random.default_rng(1), names.index(name))
+        env.set_joints(env.sim.oracle_joints())
+        found[name] = offsets(env, 10)
+        assert env.sim.object_index is None  # parked after the second render
+    env.close()
+    assert np.linalg.norm(found["orange_sphere"], axis=1).max() < 0.3
+    assert (found["yellow_cylinder"][:, 1] < -0.5).all()  # v grows downwards
+
+
 def test_serial_env():
     """Two envs in a SerialEnv step as a batch of 2 with distinct objects."""
     make = functools.partial(StereoFixationEnv, "all", image_size=SIZE)
