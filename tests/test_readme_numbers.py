@@ -201,11 +201,15 @@ def _claims() -> list[tuple[str, str]]:
             "denoising",
         )
     )
-    both = _json("table2_denoising/lever_denoising_silhouette_s0/evaluation/table.json")
+    both = [
+        _json(f"table2_denoising/lever_denoising_silhouette_s{k}/evaluation/table.json")
+        for k in (0, 1)
+    ]
+    means = [f"{run[s]['mean']:.2f}" for run in both for s in ("train", "test", "eval")]
     out.append(
         (
-            "ends at {:.2f} / {:.2f} / {:.2f} px (train / test / eval) at one "
-            "seed".format(*(both[s]["mean"] for s in ("train", "test", "eval"))),
+            "ends at {} / {} / {} and {} / {} / {} px (train / test / eval) at two "
+            "seeds".format(*means),
             "denoising learner",
         )
     )
