@@ -225,7 +225,7 @@ def bare_loop(steps: int) -> tuple[float, float, float]:
     from fixrl.envs.simulator import StereoHeadSim
     from fixrl.models.actor_critic import FixationActor, FixationCritic, NetConfig
     from fixrl.pretrain import load_background, load_or_pretrain_autoencoders
-    from fixrl.training.reward_env import make_gp_filter
+    from fixrl.training.reward_env import autoencoder_variant, make_gp_filter
     from fixrl.transforms import AnomalyDetection
     from fixrl.transforms.detection_change import CAMERA_JOINTS
     from fixrl.transforms.grayscale import to_small_batch
@@ -237,10 +237,11 @@ def bare_loop(steps: int) -> tuple[float, float, float]:
     sim = StereoHeadSim("train")  # the default HeadConfig: 200 x 200, 0.1 rad
     rng = np.random.default_rng(0)
     scene = sim.scene_hash()
+    variant = autoencoder_variant(cfg)  # the run's input and occluders
     aes = load_or_pretrain_autoencoders(
-        scene, cfg.image_size, detector_input=cfg.detector_input, progress=False
+        scene, cfg.image_size, **variant, progress=False
     )
-    floor = load_background(scene, detector_input=cfg.detector_input)
+    floor = load_background(scene, **variant)
     detector = AnomalyDetection(aes, center=cfg.detector_center, background=floor)
     gp = make_gp_filter(cfg)
     net = NetConfig(batch_norm=cfg.batch_norm)

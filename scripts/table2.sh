@@ -7,19 +7,21 @@
 #      the 0.3.0 ones go to OUT): noisy, filtered, supervised x seeds 0-2, 150,000
 #      steps, 3 x 2000 evaluation episodes each (train, test, eval), then the
 #      paper's gray detector on the same learner (noisy_gray, filtered_gray x seeds
-#      0-2). The filtered runs are the lever_anomaly_input runs of SWEEP (the same
-#      options: tests/test_ablation.py), linked, not rerun; the paper's own
+#      0-2). The filtered runs are the lever_denoising_silhouette runs of SWEEP
+#      (the same options: tests/test_ablation.py), linked, not rerun; the paper's own
 #      configuration (case paper) is not rerun either: its options are those of
 #      docs/results/table2/paper_s0 (tests/test_ablation.py);
 #   2. the controlled impulse study (--preset impulse: 19 runs, 52,500 steps);
 #   3. the reports, and copies of the run folders for docs/results/ (a run linked
 #      from there is not copied onto itself).
-# SWEEP and STUDY name the run folders (default runs/table2_anomaly, runs/impulse_study),
-# OUT the copies for the docs (default docs/results/table2_maps).
+# SWEEP and STUDY name the run folders (default runs/table2_denoising, runs/impulse_study),
+# OUT the copies for the docs (default docs/results/table2_denoising; the default of
+# 0.3.0 before the denoising detector ran into runs/table2_anomaly and
+# docs/results/table2_maps).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-SWEEP="${SWEEP:-runs/table2_anomaly}"
-OUT="${OUT:-docs/results/table2_maps}"
+SWEEP="${SWEEP:-runs/table2_denoising}"
+OUT="${OUT:-docs/results/table2_denoising}"
 STUDY="${STUDY:-runs/impulse_study}"
 TABLE=(--cases noisy filtered supervised --eval-sets train test eval)
 GRAY=(--cases noisy_gray filtered_gray --eval-sets train test eval)
@@ -28,10 +30,11 @@ mkdir -p "$SWEEP"
 # In a new checkout the finished runs are only in docs/results/: link their committed
 # copies into the sweep, which then skips them (a copy has no checkpoint, so the sweep
 # refuses to re-evaluate one rather than retrain it). OUT/filtered_s<seed> are
-# committed links to the lever's runs (docs/results/table2_anomaly/).
+# committed links to the lever's runs beside them.
 for seed in 0 1 2; do
-    if [ -d "$SWEEP/lever_anomaly_input_s$seed" ] && [ ! -e "$SWEEP/filtered_s$seed" ]; then
-        ln -s "lever_anomaly_input_s$seed" "$SWEEP/filtered_s$seed"  # made as the lever's
+    lever="lever_denoising_silhouette_s$seed"
+    if [ -d "$SWEEP/$lever" ] && [ ! -e "$SWEEP/filtered_s$seed" ]; then
+        ln -s "$lever" "$SWEEP/filtered_s$seed"  # made as the lever's
     fi
     for case in noisy filtered supervised noisy_gray filtered_gray; do
         if [ -d "$OUT/${case}_s$seed" ] && [ ! -e "$SWEEP/${case}_s$seed" ]; then

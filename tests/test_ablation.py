@@ -21,7 +21,12 @@ from fixrl.config.saved import fingerprint, load_learner_config, save_learner_co
 from fixrl.ddpg.agent import Agent
 from fixrl.experiments import ablation
 from fixrl.experiments import report as ablation_report
-from fixrl.experiments.cases import IN_DEFAULT_LEVERS, LEVER_CASES, LEVER_SCREEN
+from fixrl.experiments.cases import (
+    FORMER_DEFAULTS,
+    IN_DEFAULT_LEVERS,
+    LEVER_CASES,
+    LEVER_SCREEN,
+)
 from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
 from fixrl.transforms.reward_median import RewardMedianFilter
@@ -244,6 +249,7 @@ def test_paper_and_impulse_cases_wire_the_learner():
 
     paper = learner("paper")
     assert (paper.detector_input, paper.detector_center) == ("gray", "kde")
+    assert paper.ae_occluders == 0  # the paper's plain reconstruction loss
     assert not paper.detector_floor and not paper.filter_per_camera
     assert paper.gp_likelihood == "gaussian" and paper.batch_norm == "all"
     assert not paper.shared_trunk and paper.reward == "filtered"
@@ -507,8 +513,9 @@ def test_paper_case_reproduces_the_committed_paper_runs():
 
 
 def test_the_default_learner_holds_the_in_default_levers():
-    """``filtered`` (the default) runs what ``lever_anomaly_input`` ran, and
-    ``lever_combined`` the same on the gray images; a lever gives the default's
+    """``filtered`` (the default) runs what ``lever_denoising_silhouette`` ran,
+    ``lever_anomaly_input`` the same on the plain colour detector and
+    ``lever_combined`` that on the gray images; a lever gives the default's
     options exactly when the default holds it (``IN_DEFAULT_LEVERS``, none of them
     screened)."""
 
@@ -516,15 +523,20 @@ def test_the_default_learner_holds_the_in_default_levers():
         return resolved_values(dataclasses.asdict(_case_config(case)))
 
     default = resolved("filtered")
-    assert default == resolved("lever_anomaly_input")
-    assert {**default, "policy_input": "gray"} == resolved("lever_combined")
+    assert default == resolved("lever_denoising_silhouette")
+    # the earlier defaults of 0.3.0: the plain colour detector, on the error maps
+    # and on the gray images
+    plain = {**default, "ae_occluders": 0.0, "detector_center": "blob"}
+    assert plain == resolved("lever_anomaly_input")
+    assert {**plain, "policy_input": "gray"} == resolved("lever_combined")
     # ... so a run of either resumes and is skipped as the other
     same = fingerprint(_case_config("filtered"))
-    assert same == fingerprint(_case_config("lever_anomaly_input"))
+    assert same == fingerprint(_case_config("lever_denoising_silhouette"))
+    assert same != fingerprint(_case_config("lever_anomaly_input"))
     assert same != fingerprint(_case_config("lever_td3"))
     for case in LEVER_CASES:
         assert (resolved(case) == default) == (case in IN_DEFAULT_LEVERS), case
-    assert set(LEVER_SCREEN[1:]).isdisjoint(IN_DEFAULT_LEVERS)
+    assert set(LEVER_SCREEN[1:]).isdisjoint((*IN_DEFAULT_LEVERS, *FORMER_DEFAULTS))
     assert LEVER_SCREEN[0] == "filtered"
 
 

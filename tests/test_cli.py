@@ -90,9 +90,15 @@ def test_a_benchmark_command_line(capsys):
     assert case["batch_size"] == 16 and case["policy_normalize"] is False
     assert "learning_starts" not in case and "random_steps" not in case
     # the 0.3.0 levers on the gray images, whose noise decays over 150,000 steps
+    plain = {"ae_occluders": 0.0, "detector_center": "blob"}  # 0.3.0's first detector
     combined = train.case_overrides("lever_combined")
-    assert combined == {"exploration_decay_steps": 150_000, "policy_input": "gray"}
-    assert train.case_overrides("lever_anomaly_input") == {}  # the default
+    assert combined == {
+        "exploration_decay_steps": 150_000,
+        "policy_input": "gray",
+        **plain,
+    }
+    assert train.case_overrides("lever_anomaly_input") == plain
+    assert train.case_overrides("lever_denoising_silhouette") == {}  # the default
     assert train.case_overrides("filtered") == {}
     assert "--case" in _refused(capsys, train.case_overrides, "lever_nope")
     update = _load_script("benchmarks/bench_update.py")  # fp32 as the recipe, bf16

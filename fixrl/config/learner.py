@@ -126,22 +126,23 @@ class LearnerConfig:
     """What the anomaly detector reads: 'rgb' (50 x 50 colour, beyond the paper: sees
     objects whose luminance matches the table's) or 'gray' (50 x 50 gray, the paper's
     SII-C1a); docs/reward.md. The policy reads gray images either way."""
-    detector_center: DetectorCenter = "blob"
-    """The detection P_O: 'blob' (the error-weighted centroid of the blob around the
-    KDE argmax: the object's centre also where its surface is not, e.g. a torus),
-    'kde' (the refined argmax of eqs. 5-6) or, beyond them, 'silhouette' (the blob
-    grown to the background's level with saturating weights, so that the object's
-    colour contrast does not pull its centre; ``fixrl.transforms.centre``)."""
+    detector_center: DetectorCenter = "silhouette"
+    """The detection P_O: 'silhouette' (the default since 0.3.0: the blob around the
+    KDE argmax grown to the background's level with saturating weights, so that the
+    object's colour contrast does not pull its centre; ``fixrl.transforms.centre``),
+    'blob' (the blob's error-weighted centroid: the object's centre also where its
+    surface is not, e.g. a torus) or 'kde' (the refined argmax of eqs. 5-6)."""
     detector_floor: bool = True
     """Beyond the paper: detect on the error above the empty scene's own error at
     the camera's pose (``BackgroundErrors``), which removes the table edges, legs and
     floor squares the autoencoder never reconstructs well. False: the paper's E."""
-    ae_occluders: Annotated[float, Range(0, 1)] = 0.0
+    ae_occluders: Annotated[float, Range(0, 1)] = 0.5
     """Beyond the paper: read the denoising autoencoders, pretrained with this share
     of their inputs carrying a random occluder and the clean render as the target
     (``python -m fixrl.pretrain --occluders``; ``fixrl.pretrain.occluders``), which
     reconstruct the empty table through an object, so that a large one does not
-    degrade the whole view's error. 0: the paper's plain reconstruction loss."""
+    degrade the whole view's error (0.5 since 0.3.0). 0: the paper's plain
+    reconstruction loss."""
     ae_occluder_size: Annotated[float, Range(MIN_OCCLUDER_SIZE, 1)] = OCCLUDER_SIZE
     """With ae_occluders: the largest occluder's diameter, a share of the image side."""
     filter_threshold_px: PositiveFloat = 10.0

@@ -25,15 +25,21 @@ def as_options(values: dict) -> tuple[str, ...]:
 
 # the paper's learner on the options whose defaults are fixrl's own since 0.3.0
 PAPER_LEARNER_OPTIONS = as_options(PAPER_LEARNER)
-# the paper's detector (SII-C1a): gray input, refined KDE argmax, no background floor
+# the paper's detector (SII-C1a): gray input, plain autoencoders, refined KDE argmax,
+# no background floor
 PAPER_DETECTOR = (
     "--detector-input",
     "gray",
+    "--ae-occluders",
+    "0",
     "--detector-center",
     "kde",
     "--detector-floor",
     "false",
 )
+# the colour detector of 0.3.0 before the denoising autoencoders and the silhouette
+# centre became the default: plain autoencoders, the blob's centroid
+DETECTOR_030 = ("--ae-occluders", "0", "--detector-center", "blob")
 # the literal rule of Algorithm 1: one Gaussian GP on the whole ||Delta q||
 PAPER_FILTER = ("--filter-per-camera", "false", "--gp-likelihood", "gaussian")
 # case -> learner options; the first three are the paper's r_w, r_wf and r_s
@@ -155,6 +161,7 @@ COMBINED = (
     "0.05",
     "--policy-input",
     "gray",  # the paper's gray images: the 0.3.0 default before the error maps
+    *DETECTOR_030,
 )
 OBJECT_SCALES = ("--object-scales", "0.5", "1", "1.5")
 LEVER_CASES = {
@@ -231,7 +238,14 @@ LEVER_CASES = {
     # pi reads the detector's error maps, alone or after the gray images: the
     # evaluation-only objects' sizes and the small sphere fail pi, not the
     # detector (docs/results/detection/eval_set/)
-    "lever_anomaly_input": ("--reward", "filtered", "--policy-input", "anomaly"),
+    # the 0.3.0 default before the denoising detector (docs/results/table2_anomaly/)
+    "lever_anomaly_input": (
+        "--reward",
+        "filtered",
+        "--policy-input",
+        "anomaly",
+        *DETECTOR_030,
+    ),
     "lever_gray_anomaly_input": (
         "--reward",
         "filtered",
@@ -246,6 +260,8 @@ LEVER_CASES = {
         "filtered",
         "--detector-center",
         "silhouette",
+        "--ae-occluders",
+        "0",
     ),
     # the denoising autoencoders (fixrl.pretrain.occluders): pretrained to give the
     # empty table back through a random occluder, they keep a large object from
@@ -255,9 +271,11 @@ LEVER_CASES = {
         "filtered",
         "--ae-occluders",
         "0.5",
+        "--detector-center",
+        "blob",
     ),
     # both: the detector that meets the detection study's targets on the most
-    # objects (docs/results/detection/denoising/)
+    # objects (docs/results/detection/denoising/); the default since 0.3.0
     "lever_denoising_silhouette": (
         "--reward",
         "filtered",
@@ -291,20 +309,24 @@ IN_DEFAULT_LEVERS = (
     "lever_normalize",
     "lever_warmup",
     "lever_warmup_normalize",
-    "lever_anomaly_input",
+    "lever_denoising_silhouette",
 )
 """Levers that the default learner holds since 0.3.0: the same options as the
 ``filtered`` case (tested). Their screens ran on the learner before 0.3.0 (before
-the error maps, for ``lever_anomaly_input``'s), whose values every run's
-``config.json`` records (docs/results/levers/, docs/results/levers_030/).
-``lever_combined`` is those levers on the paper's gray images: the 0.3.0 default
+the error maps, for ``lever_anomaly_input``'s; before the denoising detector, for
+``lever_denoising_silhouette``'s), whose values every run's ``config.json`` records
+(docs/results/levers/, docs/results/levers_030/). ``lever_combined`` is those
+levers on the paper's gray images with the plain colour detector: the 0.3.0 default
 before the error maps (docs/results/table2_combined/)."""
+FORMER_DEFAULTS = ("lever_anomaly_input",)
+"""Cases that hold an earlier default of 0.3.0 (the error maps on the plain colour
+detector, docs/results/table2_anomaly/): run with ``--cases``, not screened."""
 LEVER_SCREEN = (
     "filtered",
     *(
         c
         for c in LEVER_CASES
-        if c not in FULL_BUDGET_LEVERS and c not in IN_DEFAULT_LEVERS
+        if c not in (*FULL_BUDGET_LEVERS, *IN_DEFAULT_LEVERS, *FORMER_DEFAULTS)
     ),
 )
 """The cases of ``--preset levers``: the default beside each lever but those of the
