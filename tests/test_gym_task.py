@@ -212,14 +212,15 @@ def test_weak_task_loads_what_it_pretrained(weak_task):
 
 
 def test_weak_reward_with_the_colour_detector(tmp_path):
-    """The recipe's default detector (rgb, blob centre, background floor) reaches the
-    pretraining and the detector: the task's reward equals DownsampleColor + the
-    colour AnomalyDetection stack's."""
+    """The recipe's default detector (rgb, denoising autoencoders, silhouette centre,
+    background floor) reaches the pretraining and the detector: the task's reward
+    equals DownsampleColor + the colour AnomalyDetection stack's."""
     with pytest.warns(UserWarning, match="pretraining them now"):
         task = StereoFixationTask(
             reward="weak",
             detector_input="rgb",
-            detector_center="blob",
+            ae_occluders=0.5,
+            detector_center="silhouette",
             detector_floor=True,
             image_size=SIZE,
             max_steps=STEPS,
@@ -229,7 +230,8 @@ def test_weak_reward_with_the_colour_detector(tmp_path):
             gp_filter=False,
         )
     base = StereoFixationEnv("train", image_size=SIZE, max_steps=STEPS)
-    aes = load_autoencoders(base.sim.scene_hash(), tmp_path, detector_input="rgb")
+    variant = dict(detector_input="rgb", occluders=0.5)
+    aes = load_autoencoders(base.sim.scene_hash(), tmp_path, **variant)
     assert aes[0].config.channels == 3
     reference = TransformedEnv(
         base,
@@ -237,10 +239,8 @@ def test_weak_reward_with_the_colour_detector(tmp_path):
             DownsampleColor(size=aes[0].config.image_size),
             AnomalyDetection(
                 aes,
-                center="blob",
-                background=load_background(
-                    base.sim.scene_hash(), tmp_path, detector_input="rgb"
-                ),
+                center="silhouette",
+                background=load_background(base.sim.scene_hash(), tmp_path, **variant),
             ),
             FixationReward(),
             VergencePenalty(),
