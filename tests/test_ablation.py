@@ -26,6 +26,7 @@ from fixrl.experiments.cases import (
     IN_DEFAULT_LEVERS,
     LEVER_CASES,
     LEVER_SCREEN,
+    PAPER_DETECTOR_VALUES,
 )
 from fixrl.training.reward_env import build_env, make_gp_filter
 from fixrl.transforms.detection_change import DetectionChange
@@ -504,7 +505,9 @@ def test_paper_case_reproduces_the_committed_paper_runs():
         saved = load_learner_config(folder / "config.json")
         assert fingerprint(_case_config(case, saved.seed)) == fingerprint(saved)
     paper = _case_config("paper")
-    assert {k: getattr(paper, k) for k in PAPER_LEARNER} == PAPER_LEARNER
+    # the learner before 0.3.0, with the paper's detector in place of 0.2.0's
+    expected = {**PAPER_LEARNER, **PAPER_DETECTOR_VALUES}
+    assert {k: getattr(paper, k) for k in expected} == expected
     assert (paper.batch_size, paper.random_steps, paper.policy_normalize) == (
         16,
         0,

@@ -386,12 +386,15 @@ PAPER_LEARNER = {
     "random_steps": 0,
     "policy_normalize": False,
     "policy_input": "gray",
+    "ae_occluders": 0.0,
+    "detector_center": "blob",
 }
 """The learner before 0.3.0, on the options whose defaults changed then: Table I's
 N_b = 16 and constant epsilon = 0.02, constant learning rates, pi and its noise from
-the first step, the gray images at their raw intensities (the paper's), and updates
-from 500 transitions (the paper gives none): part of the ``paper`` case of the sweep
-(``fixrl.experiments.cases``)."""
+the first step, the gray images at their raw intensities (the paper's), updates
+from 500 transitions (the paper gives none), and 0.2.0's colour detector (the plain
+autoencoders, the blob's centroid): part of the ``paper`` case of the sweep
+(``fixrl.experiments.cases``), whose detector is then the paper's."""
 
 PRESETS = {
     "quick": {

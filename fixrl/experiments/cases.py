@@ -23,20 +23,15 @@ def as_options(values: dict) -> tuple[str, ...]:
     return tuple(words)
 
 
-# the paper's learner on the options whose defaults are fixrl's own since 0.3.0
-PAPER_LEARNER_OPTIONS = as_options(PAPER_LEARNER)
 # the paper's detector (SII-C1a): gray input, plain autoencoders, refined KDE argmax,
 # no background floor
-PAPER_DETECTOR = (
-    "--detector-input",
-    "gray",
-    "--ae-occluders",
-    "0",
-    "--detector-center",
-    "kde",
-    "--detector-floor",
-    "false",
-)
+PAPER_DETECTOR_VALUES = {
+    "detector_input": "gray",
+    "ae_occluders": 0.0,
+    "detector_center": "kde",
+    "detector_floor": False,
+}
+PAPER_DETECTOR = as_options(PAPER_DETECTOR_VALUES)
 # the colour detector of 0.3.0 before the denoising autoencoders and the silhouette
 # centre became the default: plain autoencoders, the blob's centroid
 DETECTOR_030 = ("--ae-occluders", "0", "--detector-center", "blob")
@@ -68,8 +63,7 @@ REWARD_CASES = {
     "paper": (
         "--reward",
         "filtered",
-        *PAPER_LEARNER_OPTIONS,
-        *PAPER_DETECTOR,
+        *as_options({**PAPER_LEARNER, **PAPER_DETECTOR_VALUES}),
         *PAPER_FILTER,
         "--batch-norm",
         "all",
