@@ -22,6 +22,7 @@ from fixrl.ddpg.agent import Agent
 from fixrl.experiments import ablation
 from fixrl.experiments import report as ablation_report
 from fixrl.experiments.cases import (
+    DETECTOR_030,
     FORMER_DEFAULTS,
     IN_DEFAULT_LEVERS,
     LEVER_CASES,
@@ -495,15 +496,23 @@ def _case_config(case: str, seed: int = 0) -> LearnerConfig:
 
 def test_paper_case_reproduces_the_committed_paper_runs():
     """The defaults changed in 0.3.0; the ``paper`` case still gives the options of
-    the Table II paper runs of 0.2.0 exactly (their checkpoint fingerprint), and
-    ``lever_combined`` those of its three seeds."""
+    the Table II paper runs of 0.2.0 exactly (their checkpoint fingerprint),
+    ``lever_combined`` and ``lever_anomaly_input`` those of their seeds, ``filtered``
+    those of ``lever_denoising_silhouette``'s, and ``supervised`` with 0.3.0's first
+    detector those of the error maps' supervised runs."""
     results = ROOT / "docs" / "results"
     for case, folder in (
         ("paper", results / "table2" / "paper_s0"),
         ("lever_combined", results / "table2_combined" / "lever_combined_s1"),
+        ("lever_anomaly_input", results / "table2_anomaly" / "lever_anomaly_input_s1"),
+        ("filtered", results / "table2_denoising" / "lever_denoising_silhouette_s1"),
     ):
         saved = load_learner_config(folder / "config.json")
         assert fingerprint(_case_config(case, saved.seed)) == fingerprint(saved)
+    saved = load_learner_config(results / "table2_maps/supervised_s1/config.json")
+    first = [*ablation.CASES["supervised"], *DETECTOR_030, "--seed", str(saved.seed)]
+    assert fingerprint(parse_learner_args(first)) == fingerprint(saved)
+    assert fingerprint(_case_config("supervised", saved.seed)) != fingerprint(saved)
     paper = _case_config("paper")
     # the learner before 0.3.0, with the paper's detector in place of 0.2.0's
     expected = {**PAPER_LEARNER, **PAPER_DETECTOR_VALUES}
