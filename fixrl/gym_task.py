@@ -123,8 +123,9 @@ class StereoFixationTask(gymnasium.Env):
             ``"silhouette"`` (``fixrl.transforms.centre``).
         detector_floor: detect above the empty scene's per-pose error (the cached
             ``BackgroundErrors`` of the scene's autoencoders). The recipe's default
-            detector is ``detector_input="rgb", detector_center="blob",
-            detector_floor=True``; this env's default is the paper's.
+            detector is ``detector_input="rgb", ae_occluders=0.5,
+            detector_center="silhouette", detector_floor=True``; this env's default
+            is the paper's.
         autoencoders: a (left, right) pair to use instead of the cached ones.
         cache: fixrl cache folder (default ``$FIXRL_CACHE`` or ``~/.cache/fixrl``).
         ae_grid, ae_epochs: pretraining grid side and epochs when the autoencoders
