@@ -11,6 +11,7 @@ from fixrl.experiments.table2_stats import greedy_stays_below
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 README = (ROOT / "README.md").read_text()
+SETS = ("train", "test", "eval")
 
 
 def _json(path: str) -> dict:
@@ -20,63 +21,48 @@ def _json(path: str) -> dict:
 def _claims() -> list[tuple[str, str]]:
     """(README text, where it comes from) for every figure the README quotes."""
     out = []
-    default = _json("table2_anomaly/report/report.json")["table"]
+    default = _json("table2_denoising/report/report.json")["table"]
     out.append(
         (
             "{:.2f} ± {:.2f} px on the training objects and {:.2f} ± {:.2f} px on the "
             "test objects [the paper: 4.95 / 5.92], {:.2f} ± {:.2f} px on the "
             "evaluation-only set (3 seeds".format(
                 *(
-                    default[s]["lever_anomaly_input"][k]
+                    default[s]["lever_denoising_silhouette"][k]
                     for s in ("train", "test", "eval")
                     for k in ("mean", "mean_sd")
                 )
             ),
-            "the default learner of 0.3.0: table2_anomaly report",
+            "the default learner of 0.3.0: table2_denoising report",
         )
     )
-    combined = _json("table2_combined/report/report.json")["table"]
+    first = _json("table2_anomaly/report/report.json")["table"]
+    ratio = _json("table2_denoising/vs_default/report.json")["groups"]
+    ratio = ratio["denoising_silhouette"]
     out.append(
         (
-            "ends at {:.2f} / {:.2f} / {:.2f} px: the maps give".format(
-                *(
-                    combined[s]["lever_combined"]["mean"]
-                    for s in ("train", "test", "eval")
-                )
-            ),
-            "the gray 0.3.0 learner: table2_combined report",
-        )
-    )
-    maps = _json("table2_anomaly/vs_default/report.json")["groups"]["anomaly"]
-    out.append(
-        (
-            " / ".join(
+            "ends at {:.2f} / {:.2f} / {:.2f} px: the new detector gives ".format(
+                *(first[s]["lever_anomaly_input"]["mean"] for s in SETS)
+            )
+            + " / ".join(
                 "{:.2f} [{:.2f}, {:.2f}]".format(
-                    maps["ratio"][s], *maps["ratio_ci95"][s]
+                    ratio["ratio"][s], *ratio["ratio_ci95"][s]
                 )
-                for s in ("train", "test", "eval")
+                for s in SETS
             )
             + " of its error",
-            "the maps over the gray images, three seeds each",
+            "0.3.0's first colour detector, and the new one over it, three seeds each",
         )
     )
-    supervised = _json("table2_030/supervised_s0/evaluation/table.json")
+    supervised = [
+        _json(f"table2_maps/supervised_s{k}/evaluation/table.json") for k in (0, 1)
+    ]
     out.append(
         (
-            "seed 0 of three: {:.2f} / {:.2f} / {:.2f} px ({} episodes per set)".format(
-                *(supervised[s]["mean"] for s in ("train", "test", "eval")),
-                supervised["train"]["n"],
+            "seeds 0 and 1: {:.2f} / {:.2f} and {:.2f} / {:.2f} px".format(
+                *(run[s]["mean"] for run in supervised for s in ("train", "test"))
             ),
-            "the 0.3.0 default, supervised seed 0",
-        )
-    )
-    noisy = _json("table2_030/noisy_s0/evaluation/table.json")
-    out.append(
-        (
-            "the unfiltered one, seed 0: {:.2f} / {:.2f} / {:.2f} px".format(
-                *(noisy[s]["mean"] for s in ("train", "test", "eval"))
-            ),
-            "the 0.3.0 default, noisy seed 0",
+            "supervised on 0.3.0's first colour detector",
         )
     )
     report = _json("table2/report/report.json")
@@ -142,52 +128,18 @@ def _claims() -> list[tuple[str, str]]:
             "bench_eval.json",
         )
     )
-    near = _json("detection/study.json")["variants"]
-    gray, colour = (
-        near["gray-kde"]["near"]["all"],
-        near["rgb-blob-floor"]["near"]["all"],
-    )
-    out.append((f"median error {colour['median_px']:.2f} px", "detection study"))
-    out.append((f"{100 * colour['impulse_rate']:.1f} % impulses", "detection study"))
-    out.append(
-        (
-            f"{gray['median_px']:.2f} px and {100 * gray['impulse_rate']:.1f} %",
-            "detection study",
-        )
-    )
-    silhouette = _json("detection/silhouette/all/study.json")["variants"]
-    blob, outline = (
-        silhouette[f"rgb-{c}-floor"]["near"] for c in ("blob", "silhouette")
-    )
-    out.append(
-        (
-            "{:.2f} against {:.2f} px, the white sphere {:.2f} against {:.2f} "
-            "px".format(
-                *(v["all"]["median_px"] for v in (outline, blob)),
-                *(
-                    v["per_object"]["white_sphere"]["median_px"]
-                    for v in (outline, blob)
-                ),
-            ),
-            "the silhouette's detection study",
-        )
-    )
+    gray = _json("detection/study.json")["variants"]["gray-kde"]["near"]["all"]
     denoising = {
         group: _json(f"detection/denoising/{group}/study.json")["variants"]
         for group in ("all", "eval")
     }
-    impulses = [
-        o["impulse_rate"]
-        for variants in denoising.values()
-        for o in variants["rgb-blob-floor-occluders0.5"]["near"]["per_object"].values()
-    ]
-    objects = len(impulses)
-    none = "no impulses on" if max(impulses) == 0 else "impulses on some of"
-    plain = denoising["all"]["rgb-blob-floor"]["near"]["all"]["impulse_rate"]
+    ours = denoising["all"]["rgb-silhouette-floor-occluders0.5"]["near"]["all"]
+    impulses = "no impulses" if ours["impulse_rate"] == 0 else "impulses"
     out.append(
         (
-            f"{none} any of the {objects} objects ({100 * plain:.1f} % before)",
-            "denoising",
+            f"median error {ours['median_px']:.2f} px and {impulses}, against "
+            f"{gray['median_px']:.2f} px and {100 * gray['impulse_rate']:.1f} %",
+            "the default detector's and the paper's, detection studies",
         )
     )
     box = [
@@ -201,16 +153,11 @@ def _claims() -> list[tuple[str, str]]:
             "denoising",
         )
     )
-    both = [
-        _json(f"table2_denoising/lever_denoising_silhouette_s{k}/evaluation/table.json")
-        for k in (0, 1)
-    ]
-    means = [f"{run[s]['mean']:.2f}" for run in both for s in ("train", "test", "eval")]
+    cone = _json("detection/mask_centroid/mask_centroid.json")["sets"]["test"]
     out.append(
         (
-            "ends at {} / {} / {} and {} / {} / {} px (train / test / eval) at two "
-            "seeds".format(*means),
-            "denoising learner",
+            f"cone's outline is {cone['blue_cone']['median_px']:.2f} px off its centre",
+            "mask_centroid.json",
         )
     )
     clutter = _json("clutter/comparison.json")["rgb-blob-floor"]
