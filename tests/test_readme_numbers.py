@@ -12,6 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 README = (ROOT / "README.md").read_text()
 SETS = ("train", "test", "eval")
+LEVER = "lever_denoising_silhouette"  # the default's runs, linked as filtered_s<k>
 
 
 def _json(path: str) -> dict:
@@ -52,6 +53,24 @@ def _claims() -> list[tuple[str, str]]:
             )
             + " of its error",
             "0.3.0's first colour detector, and the new one over it, three seeds each",
+        )
+    )
+    cylinder = [
+        _json(f"table2_denoising/{LEVER}_s{k}/evaluation/per_object.json")["eval"][
+            "grey_large_cylinder"
+        ]["mean"]
+        for k in (0, 1, 2)
+    ]
+    outline = _json("detection/mask_centroid/mask_centroid.json")["sets"]["eval"]
+    out.append(
+        (
+            "large cylinder ends at {:.2f}–{:.2f} px, where even a perfect silhouette "
+            "is {:.2f} px off".format(
+                min(cylinder),
+                max(cylinder),
+                outline["grey_large_cylinder"]["median_px"],
+            ),
+            "the default's three seeds per object, mask_centroid.json",
         )
     )
     supervised = [
