@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from fixrl.cli import parse
 from fixrl.models import TiedAutoencoder
 from fixrl.models.autoencoder import AutoencoderConfig
-from fixrl.models.stacked import StackedAutoencoders
+from fixrl.models.stacked import StackedAutoencoders, onednn
 from fixrl.options import PositiveInt
 from fixrl.transforms.grayscale import CHANNELS, DetectorInput
 
@@ -73,17 +73,6 @@ def _hidden(stack: StackedAutoencoders, x: torch.Tensor) -> torch.Tensor:
     return F.relu(torch.baddbmm(w["hidden_bias"].unsqueeze(1), z, tied))
 
 
-def _with_onednn(fn, *args):
-    """``fn(*args)`` with oneDNN on: PyTorch's bf16 products on CPU run through
-    oneDNN (the fp32 ones through MKL, whatever the flag); off, they fall back to a
-    reference kernel an order of magnitude slower."""
-    torch.backends.mkldnn.enabled = True
-    try:
-        return fn(*args)
-    finally:
-        torch.backends.mkldnn.enabled = False
-
-
 def main() -> None:
     a = parse(Options, description=__doc__)
     torch.set_num_threads(a.threads)
@@ -101,15 +90,22 @@ def main() -> None:
         "hidden": hidden.bfloat16(),
         "weight": w["fc_out.weight"].bfloat16(),
     }
+
+    def fc_out_bf16():
+        # PyTorch's bf16 products on CPU run through oneDNN (the fp32 ones through
+        # MKL, whatever the flag); off, they fall back to a kernel 13x slower
+        with onednn(True):
+            return torch.baddbmm(
+                bf16["bias"].unsqueeze(1), bf16["hidden"], bf16["weight"]
+            )
+
     ways = {
         "forward": lambda: stack(x),
         "forward_before_fc_out": lambda: _hidden(stack, x[:, 0]),
         "fc_out_alone": lambda: torch.baddbmm(
             w["fc_out.bias"].unsqueeze(1), hidden, w["fc_out.weight"]
         ),
-        "fc_out_alone_bf16": lambda: _with_onednn(
-            torch.baddbmm, bf16["bias"].unsqueeze(1), bf16["hidden"], bf16["weight"]
-        ),
+        "fc_out_alone_bf16": fc_out_bf16,
     }
     with torch.no_grad():
         times: dict[str, list[float]] = {name: [] for name in ways}

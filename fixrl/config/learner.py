@@ -376,6 +376,9 @@ def noise_decay_steps(cfg: LearnerConfig) -> int:
     return resolved_values(vars(cfg))["exploration_decay_steps"]
 
 
+PLAIN_COLOUR_DETECTOR = {"ae_occluders": 0.0, "detector_center": "blob"}
+"""0.2.0's colour detector, the 0.3.0 default's first, on the options whose defaults
+changed since: the paper's plain autoencoders and the blob's centroid."""
 PAPER_LEARNER = {
     "batch_size": 16,
     "exploration_std": 0.02,
@@ -386,8 +389,7 @@ PAPER_LEARNER = {
     "random_steps": 0,
     "policy_normalize": False,
     "policy_input": "gray",
-    "ae_occluders": 0.0,
-    "detector_center": "blob",
+    **PLAIN_COLOUR_DETECTOR,
 }
 """The learner before 0.3.0, on the options whose defaults changed then: Table I's
 N_b = 16 and constant epsilon = 0.02, constant learning rates, pi and its noise from

@@ -7,7 +7,7 @@ detector, ...) and the controlled impulse study (``impulse<pct>[_run5]_<rule>``)
 
 from __future__ import annotations
 
-from fixrl.config.learner import PAPER_LEARNER
+from fixrl.config.learner import PAPER_LEARNER, PLAIN_COLOUR_DETECTOR
 
 
 def as_options(values: dict) -> tuple[str, ...]:
@@ -34,7 +34,7 @@ PAPER_DETECTOR_VALUES = {
 PAPER_DETECTOR = as_options(PAPER_DETECTOR_VALUES)
 # the colour detector of 0.3.0 before the denoising autoencoders and the silhouette
 # centre became the default: plain autoencoders, the blob's centroid
-DETECTOR_030 = ("--ae-occluders", "0", "--detector-center", "blob")
+DETECTOR_030 = as_options(PLAIN_COLOUR_DETECTOR)
 # the literal rule of Algorithm 1: one Gaussian GP on the whole ||Delta q||
 PAPER_FILTER = ("--filter-per-camera", "false", "--gp-likelihood", "gaussian")
 # case -> learner options; the first three are the paper's r_w, r_wf and r_s

@@ -38,7 +38,7 @@ TRANSPOSED = ("fc_in.weight", "tied_weight", "fc_out.weight")
 
 
 @contextlib.contextmanager
-def _onednn(enabled: bool):
+def onednn(enabled: bool):
     """Switch oneDNN convolutions on or off for a block (``mkldnn.flags`` would also
     reset the fp32-precision setting and warn about TF32 on every call)."""
     previous = torch.backends.mkldnn.enabled
@@ -118,7 +118,7 @@ class StackedAutoencoders:
         # oneDNN's setup costs more than this tiny conv at env batch sizes (measured
         # 130 -> ~60 us); the learner's batch-16 convs keep oneDNN (40 % faster there)
         with (
-            _onednn(batch >= ONEDNN_MIN_BATCH)
+            onednn(batch >= ONEDNN_MIN_BATCH)
             if self.switch_onednn
             else contextlib.nullcontext()
         ):
