@@ -237,7 +237,7 @@ def _claims() -> list[tuple[str, str]]:
             "bench_train --baseline-root 8e14e6b, the measured table",
         )
     )
-    maps = _json("sb3/fixrl_10k_maps/report.json")["cases"]["default"]
+    maps = _json("sb3/fixrl_10k_denoising/report.json")["cases"]["default"]
     out.append(
         (
             "the default ends at {:.2f} / {:.2f} px over three seeds, "
@@ -249,7 +249,7 @@ def _claims() -> list[tuple[str, str]]:
                 maps["test"]["ratio_to_reference"],
                 *maps["test"]["ratio_ci"],
             ),
-            "SB3 side by side, the error-map default at three seeds",
+            "SB3 side by side, the 0.3.0 default at three seeds",
         )
     )
     full = _json("changing_scene/light_full/report.json")["arms"]
