@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, load_recipe, load_script
+from conftest import ROOT, load_recipe, load_script, load_study
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
@@ -632,8 +632,22 @@ def test_a_short_supervised_run_learns(cache, tmp_path):
 
 
 def test_diagnose_policy_on_a_checkpoint(full_run, tmp_path):
-    """studies/diagnose_policy.py reads a run's checkpoint and config."""
+    """studies/diagnose_policy.py reads a run's checkpoint and config; with
+    ``--objects`` every end state is of those objects, and each holds where its
+    detection was (the run's policy reads the detector's maps)."""
     run, _ = full_run
+    study = load_study("diagnose_policy")
+    config = run / "config.json"
+    d = study.diagnose(run / "checkpoint", config, 3, 7, "test", ("blue_cone",))
+    assert d["objects"] == ["blue_cone"] * 3 and d["object_set"] == "test"
+    assert set(d["per_object"]) == {"blue_cone"}
+    assert d["per_object"]["blue_cone"]["end_states"] == 3
+    for offset, error in zip(
+        d["detection_offset_px"], d["detection_error_px"], strict=True
+    ):
+        assert 0.0 <= offset < 200.0 and 0.0 <= error < 300.0
+    with pytest.raises(ValueError, match=r"\['no_such_object'\] are not in"):
+        study.diagnose(run / "checkpoint", config, 2, 7, "test", ("no_such_object",))
     out = subprocess.run(
         [
             sys.executable,
@@ -645,7 +659,7 @@ def test_diagnose_policy_on_a_checkpoint(full_run, tmp_path):
         text=True,
     )
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "end states" in out.stdout
+    assert "end states" in out.stdout and "from the image centre" in out.stdout
 
 
 def test_parallel_and_serial_evaluation_agree(full_run):
