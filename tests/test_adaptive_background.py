@@ -271,17 +271,18 @@ def test_the_log_measures_the_detector_near_fixation_only():
 
 def _rounds(adapter: OnlineAdapter, rounds: range) -> list[dict]:
     """Feed ``rounds`` batches of a brightening table, one round each; after each,
-    the detector's (``autoencoders``) and the trained weights."""
+    the detector's (``autoencoders``) and the trained weights. An overlapped round
+    is waited for before the trained weights are read (it is not taken: the next
+    round takes it), since its thread writes them while it runs."""
     out = []
     for i in rounds:
         frames = _table(4, 0.5 + 0.05 * i)
         adapter.observe([frames], [torch.ones(4, SIZE, SIZE, dtype=torch.bool)])
         adapter.step()
+        live = copy.deepcopy(adapter.autoencoders[0].state_dict())
+        adapter.wait()
         out.append(
-            {
-                "live": copy.deepcopy(adapter.autoencoders[0].state_dict()),
-                "trained": copy.deepcopy(adapter.trained[0].state_dict()),
-            }
+            {"live": live, "trained": copy.deepcopy(adapter.trained[0].state_dict())}
         )
     return out
 
