@@ -252,6 +252,23 @@ def _claims() -> list[tuple[str, str]]:
             "SB3 side by side, the 0.3.0 default at three seeds",
         )
     )
+    clutter = _json("clutter/learner_denoising/report.json")
+    final = clutter["arms"]["clutter_s0"]["final"]
+    group = clutter["groups"]["clutter"]
+    out.append(
+        (
+            "Today's default learns on that table to {:.2f} / {:.2f} px, "
+            "{:.2f} [{:.2f}, {:.2f}] / {:.2f} [{:.2f}, {:.2f}] times".format(
+                final["train"]["mean"],
+                final["test"]["mean"],
+                group["ratio"]["train"],
+                *group["ratio_ci95"]["train"],
+                group["ratio"]["test"],
+                *group["ratio_ci95"]["test"],
+            ),
+            "the cluttered table at today's default, seed 0",
+        )
+    )
     full = _json("changing_scene/light_full/report.json")["arms"]
     adaptive, frozen = full["adaptive"], full["frozen"]
     ratio = adaptive["ratio_to_reference"]
