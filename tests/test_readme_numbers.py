@@ -179,12 +179,14 @@ def _claims() -> list[tuple[str, str]]:
             "mask_centroid.json",
         )
     )
-    clutter = _json("clutter/comparison.json")["rgb-blob-floor"]
+    clutter = _json("clutter/denoising_silhouette/comparison.json")[
+        "rgb-silhouette-floor-occluders0.5"
+    ]
     worst = clutter["objects"][clutter["worst"]]
     out.append(
         (
             "median goes from {:.2f} to {:.2f} px".format(*clutter["all"]["median_px"]),
-            "clutter comparison",
+            "clutter comparison, today's detector",
         )
     )
     out.append(
@@ -192,7 +194,7 @@ def _claims() -> list[tuple[str, str]]:
             "from {:.2f} to {:.2f} px ({:.2f}×".format(
                 *worst["median_px"], clutter["worst_ratio"]
             ),
-            "clutter comparison",
+            "clutter comparison, today's detector",
         )
     )
     table = _json("table2_combined/report/table_ii.json")
