@@ -19,6 +19,18 @@ def _json(path: str) -> dict:
     return json.loads((RESULTS / path).read_text())
 
 
+def _interval(ratio: float, ci) -> str:
+    """A ratio with its 95 % interval as the README writes it: "r [lo, hi]"."""
+    return "{:.2f} [{:.2f}, {:.2f}]".format(ratio, *ci)
+
+
+def _intervals(group: dict) -> str:
+    """A report group's train and test ratios with their intervals, "a / b"."""
+    return " / ".join(
+        _interval(group["ratio"][s], group["ratio_ci95"][s]) for s in ("train", "test")
+    )
+
+
 def _claims() -> list[tuple[str, str]]:
     """(README text, where it comes from) for every figure the README quotes."""
     out = []
@@ -46,10 +58,7 @@ def _claims() -> list[tuple[str, str]]:
                 *(first[s]["lever_anomaly_input"]["mean"] for s in SETS)
             )
             + " / ".join(
-                "{:.2f} [{:.2f}, {:.2f}]".format(
-                    ratio["ratio"][s], *ratio["ratio_ci95"][s]
-                )
-                for s in SETS
+                _interval(ratio["ratio"][s], ratio["ratio_ci95"][s]) for s in SETS
             )
             + " of its error",
             "0.3.0's first colour detector, and the new one over it, three seeds each",
@@ -208,12 +217,7 @@ def _claims() -> list[tuple[str, str]]:
     out.append(
         (
             f"{combined['train']['mean']:.2f} / {combined['test']['mean']:.2f} px, "
-            "{:.2f} [{:.2f}, {:.2f}] / {:.2f} [{:.2f}, {:.2f}] of the default's".format(
-                vs["ratio"]["train"],
-                *vs["ratio_ci95"]["train"],
-                vs["ratio"]["test"],
-                *vs["ratio_ci95"]["test"],
-            ),
+            f"{_intervals(vs)} of the default's",
             "table2_combined seeds 0-2",
         )
     )
@@ -242,15 +246,14 @@ def _claims() -> list[tuple[str, str]]:
     maps = _json("sb3/fixrl_10k_denoising/report.json")["cases"]["default"]
     out.append(
         (
-            "the default ends at {:.2f} / {:.2f} px over three seeds, "
-            "{:.2f} [{:.2f}, {:.2f}] / {:.2f} [{:.2f}, {:.2f}] of SAC's error".format(
-                maps["train"]["mean"],
-                maps["test"]["mean"],
-                maps["train"]["ratio_to_reference"],
-                *maps["train"]["ratio_ci"],
-                maps["test"]["ratio_to_reference"],
-                *maps["test"]["ratio_ci"],
-            ),
+            "the default ends at {:.2f} / {:.2f} px over three seeds, ".format(
+                maps["train"]["mean"], maps["test"]["mean"]
+            )
+            + " / ".join(
+                _interval(maps[s]["ratio_to_reference"], maps[s]["ratio_ci"])
+                for s in ("train", "test")
+            )
+            + " of SAC's error",
             "SB3 side by side, the 0.3.0 default at three seeds",
         )
     )
@@ -259,15 +262,10 @@ def _claims() -> list[tuple[str, str]]:
     group = clutter["groups"]["clutter"]
     out.append(
         (
-            "Today's default learns on that table to {:.2f} / {:.2f} px, "
-            "{:.2f} [{:.2f}, {:.2f}] / {:.2f} [{:.2f}, {:.2f}] times".format(
-                final["train"]["mean"],
-                final["test"]["mean"],
-                group["ratio"]["train"],
-                *group["ratio_ci95"]["train"],
-                group["ratio"]["test"],
-                *group["ratio_ci95"]["test"],
-            ),
+            "Today's default learns on that table to {:.2f} / {:.2f} px, ".format(
+                final["train"]["mean"], final["test"]["mean"]
+            )
+            + f"{_intervals(group)} times",
             "the cluttered table at today's default, seed 0",
         )
     )
