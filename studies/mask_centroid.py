@@ -66,6 +66,9 @@ class Options:
     beside them, averaged over the runs ((): none)."""
     out: Path = Path("docs/results/detection/mask_centroid")
     """Folder of mask_centroid.json, table.md and mask_centroid.png."""
+    measured: Path | None = None
+    """A ``mask_centroid.json`` whose offsets to tabulate again beside
+    ``--detection`` and ``--policy``, instead of rendering (None: render)."""
 
 
 def mask_offsets(env: StereoFixationEnv, threshold: int) -> np.ndarray | None:
@@ -147,11 +150,44 @@ def beside(opts: Options, sets: dict) -> list[dict]:
     return rows
 
 
+def set_means(rows: list[dict]) -> dict:
+    """Per set, the mean over its objects of each column (each object at an equal
+    share, as the evaluation draws them; None where an object lacks the column), and
+    each set's means over the test set's. With the mask column this bounds what a
+    silhouette-centring policy can reach on a set, and with the detector's what a
+    policy centring its own detection exactly would end at."""
+    keys = ("mask_px", "detector_px", "policy_px")
+    out: dict[str, dict] = {}
+    for name in dict.fromkeys(r["set"] for r in rows):
+        objects = [r for r in rows if r["set"] == name]
+        out[name] = {
+            key: (
+                None
+                if any(r[key] is None for r in objects)
+                else round(float(np.mean([r[key] for r in objects])), 3)
+            )
+            for key in keys
+        }
+    reference = out.get("test")
+    for name, means in out.items():
+        if reference is None or name == "test":
+            continue
+        means["over_test"] = {
+            key: (
+                None
+                if means[key] is None or not reference[key]
+                else round(means[key] / reference[key], 3)
+            )
+            for key in keys
+        }
+    return out
+
+
 def _cell(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
 
 
-def write_table(rows: list[dict], path: Path) -> None:
+def write_table(rows: list[dict], means: dict, path: Path) -> None:
     lines = [
         "| set | object | mask centroid - projection (px, median) "
         "| detector near fixation (px, median) | policy e_p (px, mean) |",
@@ -162,6 +198,16 @@ def write_table(rows: list[dict], path: Path) -> None:
         lines.append(
             f"| {r['set']} | {r['object']} | " + " | ".join(map(_cell, cells)) + " |"
         )
+    keys = ("mask_px", "detector_px", "policy_px")
+    for name, m in means.items():
+        cells = " | ".join(_cell(m[key]) for key in keys)
+        lines.append(f"| {name} | **mean over objects** | {cells} |")
+        if "over_test" in m:
+            ratios = " | ".join(
+                "-" if m["over_test"][k] is None else f"{m['over_test'][k]:.2f}x"
+                for k in keys
+            )
+            lines.append(f"| {name} | **over the test set's** | {ratios} |")
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -193,11 +239,25 @@ def plot(rows: list[dict], path: Path) -> None:
 def main(argv: list[str] | None = None) -> dict:
     opts = parse(Options, argv, description=__doc__.split("\n\n")[0])
     result = {"options": {k: str(v) for k, v in vars(opts).items()}}
-    result["sets"] = measure(opts)
+    if opts.measured is None:
+        result["sets"] = measure(opts)
+    else:
+        if not opts.measured.is_file():
+            raise SystemExit(
+                f"--measured {opts.measured}: no such file; give a mask_centroid.json "
+                "written by this study, or leave --measured out to render"
+            )
+        measured = json.loads(opts.measured.read_text())
+        result["options"] |= {
+            k: measured["options"][k]
+            for k in ("sets", "placements", "threshold", "seed")
+        }
+        result["sets"] = measured["sets"]
+    rows = beside(opts, result["sets"])
+    result["set_means"] = set_means(rows)
     opts.out.mkdir(parents=True, exist_ok=True)
     (opts.out / "mask_centroid.json").write_text(json.dumps(result, indent=2) + "\n")
-    rows = beside(opts, result["sets"])
-    write_table(rows, opts.out / "table.md")
+    write_table(rows, result["set_means"], opts.out / "table.md")
     plot(rows, opts.out / "mask_centroid.png")
     for name, objects in result["sets"].items():
         for obj, row in objects.items():
