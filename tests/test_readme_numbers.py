@@ -258,15 +258,17 @@ def _claims() -> list[tuple[str, str]]:
         )
     )
     clutter = _json("clutter/learner_denoising/report.json")
-    final = clutter["arms"]["clutter_s0"]["final"]
+    finals = [clutter["arms"][f"clutter_s{k}"]["final"] for k in (0, 1)]
     group = clutter["groups"]["clutter"]
     out.append(
         (
-            "Today's default learns on that table to {:.2f} / {:.2f} px, ".format(
-                final["train"]["mean"], final["test"]["mean"]
+            "Today's default learns on that table to "
+            + " and ".join(
+                "{:.2f} / {:.2f}".format(f["train"]["mean"], f["test"]["mean"])
+                for f in finals
             )
-            + f"{_intervals(group)} times",
-            "the cluttered table at today's default, seed 0",
+            + f" px (two seeds, two layouts), {_intervals(group)} times",
+            "the cluttered table at today's default, seeds 0 and 1",
         )
     )
     full = _json("changing_scene/light_full/report.json")["arms"]
