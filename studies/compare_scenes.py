@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fixrl.cli import parse
+from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.envs.scene_variation import SCENE_FIELDS, SceneConfig
 from fixrl.options import PositiveFloat
 
@@ -73,6 +74,8 @@ def _scene(study: dict) -> str:
     changed = {
         k: config[k] for k in SCENE_FIELDS if config.get(k, default[k]) != default[k]
     }
+    if config.get("image_size", FULL_IMAGE_SIZE) != FULL_IMAGE_SIZE:
+        changed["image_size"] = config["image_size"]  # rendered at another size
     return ", ".join(f"{k}={v}" for k, v in changed.items()) or "the paper's"
 
 

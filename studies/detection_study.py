@@ -43,8 +43,10 @@ import torch
 from tqdm.auto import tqdm
 
 from fixrl.cli import parse
+from fixrl.constants import FULL_IMAGE_SIZE
 from fixrl.envs import StereoHeadSim
 from fixrl.envs.scene_variation import SCENE_FIELDS, SceneConfig
+from fixrl.envs.simulator import HeadConfig
 from fixrl.experiments.detection_stats import IMPULSE_PX, error_stats
 from fixrl.options import NON_EMPTY, NonNegativeInt, PositiveInt
 from fixrl.pretrain import load_detector
@@ -126,8 +128,10 @@ def exploration(sim, detectors, episodes: int, rng) -> dict[str, np.ndarray]:
     return rec.arrays(), rec.seconds
 
 
-def empty_views(detectors, n: int, rng, scene=None) -> dict[str, np.ndarray]:
-    sim = StereoHeadSim("train", empty_table=True, scene=scene)
+def empty_views(
+    detectors, n: int, rng, scene=None, config: HeadConfig | None = None
+) -> dict[str, np.ndarray]:
+    sim = StereoHeadSim("train", config, empty_table=True, scene=scene)
     rec = Recorder(sim, detectors)
     for _ in tqdm(range(n), desc="empty table", unit="view"):
         sim.set_joints(rng.uniform(sim.joint_low, sim.joint_high))
@@ -300,6 +304,11 @@ class Options(SceneConfig):
     fixrl.pretrain --occluders``)."""
     cache: str | None = None
     """fixrl cache with the autoencoders (None: $FIXRL_CACHE or ~/.cache/fixrl)."""
+    image_size: PositiveInt = FULL_IMAGE_SIZE
+    """Side of the rendered camera frames (200: the paper's). The detector reads
+    50 x 50 images either way and its detections are in the 200 x 200 frame; the
+    render size is part of the scene's hash, so it reads autoencoders pretrained at
+    that size (``python -m fixrl.pretrain --image-size``)."""
     out: str = "docs/results/detection"
     """Folder of study.json, table.md and the figures."""
 
@@ -310,14 +319,15 @@ def main() -> None:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     scene = SceneConfig(**{name: getattr(a, name) for name in SCENE_FIELDS})
-    sim = StereoHeadSim(a.object_set, scene=scene)
+    head = HeadConfig(image_size=a.image_size)
+    sim = StereoHeadSim(a.object_set, head, scene=scene)
     detectors = make_detectors(
         sim.scene_hash(), a.inputs, a.centers, a.floors, a.cache, a.occluders
     )
     rng = np.random.default_rng(a.seed)
     near = near_fixation(sim, detectors, a.placements, rng)
     explore, seconds = exploration(sim, detectors, a.episodes, rng)
-    empty = empty_views(detectors, a.empty_views, rng, scene)
+    empty = empty_views(detectors, a.empty_views, rng, scene, head)
     objects = [o.name for o in sim.objects]
     if a.object_set == "all":
         n_train = len(StereoHeadSim("train").objects)

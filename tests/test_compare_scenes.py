@@ -23,3 +23,11 @@ def test_the_worst_object_and_the_bound():
     assert not r["within_bound"] and abs(r["objects"]["cube"]["ratio"] - 1.2) < 1e-9
     text = compare.markdown(result, base, _study({}, 4), 1.5)
     assert "other: distractors=4" in text and "| ball | 2.00 | 3.40 | 1.70 |" in text
+
+
+def test_a_study_rendered_at_another_size_says_so():
+    compare = _module()
+    base, other = _study({"cube": 1.0}), _study({"cube": 1.1})
+    other["config"]["image_size"] = 100
+    text = compare.markdown(compare.compare(base, other, 1.5), base, other, 1.5)
+    assert "Reference scene: the paper's; other: image_size=100." in text

@@ -278,6 +278,11 @@ LEVER_CASES = {
         "--detector-center",
         "silhouette",
     ),
+    # a wall-time lever: the cameras render 100 x 100 frames, not 200 x 200. The
+    # detector and pi read 50 x 50 images either way, e_p stays in the 200 x 200
+    # frame, and reading the pixels back is the collector's largest cost (its own
+    # autoencoders: the render size is part of the scene's hash)
+    "lever_render100": ("--reward", "filtered", "--image-size", "100"),
 }
 """Beyond the paper: the default (filtered) learner with one lever of the learner
 changed, for screening on a reduced budget (``--preset levers``): pi's learning rate
@@ -295,7 +300,8 @@ noise annealed over 150,000 steps at N_b = 16 from 0.02 rad (a lever for the ful
 budget), the last with N_b = 32 and the noise decayed from 0.05 rad instead (the
 default since 0.3.0), every training object
 also at half and 1.5 times its size, and that with the last, and pi reading each
-camera's error map of the detector (alone, or after its gray image)."""
+camera's error map of the detector (alone, or after its gray image), and the
+cameras rendering 100 x 100 frames (a wall-time lever)."""
 FULL_BUDGET_LEVERS = ("lever_anneal", "lever_combined", "lever_combined_scales")
 """Levers whose schedules span 150,000 steps: run with ``--cases``, not screened."""
 IN_DEFAULT_LEVERS = (
