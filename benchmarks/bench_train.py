@@ -32,7 +32,8 @@ autoencoders, trained first if none are cached). Loops, side by side, alternatin
   the sweep (``fixrl.experiments.cases``, e.g. ``lever_combined``) in place of the
   defaults, inside the same window (its learning starts, random steps and budget
   are the bench's); ``case_speed_async`` = case_async / recipe_async (>= 1: no
-  slower than the default).
+  slower than the default), and with ``--baseline-root`` ``case_speedup_async`` =
+  case_async / baseline_async (the case against the other checkout).
 
 ``ratio`` = recipe_sync / bare, both serial (TorchRL's assembly cost: >= 1 means no
 cost); ``speedup`` = recipe_async / baseline_async. Medians over ``--repeats``.
@@ -436,6 +437,9 @@ def main() -> None:
         out["case"] = {"name": args.case, "options": case}
         out["case_speed_sync"] = med["case_sync"] / med["recipe_sync"]
         out["case_speed_async"] = med["case_async"] / med["recipe_async"]
+        if "baseline_async" in med:  # the case against the other checkout
+            out["case_speedup_async"] = med["case_async"] / med["baseline_async"]
+            out["case_speedup_sync"] = med["case_sync"] / med["baseline_sync"]
     if args.baseline_root and not (args.adaptive_only or args.case_only):
         out["speedup_async"] = med["recipe_async"] / med["baseline_async"]
         out["speedup_sync"] = med["recipe_sync"] / med["baseline_sync"]
