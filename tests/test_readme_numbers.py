@@ -228,6 +228,21 @@ def _claims() -> list[tuple[str, str]]:
     out.append(
         (f"today's default trains at {vs:.2f}× its", "bench_train --baseline-root")
     )
+    render = _json("bench_train_render100.json")
+    out.append(
+        (
+            "async {:.1f} it/s: {:.2f}× the default ({:.1f}) and {:.2f}× the checkout "
+            "({:.1f}; the default {:.2f}× it in this run)".format(
+                render["case_async_iter_per_s"],
+                render["case_speed_async"],
+                render["recipe_async_iter_per_s"],
+                render["case_speedup_async"],
+                render["baseline_async_iter_per_s"],
+                render["speedup_async"],
+            ),
+            "bench_train --case lever_render100",
+        )
+    )
     vs020 = _json("bench_train_default_vs_020.json")
     out.append(
         (
