@@ -238,7 +238,7 @@ def train(
         bar.update(n)
         bar.set_postfix(e_p=f"{smoothed:.1f}px", dropped=buffer.n_dropped)
         if state.step % cfg.log_every < n:
-            metrics = batch_metrics(batch, updates, buffer, gp_filter, cfg.image_size)
+            metrics = batch_metrics(batch, updates, buffer, gp_filter)
             # this process's rate: a resumed run's earlier steps took other time
             elapsed = max(time.time() - t0, 1e-9)
             metrics["steps_per_s"] = (state.step - first_step) / elapsed
@@ -325,7 +325,7 @@ def make_collector(
 
 
 def batch_metrics(
-    batch: TensorDictBase, updates: list[dict], buffer, gp_filter, frame_size: int
+    batch: TensorDictBase, updates: list[dict], buffer, gp_filter
 ) -> dict[str, float]:
     """The metric row of a log step: e_p, reward terms, losses, buffer, filter."""
     nxt = batch.get("next")
@@ -344,7 +344,7 @@ def batch_metrics(
             nxt.get("episode_reward").reshape(-1)[done].mean().item()
         )
     # the detector near fixation, against the truth (the reward never reads it)
-    metrics.update(near_fixation_detection(nxt, frame_size))
+    metrics.update(near_fixation_detection(nxt))  # the 200 x 200 frame, any render
     for name in ("loss_value", "loss_actor", "q_value"):
         if updates:
             metrics[name] = float(np.mean([u[name] for u in updates]))
