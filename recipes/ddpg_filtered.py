@@ -344,7 +344,7 @@ def batch_metrics(
             nxt.get("episode_reward").reshape(-1)[done].mean().item()
         )
     # the detector near fixation, against the truth (the reward never reads it)
-    metrics.update(near_fixation_detection(nxt))  # the 200 x 200 frame, any render
+    metrics.update(near_fixation_detection(nxt))
     for name in ("loss_value", "loss_actor", "q_value"):
         if updates:
             metrics[name] = float(np.mean([u[name] for u in updates]))

@@ -36,23 +36,22 @@ DETECTION_VIEWS = (
 
 
 def detection_errors(
-    nxt: TensorDictBase, camera: int, frame_size: int = FULL_IMAGE_SIZE
+    nxt: TensorDictBase, camera: int
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Camera ``camera``'s detection against the truth over the flat batch: its error
     (px), whether its object is in view, and whether it is near fixation (in view,
-    its projection within ``NEAR_FIXATION_PX`` of the centre); (N,) each."""
+    its projection within ``NEAR_FIXATION_PX`` of the centre); (N,) each. Detections
+    and projections are in the 200 x 200 frame whatever the render size."""
     detection_key, projection_key, in_view_key = DETECTION_VIEWS[camera]
     projection = nxt.get(projection_key).reshape(-1, 2).float()
     error = (nxt.get(detection_key).reshape(-1, 2) - projection).norm(dim=-1)
     seen = nxt.get(in_view_key).reshape(-1).bool()
-    centre = frame_size / 2.0
+    centre = FULL_IMAGE_SIZE / 2.0
     near = seen & ((projection - centre).norm(dim=-1) <= NEAR_FIXATION_PX)
     return error, seen, near
 
 
-def near_fixation_detection(
-    nxt: TensorDictBase, frame_size: int = FULL_IMAGE_SIZE
-) -> dict[str, float]:
+def near_fixation_detection(nxt: TensorDictBase) -> dict[str, float]:
     """The detector against the truth: where a camera is near fixation (its object's
     projection within ``NEAR_FIXATION_PX`` of the centre), the median error (px) and
     the rate of impulses (errors > ``DETECTION_IMPULSE_PX``) over the batch's frames
@@ -64,7 +63,7 @@ def near_fixation_detection(
         return {}
     near_errors, seen_errors = [], []
     for camera in range(len(DETECTION_VIEWS)):
-        error, seen, near = detection_errors(nxt, camera, frame_size)
+        error, seen, near = detection_errors(nxt, camera)
         near_errors.append(error[near])
         seen_errors.append(error[seen])
     out = {}
