@@ -71,6 +71,11 @@ class Options:
     ``--detection`` and ``--policy``, instead of rendering (None: render)."""
 
 
+COLUMNS = ("mask_px", "detector_px", "policy_px")
+"""A row's figures, in the table's order: the true mask's offset, the detector's
+near-fixation median, the policies' mean e_p."""
+
+
 def mask_offsets(env: StereoFixationEnv, threshold: int) -> np.ndarray | None:
     """Per camera, the covered pixels' centroid minus the exact projection of the
     object's centre, (2, 2) in the 200 x 200 frame, at the current joints (None when
@@ -156,7 +161,6 @@ def set_means(rows: list[dict]) -> dict:
     each set's means over the test set's. With the mask column this bounds what a
     silhouette-centring policy can reach on a set, and with the detector's what a
     policy centring its own detection exactly would end at."""
-    keys = ("mask_px", "detector_px", "policy_px")
     out: dict[str, dict] = {}
     for name in dict.fromkeys(r["set"] for r in rows):
         objects = [r for r in rows if r["set"] == name]
@@ -166,7 +170,7 @@ def set_means(rows: list[dict]) -> dict:
                 if any(r[key] is None for r in objects)
                 else round(float(np.mean([r[key] for r in objects])), 3)
             )
-            for key in keys
+            for key in COLUMNS
         }
     reference = out.get("test")
     for name, means in out.items():
@@ -178,7 +182,7 @@ def set_means(rows: list[dict]) -> dict:
                 if means[key] is None or not reference[key]
                 else round(means[key] / reference[key], 3)
             )
-            for key in keys
+            for key in COLUMNS
         }
     return out
 
@@ -194,18 +198,17 @@ def write_table(rows: list[dict], means: dict, path: Path) -> None:
         "|---|---|---|---|---|",
     ]
     for r in rows:
-        cells = (r["mask_px"], r["detector_px"], r["policy_px"])
+        cells = [r[key] for key in COLUMNS]
         lines.append(
             f"| {r['set']} | {r['object']} | " + " | ".join(map(_cell, cells)) + " |"
         )
-    keys = ("mask_px", "detector_px", "policy_px")
     for name, m in means.items():
-        cells = " | ".join(_cell(m[key]) for key in keys)
+        cells = " | ".join(_cell(m[key]) for key in COLUMNS)
         lines.append(f"| {name} | **mean over objects** | {cells} |")
         if "over_test" in m:
             ratios = " | ".join(
                 "-" if m["over_test"][k] is None else f"{m['over_test'][k]:.2f}x"
-                for k in keys
+                for k in COLUMNS
             )
             lines.append(f"| {name} | **over the test set's** | {ratios} |")
     path.write_text("\n".join(lines) + "\n")
